@@ -1,0 +1,311 @@
+//! EM-based Policy Hyper Parameter Exploration (EPHE).
+//!
+//! Each generation draws N parameter vectors theta_n ~ N(eta, diag sigma^2), takes their
+//! returns R_n, keeps the K best and sets eta and sigma to reward-weighted averages over
+//! those K (Wang, Uchibe, Doya 2016, Eq. 9 and the algorithm box of section 2.2). There is
+//! no gradient and no learning rate.
+//!
+//! ```
+//! use ephe::{EpheConfig, Optimizer};
+//! let mut opt = EpheConfig::new(vec![0.0, 0.0], 2.0).build()?; // N = 20, K = 10
+//! for _ in 0..50 {
+//!     let returns: Vec<f64> = opt
+//!         .ask()
+//!         .iter()
+//!         .map(|t| (-(t[0] - 1.0).powi(2) - (t[1] + 2.0).powi(2)).exp())
+//!         .collect();
+//!     opt.tell(&returns)?;
+//! }
+//! assert!((opt.mean()[0] - 1.0).abs() < 0.2 && (opt.mean()[1] + 2.0).abs() < 0.2);
+//! # Ok::<(), ephe::Error>(())
+//! ```
+//!
+//! Reference: H. Wang, E. Uchibe, K. Doya, "EM-based policy hyper parameter exploration:
+//! application to standing and balancing of a two-wheeled smartphone robot", Artificial
+//! Life and Robotics 21 (2016) 125-131, DOI 10.1007/s10015-015-0260-7.
+
+use crate::error::{Error, Result};
+use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_tell, ranking};
+use crate::param::{Candidates, PerParam, check_mean};
+use crate::seed::{self, Stream};
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// How the elite's returns become weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Weights {
+    /// w_k = R_k, the paper's choice; every elite return must be > 0.
+    #[default]
+    Raw,
+    /// w_k = R_k - R_(K+1), the best non-elite return subtracted (the worst return when
+    /// K = N), so any finite returns work; if every weight is then 0 (the elite all tie
+    /// with the threshold), the elite is averaged with equal weights.
+    Shifted,
+}
+
+/// The settings of EPHE; [`build`](EpheConfig::build) validates them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpheConfig {
+    /// N, candidates per generation (>= 1). The paper: 20.
+    #[serde(default = "default_population")]
+    pub population: usize,
+    /// K, the number of best candidates that enter the update (1 <= K <= N). The paper: 10.
+    #[serde(default = "default_elite")]
+    pub elite: usize,
+    /// eta_0, the initial mean; its length is the number of policy parameters.
+    pub initial_mean: Vec<f64>,
+    /// sigma_0, the initial standard deviation (> 0), scalar or per parameter.
+    pub initial_std: PerParam,
+    /// How returns become weights (default: raw, as in the paper).
+    #[serde(default)]
+    pub weights: Weights,
+    /// Lower bound on each sigma after an update (>= 0; default 1e-12). It only guards
+    /// against a collapse to exactly 0 (K = 1, or identical elites); the paper has none.
+    #[serde(default = "default_std_floor")]
+    pub std_floor: f64,
+    /// Seed of the candidate sampling streams.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_population() -> usize {
+    20
+}
+fn default_elite() -> usize {
+    10
+}
+fn default_std_floor() -> f64 {
+    1e-12
+}
+
+impl EpheConfig {
+    /// The paper's settings (N = 20, K = 10, raw weights) around the given start.
+    pub fn new(initial_mean: Vec<f64>, initial_std: impl Into<PerParam>) -> Self {
+        EpheConfig {
+            population: default_population(),
+            elite: default_elite(),
+            initial_mean,
+            initial_std: initial_std.into(),
+            weights: Weights::Raw,
+            std_floor: default_std_floor(),
+            seed: 0,
+        }
+    }
+
+    /// Sets N.
+    pub fn population(mut self, n: usize) -> Self {
+        self.population = n;
+        self
+    }
+
+    /// Sets K.
+    pub fn elite(mut self, k: usize) -> Self {
+        self.elite = k;
+        self
+    }
+
+    /// Sets the weighting.
+    pub fn weights(mut self, w: Weights) -> Self {
+        self.weights = w;
+        self
+    }
+
+    /// Sets the seed.
+    pub fn seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// Checks every setting and builds the optimizer.
+    pub fn build(self) -> Result<Ephe> {
+        if self.population == 0 {
+            return Err(Error::EmptyPopulation);
+        }
+        if self.elite == 0 || self.elite > self.population {
+            return Err(Error::EliteOutOfRange {
+                elite: self.elite,
+                population: self.population,
+                hint: if self.elite == 0 {
+                    "raise K to at least 1"
+                } else {
+                    "lower K or raise N"
+                },
+            });
+        }
+        check_mean("initial_mean", &self.initial_mean)?;
+        let std = self
+            .initial_std
+            .positive("initial_std", self.initial_mean.len())?;
+        if !(self.std_floor.is_finite() && self.std_floor >= 0.0) {
+            return Err(Error::NotFinite {
+                name: "std_floor (must be finite and >= 0)",
+                index: 0,
+                value: self.std_floor,
+            });
+        }
+        Ok(Ephe {
+            mean: self.initial_mean.clone(),
+            std,
+            generation: 0,
+            pending: None,
+            config: self,
+        })
+    }
+}
+
+/// The EPHE optimizer; build it from an [`EpheConfig`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Ephe {
+    config: EpheConfig,
+    mean: Vec<f64>,
+    std: Vec<f64>,
+    generation: u64,
+    pending: Option<Candidates>,
+}
+
+impl Ephe {
+    /// The configuration it was built from.
+    pub fn config(&self) -> &EpheConfig {
+        &self.config
+    }
+
+    /// Checks a deserialised state (a checkpoint) for consistency.
+    pub fn validate(&self) -> Result<()> {
+        let rebuilt = self.config.clone().build()?;
+        crate::optimizer::check_state(
+            rebuilt.mean.len(),
+            rebuilt.config.population,
+            &self.mean,
+            Some(&self.std),
+            self.pending.as_ref(),
+        )
+    }
+}
+
+/// Draws theta_n = eta + sigma * z_n, z_n ~ N(0, I), from the stream (seed, generation, n).
+pub(crate) fn sample_gaussian(
+    seed: u64,
+    generation: u64,
+    mean: &[f64],
+    std: &[f64],
+    out: &mut Candidates,
+) {
+    for (n, row) in out.iter_mut().enumerate() {
+        let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, n as u64]);
+        for ((t, &m), &s) in row.iter_mut().zip(mean).zip(std) {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            *t = m + s * z;
+        }
+    }
+}
+
+impl Optimizer for Ephe {
+    fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    fn population(&self) -> usize {
+        self.config.population
+    }
+
+    fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    fn mean(&self) -> &[f64] {
+        &self.mean
+    }
+
+    fn std(&self) -> Option<&[f64]> {
+        Some(&self.std)
+    }
+
+    /// Algorithm box: draw theta_i^n ~ N(eta_i, sigma_i^2) for all i, n = 1..N.
+    fn ask(&mut self) -> &Candidates {
+        let (seed, generation) = (self.config.seed, self.generation);
+        let (mean, std) = (&self.mean, &self.std);
+        self.pending.get_or_insert_with(|| {
+            let mut c = Candidates::zeros(self.config.population, mean.len());
+            sample_gaussian(seed, generation, mean, std, &mut c);
+            c
+        })
+    }
+
+    fn pending(&self) -> Option<&Candidates> {
+        self.pending.as_ref()
+    }
+
+    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
+        let k = self.config.elite;
+        // "Select K best trajectories from the sorted R(h^n)".
+        let order = ranking(returns);
+        let elite = &order[..k];
+        let weights = elite_weights(self.config.weights, returns, &order, k)?;
+        let weight_sum: f64 = weights.iter().sum();
+        let dim = self.mean.len();
+        // Eq. (9), first line: eta_i = sum_k R_k theta_i^k / sum_k R_k.
+        // (Accumulated row by row for contiguous access; the order of the sum is the rank.)
+        let mut mean = vec![0.0; dim];
+        for (&n, &w) in elite.iter().zip(&weights) {
+            for (m, &t) in mean.iter_mut().zip(candidates.get(n)) {
+                *m += w * t;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= weight_sum);
+        // Eq. (9), second line, around the new mean eta_i:
+        // sigma_i = sqrt(sum_k R_k (theta_i^k - eta_i)^2 / sum_k R_k).
+        let mut std = vec![0.0; dim];
+        for (&n, &w) in elite.iter().zip(&weights) {
+            for ((v, &t), &m) in std.iter_mut().zip(candidates.get(n)).zip(&mean) {
+                *v += w * (t - m) * (t - m);
+            }
+        }
+        let floor = self.config.std_floor;
+        std.iter_mut()
+            .for_each(|v| *v = (*v / weight_sum).sqrt().max(floor));
+        let report = Report {
+            generation: self.generation,
+            returns: ReturnStats::of(returns),
+            best_candidate: candidates.get(order[0]).to_vec(),
+            mean: mean.clone(),
+            std: Some(std.clone()),
+            details: Details::Ephe {
+                elite_threshold: returns[order[k - 1]],
+                weight_sum,
+            },
+        };
+        self.mean = mean;
+        self.std = std;
+        self.generation += 1;
+        self.pending = None;
+        Ok(report)
+    }
+}
+
+/// The weights of the elite `order[..k]`, in that order.
+fn elite_weights(mode: Weights, returns: &[f64], order: &[usize], k: usize) -> Result<Vec<f64>> {
+    let elite = &order[..k];
+    match mode {
+        Weights::Raw => {
+            if let Some(&index) = elite.iter().find(|&&n| returns[n] <= 0.0) {
+                return Err(Error::NonPositiveReturn {
+                    index,
+                    value: returns[index],
+                });
+            }
+            Ok(elite.iter().map(|&n| returns[n]).collect())
+        }
+        Weights::Shifted => {
+            let base = returns[order[k.min(order.len() - 1)]];
+            let w: Vec<f64> = elite.iter().map(|&n| returns[n] - base).collect();
+            if w.iter().all(|&x| x == 0.0) {
+                Ok(vec![1.0; k])
+            } else {
+                Ok(w)
+            }
+        }
+    }
+}

@@ -1,0 +1,117 @@
+//! The one error type of the library.
+
+/// Everything that can go wrong when building or driving an optimizer.
+///
+/// Each variant carries the offending values, and its message says what to change.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// The population size N is zero.
+    #[error("population size N=0; set N to at least 1 (the paper uses N=20)")]
+    EmptyPopulation,
+    /// The elite count K is outside 1..=N.
+    #[error("elite count K={elite} must lie in 1..=N with population N={population}; {hint}")]
+    EliteOutOfRange {
+        /// K as given.
+        elite: usize,
+        /// N as given.
+        population: usize,
+        /// What to change.
+        hint: &'static str,
+    },
+    /// The initial mean has no entries.
+    #[error("the initial mean has no entries; give one value per policy parameter")]
+    EmptyMean,
+    /// A per-parameter setting has the wrong length.
+    #[error(
+        "{name} has {found} entries but the policy has {expected} parameters; give one value per parameter or a single scalar"
+    )]
+    DimensionMismatch {
+        /// Name of the setting (as in the config file).
+        name: &'static str,
+        /// Number of policy parameters.
+        expected: usize,
+        /// Number of entries given.
+        found: usize,
+    },
+    /// A setting that must be finite and strictly positive is not.
+    #[error("{name}[{index}]={value} must be finite and > 0")]
+    NotPositive {
+        /// Name of the setting.
+        name: &'static str,
+        /// Index of the offending entry (0 for a scalar).
+        index: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// A setting that must be finite is not.
+    #[error("{name}[{index}]={value} must be finite")]
+    NotFinite {
+        /// Name of the setting.
+        name: &'static str,
+        /// Index of the offending entry.
+        index: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// Symmetric sampling needs an even population.
+    #[error("symmetric sampling pairs candidates (eta + eps, eta - eps), so N={population} must be even; use N={} or turn symmetric sampling off", population + 1)]
+    OddSymmetricPopulation {
+        /// N as given.
+        population: usize,
+    },
+    /// `tell` was called with no pending `ask`.
+    #[error("tell without a pending ask: call ask() for generation {generation} first")]
+    TellWithoutAsk {
+        /// The generation that would be told.
+        generation: u64,
+    },
+    /// `tell` got the wrong number of returns.
+    #[error(
+        "tell got {found} returns but generation {generation} has {expected} candidates; give one return per candidate, in the order of ask()"
+    )]
+    WrongReturnCount {
+        /// The current generation.
+        generation: u64,
+        /// N.
+        expected: usize,
+        /// Number of returns given.
+        found: usize,
+    },
+    /// A return is NaN or infinite.
+    #[error(
+        "return of candidate {index} is {value}; every return must be finite (report a failed episode as a low finite return)"
+    )]
+    NonFiniteReturn {
+        /// Candidate index.
+        index: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// EPHE with raw weights got an elite return that is not strictly positive.
+    #[error(
+        "EPHE with weights = \"raw\" needs strictly positive returns (the paper's assumption), but elite candidate {index} returned {value}; make the reward positive (e.g. exp(-cost)) or set weights = \"shifted\""
+    )]
+    NonPositiveReturn {
+        /// Candidate index.
+        index: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// An update produced a non-finite parameter; the optimizer was left unchanged.
+    #[error("{method} update diverged: parameter {index} would become non-finite; {hint}")]
+    Diverged {
+        /// Method name.
+        method: &'static str,
+        /// Index of the first non-finite parameter.
+        index: usize,
+        /// What to change.
+        hint: &'static str,
+    },
+    /// A stored state is inconsistent.
+    #[error("invalid optimizer state: {0}")]
+    InvalidState(String),
+}
+
+/// Shorthand for results of this crate.
+pub type Result<T> = std::result::Result<T, Error>;

@@ -1,0 +1,255 @@
+//! Finite-difference policy gradient.
+//!
+//! Each generation perturbs the current parameters theta by N uniform steps
+//! dtheta_n ~ U(-b, b) (per coordinate), evaluates J(theta + dtheta_n), and regresses
+//! the returns on [dtheta_n, 1] by least squares: the slope is the gradient estimate and the
+//! intercept stands for J(theta). Then theta += alpha * gradient (per coordinate).
+//! When N < dim + 1 the system is underdetermined and the minimum-norm solution is taken
+//! (the pseudo-inverse, through nalgebra's SVD).
+//!
+//! ```
+//! use ephe::{FdConfig, Optimizer};
+//! let mut opt = FdConfig::new(vec![0.0, 0.0], 0.5, 0.5).population(6).build()?;
+//! for _ in 0..100 {
+//!     let r: Vec<f64> = opt.ask().iter().map(|t| -(t[0] - 1.0).powi(2) - t[1].powi(2)).collect();
+//!     opt.tell(&r)?;
+//! }
+//! assert!((opt.mean()[0] - 1.0).abs() < 0.05);
+//! # Ok::<(), ephe::Error>(())
+//! ```
+//!
+//! Reference: J. Peters, S. Schaal, "Reinforcement learning of motor skills with policy
+//! gradients", Neural Networks 21 (2008) 682-697, DOI 10.1016/j.neunet.2008.02.003,
+//! section 3.1 (the EPHE paper's ref. \[3\]).
+
+use crate::error::{Error, Result};
+use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm};
+use crate::param::{Candidates, PerParam, check_mean};
+use crate::seed::{self, Stream};
+use nalgebra::{DMatrix, DVector};
+use rand::RngExt;
+use serde::{Deserialize, Serialize};
+
+/// The settings of finite differences; [`build`](FdConfig::build) validates them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FdConfig {
+    /// N, perturbations per generation (>= 1). The paper: 20.
+    #[serde(default = "default_population")]
+    pub population: usize,
+    /// theta_0, the initial parameters.
+    pub initial_mean: Vec<f64>,
+    /// b (> 0): each perturbation coordinate is drawn from U(-b_i, b_i); scalar or per
+    /// parameter.
+    pub perturbation: PerParam,
+    /// alpha (> 0), scalar or per parameter.
+    pub learning_rate: PerParam,
+    /// Seed of the perturbation streams.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_population() -> usize {
+    20
+}
+
+impl FdConfig {
+    /// N = 20 perturbations of half-width `perturbation`, step `learning_rate`.
+    pub fn new(
+        initial_mean: Vec<f64>,
+        perturbation: impl Into<PerParam>,
+        learning_rate: impl Into<PerParam>,
+    ) -> Self {
+        FdConfig {
+            population: default_population(),
+            initial_mean,
+            perturbation: perturbation.into(),
+            learning_rate: learning_rate.into(),
+            seed: 0,
+        }
+    }
+
+    /// Sets N.
+    pub fn population(mut self, n: usize) -> Self {
+        self.population = n;
+        self
+    }
+
+    /// Sets the seed.
+    pub fn seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// Checks every setting and builds the optimizer.
+    pub fn build(self) -> Result<FiniteDifference> {
+        if self.population == 0 {
+            return Err(Error::EmptyPopulation);
+        }
+        check_mean("initial_mean", &self.initial_mean)?;
+        let dim = self.initial_mean.len();
+        let half_width = self.perturbation.positive("perturbation", dim)?;
+        let learning_rate = self.learning_rate.positive("learning_rate", dim)?;
+        Ok(FiniteDifference {
+            theta: self.initial_mean.clone(),
+            half_width,
+            learning_rate,
+            generation: 0,
+            pending: None,
+            config: self,
+        })
+    }
+}
+
+/// The finite-difference optimizer; build it from an [`FdConfig`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FiniteDifference {
+    config: FdConfig,
+    theta: Vec<f64>,
+    half_width: Vec<f64>,
+    learning_rate: Vec<f64>,
+    generation: u64,
+    pending: Option<Candidates>,
+}
+
+impl FiniteDifference {
+    /// The configuration it was built from.
+    pub fn config(&self) -> &FdConfig {
+        &self.config
+    }
+
+    /// Checks a deserialised state (a checkpoint) for consistency.
+    pub fn validate(&self) -> Result<()> {
+        let rebuilt = self.config.clone().build()?;
+        if rebuilt.half_width != self.half_width || rebuilt.learning_rate != self.learning_rate {
+            return Err(Error::InvalidState(
+                "perturbation or learning rate differs from the config".into(),
+            ));
+        }
+        crate::optimizer::check_state(
+            rebuilt.theta.len(),
+            rebuilt.config.population,
+            &self.theta,
+            None,
+            self.pending.as_ref(),
+        )
+    }
+}
+
+impl FiniteDifference {
+    /// This generation's perturbations: dtheta_n,i = b_i (2 u - 1), u ~ U[0, 1) from the
+    /// stream (seed, generation, n).
+    pub fn perturbations(&self) -> Candidates {
+        let mut d = Candidates::zeros(self.config.population, self.theta.len());
+        for (n, row) in d.iter_mut().enumerate() {
+            let mut rng = seed::rng(
+                self.config.seed,
+                &[Stream::Sample as u64, self.generation, n as u64],
+            );
+            for (x, &b) in row.iter_mut().zip(&self.half_width) {
+                let u: f64 = rng.random();
+                *x = b * (2.0 * u - 1.0);
+            }
+        }
+        d
+    }
+}
+
+/// Least-squares fit of `returns` on `[dtheta_n, 1]`: returns (gradient, intercept).
+///
+/// Solves min ||A x - J||_2 with A's rows [dtheta_n, 1]; among the minimisers it takes the
+/// one of least norm (pseudo-inverse by SVD, singular values below
+/// max(N, d+1) * eps * s_max treated as zero).
+pub fn regress_gradient(perturbations: &[&[f64]], returns: &[f64]) -> (Vec<f64>, f64) {
+    let n = returns.len();
+    let dim = perturbations.first().map_or(0, |p| p.len());
+    let a = DMatrix::from_fn(
+        n,
+        dim + 1,
+        |r, c| {
+            if c < dim { perturbations[r][c] } else { 1.0 }
+        },
+    );
+    let j = DVector::from_column_slice(returns);
+    let svd = a.svd(true, true);
+    let s_max = svd.singular_values.max();
+    let tol = (n.max(dim + 1) as f64) * f64::EPSILON * s_max;
+    let x = svd
+        .solve(&j, tol)
+        .expect("both singular vector sets were computed");
+    (x.as_slice()[..dim].to_vec(), x[dim])
+}
+
+impl Optimizer for FiniteDifference {
+    fn dim(&self) -> usize {
+        self.theta.len()
+    }
+
+    fn population(&self) -> usize {
+        self.config.population
+    }
+
+    fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    fn mean(&self) -> &[f64] {
+        &self.theta
+    }
+
+    fn std(&self) -> Option<&[f64]> {
+        None
+    }
+
+    /// Candidates theta + dtheta_n (see [`FiniteDifference::perturbations`]).
+    fn ask(&mut self) -> &Candidates {
+        if self.pending.is_none() {
+            let mut c = Candidates::zeros(self.config.population, self.theta.len());
+            for (row, delta) in c.iter_mut().zip(self.perturbations().iter()) {
+                for ((t, &m), &d) in row.iter_mut().zip(&self.theta).zip(delta) {
+                    *t = m + d;
+                }
+            }
+            self.pending = Some(c);
+        }
+        self.pending.as_ref().expect("pending was just filled")
+    }
+
+    fn pending(&self) -> Option<&Candidates> {
+        self.pending.as_ref()
+    }
+
+    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
+        // The exact perturbations, drawn again from their streams (candidate - theta
+        // would round).
+        let deltas = self.perturbations();
+        let rows: Vec<&[f64]> = deltas.iter().collect();
+        let (gradient, intercept) = regress_gradient(&rows, returns);
+        // theta += alpha * gradient, per coordinate.
+        let theta: Vec<f64> = self
+            .theta
+            .iter()
+            .zip(&self.learning_rate)
+            .zip(&gradient)
+            .map(|((t, a), g)| t + a * g)
+            .collect();
+        check_diverged("fd", &theta, "lower learning_rate")?;
+        let stats = ReturnStats::of(returns);
+        let report = Report {
+            generation: self.generation,
+            best_candidate: candidates.get(stats.best).to_vec(),
+            returns: stats,
+            mean: theta.clone(),
+            std: None,
+            details: Details::Fd {
+                intercept,
+                gradient_norm: norm(&gradient),
+            },
+        };
+        self.theta = theta;
+        self.generation += 1;
+        self.pending = None;
+        Ok(report)
+    }
+}

@@ -1,0 +1,57 @@
+//! Black-box policy search behind one ask/tell interface: EPHE, PGPE and finite differences.
+//!
+//! # How the pieces connect
+//! - A method is configured by a validated, serde-able config ([`EpheConfig`],
+//!   [`PgpeConfig`], [`FdConfig`], or [`MethodConfig`] to choose at run time); `build()`
+//!   checks it once, so a built optimizer is always valid.
+//! - Every optimizer implements [`Optimizer`]: [`ask`](Optimizer::ask) hands out the N
+//!   candidate parameter vectors of a generation, [`tell`](Optimizer::tell) takes their
+//!   returns (maximised) and returns a [`Report`]. [`Optimizer::mean`] is the policy to deploy.
+//! - Randomness comes only from [`seed`]: each stream is derived from (seed, generation,
+//!   sample), so results never depend on scheduling.
+//! - [`run`] is the generation loop for an objective in this process, evaluated in parallel.
+//! - Optimizers serialise with serde: the state is a checkpoint ([`AnyOptimizer`] for any
+//!   method), to be checked with `validate()` after loading.
+//!
+//! # Ask/tell in a few lines
+//! ```
+//! use ephe::{EpheConfig, Optimizer};
+//! // Maximise a positive return peaked at theta = (0.5, -0.5, 1.0).
+//! let target = [0.5, -0.5, 1.0];
+//! let mut opt = EpheConfig::new(vec![0.0; 3], 2.0).seed(7).build()?;
+//! for _ in 0..60 {
+//!     let returns: Vec<f64> = opt
+//!         .ask()
+//!         .iter()
+//!         .map(|theta| {
+//!             let d2: f64 = theta.iter().zip(&target).map(|(t, c)| (t - c).powi(2)).sum();
+//!             (-d2).exp()
+//!         })
+//!         .collect();
+//!     let report = opt.tell(&returns)?;
+//!     if report.returns.max > 0.999 {
+//!         break;
+//!     }
+//! }
+//! assert!(opt.mean().iter().zip(&target).all(|(m, c)| (m - c).abs() < 0.2));
+//! # Ok::<(), ephe::Error>(())
+//! ```
+
+pub mod ephe;
+pub mod error;
+pub mod fd;
+pub mod method;
+pub mod optimizer;
+pub mod param;
+pub mod pgpe;
+pub mod runner;
+pub mod seed;
+
+pub use crate::ephe::{Ephe, EpheConfig, Weights};
+pub use crate::error::{Error, Result};
+pub use crate::fd::{FdConfig, FiniteDifference};
+pub use crate::method::{AnyOptimizer, MethodConfig};
+pub use crate::optimizer::{Details, Optimizer, Report, ReturnStats};
+pub use crate::param::{Candidates, PerParam};
+pub use crate::pgpe::{Pgpe, PgpeConfig};
+pub use crate::runner::{EvalContext, RunOptions, RunOutcome, StopReason, run};

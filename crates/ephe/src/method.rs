@@ -1,0 +1,124 @@
+//! One config type and one optimizer type for all methods, chosen at run time.
+
+use crate::error::Result;
+use crate::optimizer::{Optimizer, Report};
+use crate::param::Candidates;
+use crate::{Ephe, EpheConfig, FdConfig, FiniteDifference, Pgpe, PgpeConfig};
+use serde::{Deserialize, Serialize};
+
+/// The config of any method, tagged by `method = "ephe" | "pgpe" | "fd"` in TOML and JSON.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "method", rename_all = "lowercase")]
+pub enum MethodConfig {
+    /// EPHE.
+    Ephe(EpheConfig),
+    /// PGPE.
+    Pgpe(PgpeConfig),
+    /// Finite differences.
+    Fd(FdConfig),
+}
+
+impl MethodConfig {
+    /// The method's short name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            MethodConfig::Ephe(_) => "ephe",
+            MethodConfig::Pgpe(_) => "pgpe",
+            MethodConfig::Fd(_) => "fd",
+        }
+    }
+
+    /// Sets the seed of the sampling streams.
+    pub fn with_seed(mut self, seed: u64) -> Self {
+        match &mut self {
+            MethodConfig::Ephe(c) => c.seed = seed,
+            MethodConfig::Pgpe(c) => c.seed = seed,
+            MethodConfig::Fd(c) => c.seed = seed,
+        }
+        self
+    }
+
+    /// Sets the initial mean (theta_0 for finite differences).
+    pub fn with_initial_mean(mut self, mean: Vec<f64>) -> Self {
+        match &mut self {
+            MethodConfig::Ephe(c) => c.initial_mean = mean,
+            MethodConfig::Pgpe(c) => c.initial_mean = mean,
+            MethodConfig::Fd(c) => c.initial_mean = mean,
+        }
+        self
+    }
+
+    /// Checks the config and builds its optimizer.
+    pub fn build(self) -> Result<AnyOptimizer> {
+        Ok(match self {
+            MethodConfig::Ephe(c) => AnyOptimizer::Ephe(c.build()?),
+            MethodConfig::Pgpe(c) => AnyOptimizer::Pgpe(c.build()?),
+            MethodConfig::Fd(c) => AnyOptimizer::Fd(c.build()?),
+        })
+    }
+}
+
+/// An optimizer of any method; its serde form is a complete, resumable checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "method", rename_all = "lowercase")]
+pub enum AnyOptimizer {
+    /// EPHE.
+    Ephe(Ephe),
+    /// PGPE.
+    Pgpe(Pgpe),
+    /// Finite differences.
+    Fd(FiniteDifference),
+}
+
+macro_rules! dispatch {
+    ($self:expr, $o:ident => $body:expr) => {
+        match $self {
+            AnyOptimizer::Ephe($o) => $body,
+            AnyOptimizer::Pgpe($o) => $body,
+            AnyOptimizer::Fd($o) => $body,
+        }
+    };
+}
+
+impl AnyOptimizer {
+    /// Checks a deserialised state (a checkpoint) for consistency.
+    pub fn validate(&self) -> Result<()> {
+        dispatch!(self, o => o.validate())
+    }
+
+    /// The method's short name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            AnyOptimizer::Ephe(_) => "ephe",
+            AnyOptimizer::Pgpe(_) => "pgpe",
+            AnyOptimizer::Fd(_) => "fd",
+        }
+    }
+}
+
+impl Optimizer for AnyOptimizer {
+    fn dim(&self) -> usize {
+        dispatch!(self, o => o.dim())
+    }
+    fn population(&self) -> usize {
+        dispatch!(self, o => o.population())
+    }
+    fn generation(&self) -> u64 {
+        dispatch!(self, o => o.generation())
+    }
+    fn mean(&self) -> &[f64] {
+        dispatch!(self, o => o.mean())
+    }
+    fn std(&self) -> Option<&[f64]> {
+        dispatch!(self, o => o.std())
+    }
+    fn ask(&mut self) -> &Candidates {
+        dispatch!(self, o => o.ask())
+    }
+    fn pending(&self) -> Option<&Candidates> {
+        dispatch!(self, o => o.pending())
+    }
+    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        dispatch!(self, o => o.tell(returns))
+    }
+}

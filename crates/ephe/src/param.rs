@@ -1,0 +1,140 @@
+//! Settings given per parameter or as one scalar, and the candidate matrix.
+
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// A setting given either as one scalar for every parameter or as one value per parameter.
+///
+/// In TOML and JSON a scalar is written as a number (`initial_std = 1.0`) and a vector as an
+/// array (`initial_std = [1.0, 0.5]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum PerParam {
+    /// The same value for every parameter.
+    Scalar(f64),
+    /// One value per parameter.
+    Vector(Vec<f64>),
+}
+
+impl From<f64> for PerParam {
+    fn from(v: f64) -> Self {
+        PerParam::Scalar(v)
+    }
+}
+
+impl From<Vec<f64>> for PerParam {
+    fn from(v: Vec<f64>) -> Self {
+        PerParam::Vector(v)
+    }
+}
+
+impl PerParam {
+    /// Expands to `dim` values, checking that each is finite and strictly positive.
+    ///
+    /// `name` is the setting's name as the user writes it, used in error messages.
+    pub fn positive(&self, name: &'static str, dim: usize) -> Result<Vec<f64>> {
+        let values = self.expand(name, dim)?;
+        if let Some((index, &value)) = values
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !(v.is_finite() && **v > 0.0))
+        {
+            return Err(Error::NotPositive { name, index, value });
+        }
+        Ok(values)
+    }
+
+    /// Expands to `dim` values without checking them.
+    fn expand(&self, name: &'static str, dim: usize) -> Result<Vec<f64>> {
+        match self {
+            PerParam::Scalar(v) => Ok(vec![*v; dim]),
+            PerParam::Vector(v) if v.len() == dim => Ok(v.clone()),
+            PerParam::Vector(v) => Err(Error::DimensionMismatch {
+                name,
+                expected: dim,
+                found: v.len(),
+            }),
+        }
+    }
+}
+
+/// Checks that a vector is non-empty and finite (an initial mean).
+pub(crate) fn check_mean(name: &'static str, mean: &[f64]) -> Result<()> {
+    if mean.is_empty() {
+        return Err(Error::EmptyMean);
+    }
+    if let Some((index, &value)) = mean.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(Error::NotFinite { name, index, value });
+    }
+    Ok(())
+}
+
+/// Checks that a scalar is finite and strictly positive.
+pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<f64> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(Error::NotPositive {
+            name,
+            index: 0,
+            value,
+        })
+    }
+}
+
+/// The N candidate parameter vectors of one generation, stored row by row.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Candidates {
+    dim: usize,
+    data: Vec<f64>,
+}
+
+impl Candidates {
+    /// A matrix of `count` zero rows of length `dim`.
+    pub fn zeros(count: usize, dim: usize) -> Self {
+        Candidates {
+            dim,
+            data: vec![0.0; count * dim],
+        }
+    }
+
+    /// Number of candidates.
+    pub fn len(&self) -> usize {
+        self.data.len().checked_div(self.dim).unwrap_or(0)
+    }
+
+    /// True when there is no candidate.
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
+    /// Length of each candidate.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Candidate `i` (panics when `i >= len()`, like slice indexing).
+    pub fn get(&self, i: usize) -> &[f64] {
+        &self.data[i * self.dim..(i + 1) * self.dim]
+    }
+
+    /// Candidate `i`, mutable.
+    pub fn get_mut(&mut self, i: usize) -> &mut [f64] {
+        &mut self.data[i * self.dim..(i + 1) * self.dim]
+    }
+
+    /// The candidates in order.
+    pub fn iter(&self) -> std::slice::ChunksExact<'_, f64> {
+        self.data.chunks_exact(self.dim.max(1))
+    }
+
+    /// The candidates in order, mutable.
+    pub fn iter_mut(&mut self) -> std::slice::ChunksExactMut<'_, f64> {
+        self.data.chunks_exact_mut(self.dim.max(1))
+    }
+
+    /// Copies the candidates into one `Vec` per candidate.
+    pub fn to_vecs(&self) -> Vec<Vec<f64>> {
+        self.iter().map(<[f64]>::to_vec).collect()
+    }
+}

@@ -1,0 +1,322 @@
+//! Policy Gradients with Parameter-based Exploration (PGPE).
+//!
+//! Like EPHE it samples deterministic policies theta_n ~ N(eta, diag sigma^2), but it moves
+//! eta and sigma along a likelihood-ratio gradient estimate with learning rates
+//! alpha_eta and alpha_sigma (the EPHE paper's section 2.1, Eqs. 7 and 8, with the
+//! batch-mean baseline). Symmetric sampling (Sehnke et al. 2010, section 2.3) is an option.
+//!
+//! ```
+//! use ephe::{Optimizer, PgpeConfig};
+//! let mut opt = PgpeConfig::new(vec![0.0], 1.0, 0.2, 0.05).build()?;
+//! for _ in 0..200 {
+//!     let r: Vec<f64> = opt.ask().iter().map(|t| (-(t[0] - 1.0).powi(2)).exp()).collect();
+//!     opt.tell(&r)?;
+//! }
+//! assert!((opt.mean()[0] - 1.0).abs() < 0.2);
+//! # Ok::<(), ephe::Error>(())
+//! ```
+//!
+//! Reference: F. Sehnke, C. Osendorfer, T. Rückstieß, A. Graves, J. Peters,
+//! J. Schmidhuber, "Parameter-exploring policy gradients", Neural Networks 23 (2010)
+//! 551-559, DOI 10.1016/j.neunet.2009.12.004.
+
+use crate::ephe::sample_gaussian;
+use crate::error::{Error, Result};
+use crate::optimizer::{
+    Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm, ranking,
+};
+use crate::param::{Candidates, PerParam, check_mean};
+use crate::seed::{self, Stream};
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// The settings of PGPE; [`build`](PgpeConfig::build) validates them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PgpeConfig {
+    /// N, candidates per generation (>= 1; even with symmetric sampling). The paper: 20.
+    #[serde(default = "default_population")]
+    pub population: usize,
+    /// eta_0, the initial mean.
+    pub initial_mean: Vec<f64>,
+    /// sigma_0, the initial standard deviation (> 0), scalar or per parameter.
+    pub initial_std: PerParam,
+    /// alpha_eta (> 0), scalar or per parameter.
+    pub learning_rate_mean: PerParam,
+    /// alpha_sigma (> 0), scalar or per parameter.
+    pub learning_rate_std: PerParam,
+    /// Sample in pairs eta +- epsilon (Sehnke et al. 2010); default off, as in the paper.
+    #[serde(default)]
+    pub symmetric: bool,
+    /// Lower bound on each sigma after an update (> 0; default 1e-3, TASKS.md section 4).
+    #[serde(default = "default_std_floor")]
+    pub std_floor: f64,
+    /// Seed of the candidate sampling streams.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn default_population() -> usize {
+    20
+}
+fn default_std_floor() -> f64 {
+    1e-3
+}
+
+impl PgpeConfig {
+    /// N = 20, no symmetric sampling, sigma floored at 1e-3.
+    pub fn new(
+        initial_mean: Vec<f64>,
+        initial_std: impl Into<PerParam>,
+        learning_rate_mean: impl Into<PerParam>,
+        learning_rate_std: impl Into<PerParam>,
+    ) -> Self {
+        PgpeConfig {
+            population: default_population(),
+            initial_mean,
+            initial_std: initial_std.into(),
+            learning_rate_mean: learning_rate_mean.into(),
+            learning_rate_std: learning_rate_std.into(),
+            symmetric: false,
+            std_floor: default_std_floor(),
+            seed: 0,
+        }
+    }
+
+    /// Sets N.
+    pub fn population(mut self, n: usize) -> Self {
+        self.population = n;
+        self
+    }
+
+    /// Turns symmetric sampling on or off.
+    pub fn symmetric(mut self, on: bool) -> Self {
+        self.symmetric = on;
+        self
+    }
+
+    /// Sets the seed.
+    pub fn seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// Checks every setting and builds the optimizer.
+    pub fn build(self) -> Result<Pgpe> {
+        if self.population == 0 {
+            return Err(Error::EmptyPopulation);
+        }
+        if self.symmetric && self.population % 2 == 1 {
+            return Err(Error::OddSymmetricPopulation {
+                population: self.population,
+            });
+        }
+        check_mean("initial_mean", &self.initial_mean)?;
+        let dim = self.initial_mean.len();
+        let std = self.initial_std.positive("initial_std", dim)?;
+        let lr_mean = self
+            .learning_rate_mean
+            .positive("learning_rate_mean", dim)?;
+        let lr_std = self.learning_rate_std.positive("learning_rate_std", dim)?;
+        crate::param::check_positive("std_floor", self.std_floor)?;
+        Ok(Pgpe {
+            mean: self.initial_mean.clone(),
+            std,
+            lr_mean,
+            lr_std,
+            generation: 0,
+            pending: None,
+            config: self,
+        })
+    }
+}
+
+/// The PGPE optimizer; build it from a [`PgpeConfig`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Pgpe {
+    config: PgpeConfig,
+    mean: Vec<f64>,
+    std: Vec<f64>,
+    lr_mean: Vec<f64>,
+    lr_std: Vec<f64>,
+    generation: u64,
+    pending: Option<Candidates>,
+}
+
+impl Pgpe {
+    /// The configuration it was built from.
+    pub fn config(&self) -> &PgpeConfig {
+        &self.config
+    }
+
+    /// Checks a deserialised state (a checkpoint) for consistency.
+    pub fn validate(&self) -> Result<()> {
+        let rebuilt = self.config.clone().build()?;
+        if rebuilt.lr_mean != self.lr_mean || rebuilt.lr_std != self.lr_std {
+            return Err(Error::InvalidState(
+                "learning rates differ from the config".into(),
+            ));
+        }
+        crate::optimizer::check_state(
+            rebuilt.mean.len(),
+            rebuilt.config.population,
+            &self.mean,
+            Some(&self.std),
+            self.pending.as_ref(),
+        )
+    }
+
+    /// Symmetric pairs: candidates 2p and 2p+1 are eta + eps_p and eta - eps_p, with
+    /// eps_p ~ N(0, diag sigma^2) from the stream (seed, generation, p).
+    fn sample_symmetric(&self, out: &mut Candidates) {
+        let pairs = self.config.population / 2;
+        for p in 0..pairs {
+            let mut rng = seed::rng(
+                self.config.seed,
+                &[Stream::Sample as u64, self.generation, p as u64],
+            );
+            for i in 0..self.mean.len() {
+                let z: f64 = StandardNormal.sample(&mut rng);
+                let eps = self.std[i] * z;
+                out.get_mut(2 * p)[i] = self.mean[i] + eps;
+                out.get_mut(2 * p + 1)[i] = self.mean[i] - eps;
+            }
+        }
+    }
+
+    /// Gradient estimates (grad_eta, grad_sigma) for the given candidates and returns,
+    /// with the batch-mean baseline b.
+    fn gradients(
+        &self,
+        candidates: &Candidates,
+        returns: &[f64],
+        order: &[usize],
+        b: f64,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let dim = self.mean.len();
+        let mut g_mean = vec![0.0; dim];
+        let mut g_std = vec![0.0; dim];
+        if self.config.symmetric {
+            // Eqs. (7), (8) applied to a pair, whose two log-likelihood gradients in eta
+            // are +-eps / sigma^2 and in sigma equal (eps^2 - sigma^2) / sigma^3:
+            // grad_eta = (1/P) sum_p (R+ - R-)/2 eps / sigma^2,
+            // grad_sigma = (1/P) sum_p ((R+ + R-)/2 - b)(eps^2 - sigma^2) / sigma^3.
+            let pairs = returns.len() / 2;
+            for p in 0..pairs {
+                let (rp, rm) = (returns[2 * p], returns[2 * p + 1]);
+                let plus = candidates.get(2 * p);
+                for i in 0..dim {
+                    let (eps, s) = (plus[i] - self.mean[i], self.std[i]);
+                    g_mean[i] += 0.5 * (rp - rm) * eps / (s * s);
+                    g_std[i] += (0.5 * (rp + rm) - b) * (eps * eps - s * s) / (s * s * s);
+                }
+            }
+            let scale = 1.0 / pairs as f64;
+            g_mean
+                .iter_mut()
+                .chain(g_std.iter_mut())
+                .for_each(|g| *g *= scale);
+        } else {
+            for &n in order {
+                let theta = candidates.get(n);
+                let adv = returns[n] - b;
+                for i in 0..dim {
+                    let (d, s) = (theta[i] - self.mean[i], self.std[i]);
+                    // Eq. (7): d/d eta_i log p(theta | rho) = (theta_i - eta_i) / sigma_i^2.
+                    g_mean[i] += adv * d / (s * s);
+                    // Eq. (8): d/d sigma_i log p = ((theta_i - eta_i)^2 - sigma_i^2) / sigma_i^3.
+                    g_std[i] += adv * (d * d - s * s) / (s * s * s);
+                }
+            }
+            let scale = 1.0 / returns.len() as f64;
+            g_mean
+                .iter_mut()
+                .chain(g_std.iter_mut())
+                .for_each(|g| *g *= scale);
+        }
+        (g_mean, g_std)
+    }
+}
+
+impl Optimizer for Pgpe {
+    fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    fn population(&self) -> usize {
+        self.config.population
+    }
+
+    fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    fn mean(&self) -> &[f64] {
+        &self.mean
+    }
+
+    fn std(&self) -> Option<&[f64]> {
+        Some(&self.std)
+    }
+
+    fn ask(&mut self) -> &Candidates {
+        if self.pending.is_none() {
+            let mut c = Candidates::zeros(self.config.population, self.mean.len());
+            if self.config.symmetric {
+                self.sample_symmetric(&mut c);
+            } else {
+                sample_gaussian(
+                    self.config.seed,
+                    self.generation,
+                    &self.mean,
+                    &self.std,
+                    &mut c,
+                );
+            }
+            self.pending = Some(c);
+        }
+        self.pending.as_ref().expect("pending was just filled")
+    }
+
+    fn pending(&self) -> Option<&Candidates> {
+        self.pending.as_ref()
+    }
+
+    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
+        let stats = ReturnStats::of(returns);
+        // Sums run in rank order, so relabelling the candidates changes no bit.
+        let order = ranking(returns);
+        // Baseline b: the batch's mean return [TASKS.md section 4].
+        let b = order.iter().map(|&n| returns[n]).sum::<f64>() / returns.len() as f64;
+        let (g_mean, g_std) = self.gradients(candidates, returns, &order, b);
+        let best_candidate = candidates.get(stats.best).to_vec();
+        // Gradient ascent: eta += alpha_eta grad_eta; sigma += alpha_sigma grad_sigma,
+        // sigma floored.
+        let mean: Vec<f64> = (0..self.mean.len())
+            .map(|i| self.mean[i] + self.lr_mean[i] * g_mean[i])
+            .collect();
+        let std: Vec<f64> = (0..self.mean.len())
+            .map(|i| (self.std[i] + self.lr_std[i] * g_std[i]).max(self.config.std_floor))
+            .collect();
+        check_diverged("pgpe", &mean, "lower learning_rate_mean")?;
+        check_diverged("pgpe", &std, "lower learning_rate_std")?;
+        self.mean = mean;
+        self.std = std;
+        let report = Report {
+            generation: self.generation,
+            returns: stats,
+            best_candidate,
+            mean: self.mean.clone(),
+            std: Some(self.std.clone()),
+            details: Details::Pgpe {
+                baseline: b,
+                mean_gradient_norm: norm(&g_mean),
+                std_gradient_norm: norm(&g_std),
+            },
+        };
+        self.generation += 1;
+        self.pending = None;
+        Ok(report)
+    }
+}
