@@ -1,1 +1,41 @@
-//! envs
+//! The tasks of the EPHE paper (Wang, Uchibe, Doya 2016), as specified in
+//! `shared/TASKS.md`: pendulum swing-up with limited torque, cart-pole balancing, and the
+//! two-wheeled smartphone robot that bounces off its bumper, stands up and balances.
+//!
+//! # How the pieces connect
+//! - An environment implements [`Env`] with gymnasium's meaning: [`Env::reset`] from a seed,
+//!   [`Env::step`] with an action, a [`Step`] with observation, reward, `terminated` and
+//!   `truncated`. Its physical constants live in a config struct whose defaults are
+//!   TASKS.md's ([`PendulumConfig`], [`CartPoleConfig`], [`RobotConfig`]).
+//! - A [`Policy`] maps observations to actions deterministically: [`RbfPolicy`],
+//!   [`LinearPolicy`], [`SwitchingController`] (linear stabilizer + CPG destabilizer).
+//! - A [`Task`] joins an environment, its policy and the horizon into one black box:
+//!   parameters and an episode seed in, an [`Episode`] out; plus the task's deterministic
+//!   evaluation protocol ([`Task::evaluate`]).
+//!
+//! ```
+//! use ephe_envs::Task;
+//! let task = Task::cartpole();
+//! let lqr = [10.0, 11.1, 66.3, 17.2];
+//! let episode = task.episode(&lqr, 7)?;
+//! assert!(episode.success && episode.ret > 900.0);
+//! # Ok::<(), ephe_envs::EnvError>(())
+//! ```
+
+pub mod cartpole;
+pub mod controller;
+pub mod env;
+pub mod error;
+pub mod pendulum;
+pub mod policy;
+pub mod robot;
+pub mod task;
+
+pub use cartpole::{CartPole, CartPoleConfig};
+pub use controller::SwitchingController;
+pub use env::{Env, Step, quadratic_reward};
+pub use error::EnvError;
+pub use pendulum::{Pendulum, PendulumConfig};
+pub use policy::{LinearPolicy, Policy, RbfPolicy};
+pub use robot::{Robot, RobotConfig};
+pub use task::{EndReason, Episode, Evaluation, Task, TaskKind, Trajectory};

@@ -1,0 +1,32 @@
+//! Errors of the tasks.
+
+/// What can go wrong when a task is given parameters.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum EnvError {
+    /// The parameter vector has the wrong length.
+    #[error("task {task} takes {expected} parameters ({order}), but {found} were given")]
+    ParamCount {
+        /// Task name.
+        task: &'static str,
+        /// Expected number of parameters.
+        expected: usize,
+        /// Number given.
+        found: usize,
+        /// The order of the parameters, spelled out.
+        order: String,
+    },
+    /// A parameter is NaN or infinite.
+    #[error("parameter {index} of task {task} is {value}; every parameter must be finite")]
+    NonFiniteParam {
+        /// Task name.
+        task: &'static str,
+        /// Index of the parameter.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// An unknown task name.
+    #[error("unknown task {0:?}; choose pendulum, cartpole or robot")]
+    UnknownTask(String),
+}

@@ -1,0 +1,383 @@
+//! Physics checks of the three tasks (TASKS.md), and determinism of episodes.
+use ephe_envs::policy::{RBF_GRID, RbfGrid};
+use ephe_envs::robot::RobotModel;
+use ephe_envs::*;
+use std::f64::consts::PI;
+
+// ---------- pendulum ----------
+
+#[test]
+fn pendulum_conserves_energy_without_friction_or_torque() {
+    let mut env = Pendulum::new(PendulumConfig {
+        friction: 0.0,
+        max_speed: f64::INFINITY,
+        ..Default::default()
+    });
+    env.reset_to([2.0, 1.0], 0);
+    let e0 = env.energy();
+    for _ in 0..1000 {
+        env.step(0.0);
+    }
+    let drift = ((env.energy() - e0) / e0).abs();
+    assert!(drift < 1e-6, "relative energy drift {drift:e}");
+}
+
+#[test]
+fn pendulum_hanging_at_rest_stays_at_rest() {
+    let mut env = Pendulum::new(PendulumConfig::default());
+    env.reset_to([PI, 0.0], 0);
+    for _ in 0..1000 {
+        let s = env.step(0.0);
+        assert!(!s.terminated);
+    }
+    let [phi, phidot] = env.state();
+    assert!(
+        (phi - PI).abs() < 1e-9 && phidot.abs() < 1e-9,
+        "{phi} {phidot}"
+    );
+}
+
+#[test]
+fn pendulum_reward_is_one_upright_and_in_unit_interval() {
+    let mut env = Pendulum::new(PendulumConfig::default());
+    env.reset_to([0.0, 0.0], 0);
+    assert_eq!(env.step(0.0).reward, 1.0);
+    for k in 0..200 {
+        let phi = -7.0 + 0.07 * k as f64;
+        let phidot = -12.0 + 0.12 * k as f64;
+        let r = env.reward(&[phi, phidot], 5.0 * (k as f64 / 100.0 - 1.0));
+        assert!(r > 0.0 && r <= 1.0, "{r}");
+    }
+    // The angle is wrapped: one full turn away is upright again.
+    assert!((env.reward(&[2.0 * PI, 0.0], 0.0) - 1.0).abs() < 1e-15);
+}
+
+#[test]
+fn pendulum_terminates_at_four_pi_rad_per_second() {
+    let mut env = Pendulum::new(PendulumConfig::default());
+    env.reset_to([0.0, 4.0 * PI - 0.05], 0);
+    let s = env.step(5.0);
+    assert!(s.terminated && !s.truncated, "{s:?}");
+    assert!(s.observation[1].abs() >= 4.0 * PI);
+    // Just below the limit, falling slowly: no termination.
+    env.reset_to([PI, 1.0], 0);
+    assert!(!env.step(0.0).terminated);
+    // The terminating step's reward counts and the episode stops there.
+    let task = Task::Pendulum(PendulumConfig::default());
+    let ep = task
+        .episode_from(&[100.0; 256], &[0.0, 4.0 * PI - 0.3], 0, true)
+        .unwrap();
+    assert_eq!(ep.end, EndReason::Terminated);
+    let tr = ep.trajectory.unwrap();
+    assert_eq!(tr.rewards.len(), ep.steps);
+    assert!(tr.final_state[1].abs() >= 4.0 * PI);
+    assert!(tr.states.iter().all(|s| s[1].abs() < 4.0 * PI));
+}
+
+#[test]
+fn rbf_features_match_the_256_exponential_definition() {
+    for (phi, phidot) in [
+        (0.3, -1.0),
+        (-3.1, 6.0),
+        (7.0, 0.0),
+        (PI, -2.0 * PI),
+        (-PI, 12.0),
+    ] {
+        let f = RbfPolicy::features(phi, phidot);
+        let phi_w = ephe_envs::pendulum::wrap_angle(phi);
+        for i in 0..RBF_GRID {
+            for j in 0..RBF_GRID {
+                let direct = (-(phi_w - RbfGrid::angle_centre(i)).powi(2)
+                    / (2.0 * RbfGrid::ANGLE_WIDTH.powi(2))
+                    - (phidot - RbfGrid::velocity_centre(j)).powi(2)
+                        / (2.0 * RbfGrid::VELOCITY_WIDTH.powi(2)))
+                .exp();
+                assert!((f[i * RBF_GRID + j] - direct).abs() <= 1e-12, "{i} {j}");
+            }
+        }
+    }
+    assert!((RbfGrid::angle_centre(0) + PI).abs() < 1e-14);
+    assert!((RbfGrid::angle_centre(15) - PI).abs() < 1e-14);
+    assert!((RbfGrid::velocity_centre(15) - 2.0 * PI).abs() < 1e-14);
+    // theta . Phi through the bilinear form equals the flat dot product.
+    let theta: Vec<f64> = (0..256)
+        .map(|k| ((k * 37) % 19) as f64 / 19.0 - 0.5)
+        .collect();
+    let p = RbfPolicy::new(&theta, 5.0);
+    let f = RbfPolicy::features(1.1, -2.3);
+    let flat: f64 = theta.iter().zip(&f).map(|(t, x)| t * x).sum();
+    assert!((p.activation(1.1, -2.3) - flat).abs() < 1e-12);
+}
+
+// ---------- cart-pole ----------
+
+const LQR: [f64; 4] = [10.0, 11.1, 66.3, 17.2];
+
+#[test]
+fn cartpole_at_rest_stays_at_rest() {
+    let mut env = CartPole::new(CartPoleConfig {
+        noise_xdot: 0.0,
+        noise_thetadot: 0.0,
+        ..Default::default()
+    });
+    env.reset_to([0.0; 4], 0);
+    for _ in 0..1000 {
+        env.step(0.0);
+    }
+    assert_eq!(env.state(), [0.0; 4]);
+}
+
+#[test]
+fn cartpole_is_mirror_symmetric() {
+    let env = CartPole::new(CartPoleConfig::default());
+    for (s, u) in [
+        ([0.1, -0.3, 0.2, 0.5], 3.0),
+        ([-1.0, 0.7, -0.6, -2.0], -7.5),
+    ] {
+        let a = env.euler_step(s, u);
+        let b = env.euler_step(s.map(|x| -x), -u);
+        for i in 0..4 {
+            assert!((a[i] + b[i]).abs() < 1e-15, "{a:?} {b:?}");
+        }
+    }
+}
+
+#[test]
+fn cartpole_signs_lean_and_push_toward_plus_x() {
+    let env = CartPole::new(CartPoleConfig::default());
+    let falls = env.euler_step([0.0, 0.0, 0.1, 0.0], 0.0);
+    assert!(falls[3] > 0.0, "theta > 0 falls further toward +x");
+    let pushed = env.euler_step([0.0; 4], 1.0);
+    assert!(
+        pushed[1] > 0.0 && pushed[3] < 0.0,
+        "u > 0 accelerates the cart toward +x"
+    );
+}
+
+#[test]
+fn cartpole_lqr_balances_every_evaluation_start() {
+    let task = Task::cartpole();
+    let ev = task.evaluate(&LQR).unwrap();
+    assert_eq!(ev.successes, 10, "{ev:?}");
+    assert!(ev.mean > 950.0, "{ev:?}");
+    // And with the dynamics noise on, from random starts: it always balances; the noise
+    // (0.01 m/s on xdot each step) sometimes leaves the cart just outside the 5 cm target.
+    let mut hits = 0;
+    for seed in 0..40 {
+        let ep = task.episode(&LQR, seed).unwrap();
+        assert!(ep.steps == 1000 && ep.ret > 900.0, "{seed}: {ep:?}");
+        hits += ep.success as usize;
+    }
+    eprintln!("noisy LQR episodes in the target region: {hits} of 40");
+    assert!(hits >= 20, "{hits} of 40");
+}
+
+#[test]
+fn cartpole_zero_gains_fail() {
+    let task = Task::cartpole();
+    let ev = task.evaluate(&[0.0; 4]).unwrap();
+    assert_eq!(ev.successes, 0);
+    assert!(!ev.success);
+    let ep = task.episode(&[0.0; 4], 3).unwrap();
+    assert_eq!(ep.end, EndReason::Terminated);
+    assert!(ep.steps < 1000);
+}
+
+// ---------- robot ----------
+
+fn deg(x: f64) -> f64 {
+    x.to_degrees()
+}
+
+fn quiet_robot() -> Robot {
+    Robot::new(RobotConfig {
+        observation_noise: 0.0,
+        ..Default::default()
+    })
+}
+
+#[test]
+fn robot_with_zero_torque_rests_on_its_bumper_at_60_deg() {
+    let mut env = quiet_robot();
+    env.reset(0);
+    for _ in 0..1000 {
+        env.step(0.0);
+        assert!((deg(env.state()[0]) - 60.0).abs() < 0.5);
+    }
+    // Dropped from 40 deg it settles at 60 deg.
+    env.reset_to([40f64.to_radians(), 0.0, 0.0, 0.0], 0);
+    for _ in 0..1000 {
+        env.step(0.0);
+    }
+    assert!(
+        (deg(env.state()[0]) - 60.0).abs() < 0.5,
+        "{}",
+        deg(env.state()[0])
+    );
+}
+
+#[test]
+fn bumper_never_pulls_toward_the_ground() {
+    let m = RobotModel::new(&RobotConfig::default());
+    for k in -200..=200 {
+        let phi = (k as f64 * 0.6).to_radians();
+        for phidot in [-20.0, -5.0, -1.0, 0.0, 1.0, 5.0, 20.0] {
+            let tau = m.bumper_torque(phi, phidot);
+            assert!(
+                tau * phi.signum() <= 0.0,
+                "phi {phi} phidot {phidot}: {tau}"
+            );
+            if phi.abs() <= 30f64.to_radians() {
+                assert_eq!(tau, 0.0);
+            }
+        }
+    }
+    // At rest on the bumper it balances gravity exactly.
+    let rest = 60f64.to_radians();
+    assert!((m.bumper_torque(rest, 0.0) + m.mgl * rest.sin()).abs() < 1e-15);
+}
+
+#[test]
+fn constant_full_push_cannot_stand_it_up() {
+    let mut env = quiet_robot();
+    env.reset(0);
+    let mut min_phi = f64::INFINITY;
+    for _ in 0..1000 {
+        env.step(0.07);
+        min_phi = min_phi.min(deg(env.state()[0]));
+    }
+    assert!(min_phi > 20.0, "reached {min_phi} deg");
+    assert!(
+        (min_phi - 24.7).abs() < 1.0,
+        "TASKS.md: about 24.7 deg, got {min_phi}"
+    );
+}
+
+#[test]
+fn exact_cpg_keeps_its_amplitude_without_input() {
+    // beta = 0: no input; omega = 11.7 near the bounce frequency.
+    let mut c = SwitchingController::new(&[0.0, 0.0, 0.0, 0.0, 45.0, 11.7, 0.0], 0.02, 0.07);
+    c.set_cpg_state(0.03, -0.04);
+    for _ in 0..100_000 {
+        c.advance_cpg(123.0);
+    }
+    let (x, y) = c.cpg_state();
+    assert!(((x * x + y * y).sqrt() - 0.05).abs() < 1e-12, "{x} {y}");
+}
+
+#[test]
+fn cpg_input_matches_the_continuous_solution() {
+    // From rest with constant input b = beta phidot: x = b sin(w t) / w,
+    // y = -b (1 - cos(w t)) / w; after n exact steps, t = n dt.
+    for omega in [11.7, 0.0, -3.0] {
+        let mut c = SwitchingController::new(&[0.0, 0.0, 0.0, 0.0, 45.0, omega, 2.0], 0.02, 0.07);
+        for _ in 0..37 {
+            c.advance_cpg(0.5);
+        }
+        let (t, b) = (37.0 * 0.02, 1.0);
+        let (ex, ey) = if omega == 0.0 {
+            (b * t, 0.0)
+        } else {
+            (
+                b * (omega * t).sin() / omega,
+                -b * (1.0 - (omega * t).cos()) / omega,
+            )
+        };
+        let (x, y) = c.cpg_state();
+        assert!(
+            (x - ex).abs() < 1e-12 && (y - ey).abs() < 1e-12,
+            "{omega}: {x} {y} vs {ex} {ey}"
+        );
+    }
+}
+
+#[test]
+fn switching_controller_switches_and_saturates() {
+    let mut c = SwitchingController::new(&[1.0, 0.0, 0.0, 0.0, 30.0, 10.0, 1.0], 0.02, 0.07);
+    let u = c.act(&[0.05, 0.0, 0.0, 0.0]);
+    assert_eq!((u, c.mode()), (0.05, 0));
+    let u = c.act(&[1.0, 0.0, 0.0, 0.0]);
+    assert_eq!(c.mode(), 1);
+    assert!(u.abs() <= 0.07);
+    let u = c.act(&[0.4, 0.0, 0.0, 0.0]);
+    assert_eq!((u, c.mode()), (0.07, 0), "stabilizer output saturated");
+    c.reset();
+    assert_eq!(c.cpg_state(), (0.0, 0.0));
+}
+
+#[test]
+fn zero_parameters_never_stand_the_robot_up() {
+    let task = Task::robot();
+    let ev = task.evaluate(&[0.0; 7]).unwrap();
+    assert_eq!(ev.successes, 0);
+    let ep = task.episode_recorded(&[0.0; 7], 1).unwrap();
+    let tr = ep.trajectory.unwrap();
+    assert!(tr.states.iter().all(|s| deg(s[0].abs()) > 20.0));
+}
+
+#[test]
+fn robot_fixture_stands_up_and_balances() {
+    let params: Vec<f64> =
+        serde_json::from_str(include_str!("fixtures/robot_standing.json")).unwrap();
+    let ev = Task::robot().evaluate(&params).unwrap();
+    assert!(ev.successes >= 9, "{ev:?}");
+    // And on fresh noise seeds too.
+    let fresh = (0..10)
+        .filter(|&s| Task::robot().episode(&params, 500 + s).unwrap().success)
+        .count();
+    assert!(fresh >= 9, "{fresh} of 10");
+}
+
+// ---------- determinism and errors ----------
+
+#[test]
+fn same_seed_same_episode_different_seed_different_noise() {
+    let lqr_like = [0.5, 0.05, 0.01, 0.02, 40.0, 11.7, 10.0];
+    for (task, params) in [
+        (Task::cartpole(), LQR.to_vec()),
+        (Task::robot(), lqr_like.to_vec()),
+        (Task::pendulum(), vec![0.1; 256]),
+    ] {
+        let a = task.episode_recorded(&params, 11).unwrap();
+        let b = task.episode_recorded(&params, 11).unwrap();
+        assert_eq!(a, b, "{}", task.name());
+        let c = task.episode_recorded(&params, 12).unwrap();
+        assert_ne!(a.trajectory, c.trajectory, "{}", task.name());
+    }
+}
+
+#[test]
+fn bad_parameters_are_rejected_with_the_expected_size() {
+    let e = Task::robot().episode(&[0.0; 6], 0).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "task robot takes 7 parameters (k1, k2, k3, k4, phi_s_deg, omega, beta), but 6 were given"
+    );
+    let e = Task::cartpole()
+        .evaluate(&[0.0, f64::NAN, 0.0, 0.0])
+        .unwrap_err();
+    assert!(matches!(e, EnvError::NonFiniteParam { index: 1, .. }));
+    assert!(
+        Task::pendulum()
+            .episode(&[0.0; 4], 0)
+            .unwrap_err()
+            .to_string()
+            .contains("256")
+    );
+    assert!("walker".parse::<TaskKind>().is_err());
+}
+
+#[test]
+fn absurd_gains_keep_returns_finite() {
+    for task in [Task::cartpole(), Task::robot()] {
+        let mut p = vec![1e300; task.dim()];
+        p[1] = -1e300;
+        let ep = task.episode(&p, 0).unwrap();
+        assert!(
+            ep.ret.is_finite() && ep.ret >= 0.0,
+            "{}: {}",
+            task.name(),
+            ep.ret
+        );
+    }
+}
