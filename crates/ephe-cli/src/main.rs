@@ -1,8 +1,16 @@
-//! The `ephe` command line.
+//! The `ephe` command line: glue between the optimizers (`ephe`), the tasks (`ephe-envs`),
+//! files and plots.
+
+mod io;
+mod plot;
+mod simulate;
+mod stats;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use ephe::{EpheConfig, Optimizer, RunOptions};
+use ephe_envs::TaskKind;
+use std::path::PathBuf;
 
 /// Black-box policy search on robot controllers: EPHE, PGPE and finite differences.
 #[derive(Parser)]
@@ -23,12 +31,54 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Run a task's evaluation protocol on a parameter vector and print JSON.
+    Evaluate {
+        /// pendulum, cartpole or robot.
+        #[arg(long, value_parser = parse_task)]
+        task: TaskKind,
+        /// A JSON file holding the parameter vector (an array of numbers).
+        #[arg(long)]
+        params: PathBuf,
+    },
+    /// Run one recorded episode; write its trajectory as CSV and a plot.
+    Simulate {
+        /// pendulum, cartpole or robot.
+        #[arg(long, value_parser = parse_task)]
+        task: TaskKind,
+        /// A JSON file holding the parameter vector (an array of numbers).
+        #[arg(long)]
+        params: PathBuf,
+        /// The episode's seed (start state and noise).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
+fn parse_task(s: &str) -> Result<TaskKind, String> {
+    s.parse().map_err(|e: ephe_envs::EnvError| e.to_string())
+}
+
+fn main() {
+    plot::register_font();
+    if let Err(e) = dispatch(Cli::parse()) {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Demo { generations, seed } => demo(generations, seed),
+        Command::Evaluate { task, params } => simulate::evaluate(task, &params),
+        Command::Simulate {
+            task,
+            params,
+            seed,
+            out,
+        } => simulate::simulate(task, &params, seed, &out),
     }
 }
 

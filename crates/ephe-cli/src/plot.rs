@@ -1,0 +1,383 @@
+//! Figures, each written as SVG and PNG (plotters; the PNG's text uses the bundled
+//! DejaVu Sans, so no system font is needed).
+
+use anyhow::{Context, Result, anyhow};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// DejaVu Sans (Bitstream Vera licence, `assets/DejaVuSans-LICENSE.txt`).
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// Registers the bundled font under "sans-serif"; call once before drawing.
+pub fn register_font() {
+    // A second registration of the same bytes is harmless, so the result is ignored.
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+}
+
+/// The Okabe-Ito palette, distinguishable with every common colour-vision deficiency.
+pub const PALETTE: [RGBColor; 8] = [
+    RGBColor(0, 114, 178),
+    RGBColor(213, 94, 0),
+    RGBColor(0, 158, 115),
+    RGBColor(204, 121, 167),
+    RGBColor(230, 159, 0),
+    RGBColor(86, 180, 233),
+    RGBColor(0, 0, 0),
+    RGBColor(240, 228, 66),
+];
+
+/// Colour of series `i`.
+pub fn colour(i: usize) -> RGBColor {
+    PALETTE[i % PALETTE.len()]
+}
+
+/// Something that draws itself on any plotters backend.
+pub trait Figure {
+    /// Pixel size (width, height).
+    fn size(&self) -> (u32, u32) {
+        (900, 560)
+    }
+    /// Draws on `root`.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static;
+}
+
+/// Writes `dir/stem.svg` and `dir/stem.png`, each atomically; returns their paths.
+pub fn save(figure: &impl Figure, dir: &Path, stem: &str) -> Result<Vec<PathBuf>> {
+    let size = figure.size();
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        figure.draw(&root)?;
+        root.present().map_err(|e| anyhow!("{e}"))?;
+    }
+    let svg_path = dir.join(format!("{stem}.svg"));
+    crate::io::atomic_write(&svg_path, svg.as_bytes())?;
+    let png_path = dir.join(format!("{stem}.png"));
+    let tmp = dir.join(format!(".{stem}.tmp.png"));
+    {
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+        figure.draw(&root)?;
+        root.present().map_err(|e| anyhow!("{e}"))?;
+    }
+    std::fs::rename(&tmp, &png_path).with_context(|| format!("writing {}", png_path.display()))?;
+    Ok(vec![svg_path, png_path])
+}
+
+/// Converts a plotters error.
+fn pe<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow!("drawing failed: {e}")
+}
+
+/// A line with an optional band (mean +- standard error).
+#[derive(Debug, Clone)]
+pub struct Series {
+    /// Legend label.
+    pub label: String,
+    /// (x, y) points.
+    pub points: Vec<(f64, f64)>,
+    /// (lower, upper) at each point, drawn as a translucent band.
+    pub band: Option<Vec<(f64, f64)>>,
+}
+
+/// A line chart of several series, with bands.
+#[derive(Debug, Clone)]
+pub struct LineChart {
+    /// Title.
+    pub title: String,
+    /// X axis label.
+    pub x_label: String,
+    /// Y axis label.
+    pub y_label: String,
+    /// The series.
+    pub series: Vec<Series>,
+}
+
+/// The range of `values` padded by 5 % (a unit range when empty or flat).
+fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = if hi > lo {
+        0.05 * (hi - lo)
+    } else {
+        0.5f64.max(lo.abs() * 0.05)
+    };
+    (lo - pad, hi + pad)
+}
+
+impl Figure for LineChart {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        root.fill(&WHITE).map_err(pe)?;
+        let xs = self
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.0));
+        let (x0, x1) = padded_range(xs);
+        let ys = self.series.iter().flat_map(|s| {
+            let band = s.band.iter().flatten().flat_map(|b| [b.0, b.1]);
+            s.points.iter().map(|p| p.1).chain(band)
+        });
+        let (y0, y1) = padded_range(ys);
+        let mut chart = ChartBuilder::on(root)
+            .caption(&self.title, ("sans-serif", 22))
+            .margin(16)
+            .x_label_area_size(44)
+            .y_label_area_size(64)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(pe)?;
+        chart
+            .configure_mesh()
+            .x_desc(&self.x_label)
+            .y_desc(&self.y_label)
+            .label_style(("sans-serif", 14))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(pe)?;
+        for (i, s) in self.series.iter().enumerate() {
+            let c = colour(i);
+            if let Some(band) = &s.band {
+                let mut poly: Vec<(f64, f64)> =
+                    s.points.iter().zip(band).map(|(p, b)| (p.0, b.1)).collect();
+                poly.extend(s.points.iter().zip(band).rev().map(|(p, b)| (p.0, b.0)));
+                chart
+                    .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.18).filled())))
+                    .map_err(pe)?;
+            }
+        }
+        for (i, s) in self.series.iter().enumerate() {
+            let c = colour(i);
+            // Thick polylines get long miter spikes at sharp turns in the bitmap backend,
+            // so dense (noisy) series are drawn one pixel wide.
+            let width = if s.points.len() > 300 { 1 } else { 2 };
+            chart
+                .draw_series(LineSeries::new(
+                    s.points.iter().copied(),
+                    c.stroke_width(width),
+                ))
+                .map_err(pe)?
+                .label(&s.label)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(3))
+                });
+        }
+        if self.series.len() > 1 || self.series.iter().any(|s| !s.label.is_empty()) {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(RGBColor(180, 180, 180))
+                .label_font(("sans-serif", 15))
+                .draw()
+                .map_err(pe)?;
+        }
+        Ok(())
+    }
+}
+
+/// Several line charts stacked vertically, sharing the x axis (trajectories).
+#[derive(Debug, Clone)]
+pub struct Panels {
+    /// Title above the panels.
+    pub title: String,
+    /// The panels, top to bottom.
+    pub panels: Vec<LineChart>,
+}
+
+impl Figure for Panels {
+    fn size(&self) -> (u32, u32) {
+        (1000, 230 * self.panels.len() as u32 + 40)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        root.fill(&WHITE).map_err(pe)?;
+        let root = root.titled(&self.title, ("sans-serif", 22)).map_err(pe)?;
+        for (area, panel) in root
+            .split_evenly((self.panels.len(), 1))
+            .iter()
+            .zip(&self.panels)
+        {
+            panel.draw(area)?;
+        }
+        Ok(())
+    }
+}
+
+/// Bars with 95 % intervals (success rates).
+#[derive(Debug, Clone)]
+pub struct BarChart {
+    /// Title.
+    pub title: String,
+    /// Y axis label.
+    pub y_label: String,
+    /// (label, value, lower, upper) per bar.
+    pub bars: Vec<(String, f64, f64, f64)>,
+    /// Reference marks (label, value) drawn as dashes beside the bars (the paper's values).
+    pub references: Vec<Option<f64>>,
+}
+
+impl Figure for BarChart {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        root.fill(&WHITE).map_err(pe)?;
+        let n = self.bars.len() as f64;
+        let labels: Vec<String> = self.bars.iter().map(|b| b.0.clone()).collect();
+        let mut chart = ChartBuilder::on(root)
+            .caption(&self.title, ("sans-serif", 22))
+            .margin(16)
+            .x_label_area_size(44)
+            .y_label_area_size(64)
+            .build_cartesian_2d(-0.5..n - 0.5, 0.0..1.05)
+            .map_err(pe)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .y_desc(&self.y_label)
+            .x_labels(self.bars.len().max(1))
+            .x_label_formatter(&|x| {
+                let i = x.round();
+                if (x - i).abs() < 1e-6 && i >= 0.0 {
+                    labels.get(i as usize).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .label_style(("sans-serif", 15))
+            .draw()
+            .map_err(pe)?;
+        for (i, (_, v, lo, hi)) in self.bars.iter().enumerate() {
+            let x = i as f64;
+            let c = colour(i);
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x - 0.3, 0.0), (x + 0.3, *v)],
+                    c.mix(0.75).filled(),
+                )))
+                .map_err(pe)?;
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(x, *lo), (x, *hi)],
+                    BLACK.stroke_width(2),
+                )))
+                .map_err(pe)?;
+            for y in [*lo, *hi] {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x - 0.08, y), (x + 0.08, y)],
+                        BLACK.stroke_width(2),
+                    )))
+                    .map_err(pe)?;
+            }
+            if let Some(Some(r)) = self.references.get(i) {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x - 0.38, *r), (x + 0.38, *r)],
+                        RGBColor(120, 120, 120).stroke_width(3),
+                    )))
+                    .map_err(pe)?
+                    .label("paper")
+                    .legend(|(x, y)| {
+                        PathElement::new(
+                            vec![(x, y), (x + 22, y)],
+                            RGBColor(120, 120, 120).stroke_width(3),
+                        )
+                    });
+            }
+        }
+        if self.references.iter().any(Option::is_some) {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(RGBColor(180, 180, 180))
+                .label_font(("sans-serif", 15))
+                .draw()
+                .map_err(pe)?;
+        }
+        Ok(())
+    }
+}
+
+/// One panel per parameter, the values of each group as a column of points (Fig. 5).
+#[derive(Debug, Clone)]
+pub struct StripPanels {
+    /// Title.
+    pub title: String,
+    /// Group labels (methods).
+    pub groups: Vec<String>,
+    /// Per parameter: its name and, per group, its values.
+    pub panels: Vec<(String, Vec<Vec<f64>>)>,
+}
+
+impl Figure for StripPanels {
+    fn size(&self) -> (u32, u32) {
+        let cols = 4.min(self.panels.len().max(1)) as u32;
+        let rows = self.panels.len().div_ceil(4).max(1) as u32;
+        (300 * cols, 270 * rows + 40)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        root.fill(&WHITE).map_err(pe)?;
+        let root = root.titled(&self.title, ("sans-serif", 22)).map_err(pe)?;
+        let cols = 4.min(self.panels.len().max(1));
+        let rows = self.panels.len().div_ceil(4).max(1);
+        let g = self.groups.len() as f64;
+        for (area, (name, groups)) in root.split_evenly((rows, cols)).iter().zip(&self.panels) {
+            let (y0, y1) = padded_range(groups.iter().flatten().copied());
+            let labels = self.groups.clone();
+            let mut chart = ChartBuilder::on(area)
+                .caption(name, ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(28)
+                .y_label_area_size(56)
+                .build_cartesian_2d(-0.5..g - 0.5, y0..y1)
+                .map_err(pe)?;
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(self.groups.len().max(1))
+                .x_label_formatter(&|x| {
+                    let i = x.round();
+                    if (x - i).abs() < 1e-6 && i >= 0.0 {
+                        labels.get(i as usize).cloned().unwrap_or_default()
+                    } else {
+                        String::new()
+                    }
+                })
+                .label_style(("sans-serif", 12))
+                .draw()
+                .map_err(pe)?;
+            for (gi, values) in groups.iter().enumerate() {
+                let c = colour(gi);
+                let n = values.len().max(1) as f64;
+                // Deterministic horizontal spread so that equal values stay visible.
+                let pts = values
+                    .iter()
+                    .enumerate()
+                    .map(move |(k, v)| (gi as f64 - 0.25 + 0.5 * (k as f64 + 0.5) / n, *v));
+                chart
+                    .draw_series(pts.map(|p| Circle::new(p, 4, c.mix(0.8).filled())))
+                    .map_err(pe)?;
+            }
+        }
+        Ok(())
+    }
+}

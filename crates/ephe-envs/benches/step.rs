@@ -1,0 +1,81 @@
+//! One control step of each task with its policy, and one full 1000-step episode.
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use ephe_envs::*;
+use std::hint::black_box;
+
+fn pendulum_params() -> Vec<f64> {
+    (0..256)
+        .map(|k| 0.01 * (((k * 37) % 19) as f64 - 9.0))
+        .collect()
+}
+
+fn fixture() -> Vec<f64> {
+    serde_json::from_str(include_str!("../tests/fixtures/robot_standing.json")).unwrap()
+}
+
+fn steps(c: &mut Criterion) {
+    let mut g = c.benchmark_group("step");
+    g.throughput(Throughput::Elements(1));
+    let mut env = Pendulum::new(PendulumConfig {
+        max_speed: f64::INFINITY,
+        max_steps: usize::MAX,
+        ..Default::default()
+    });
+    let mut policy = RbfPolicy::new(&pendulum_params(), 5.0);
+    let mut obs = env.reset(1);
+    g.bench_function("pendulum_rbf", |b| {
+        b.iter(|| {
+            let u = policy.act(black_box(&obs));
+            obs = env.step(u).observation;
+        })
+    });
+    let mut env = CartPole::new(CartPoleConfig {
+        x_limit: f64::INFINITY,
+        theta_limit: f64::INFINITY,
+        max_steps: usize::MAX,
+        ..Default::default()
+    });
+    let mut policy = LinearPolicy::new(&[10.0, 11.1, 66.3, 17.2]);
+    let mut obs = env.reset(1);
+    g.bench_function("cartpole_linear", |b| {
+        b.iter(|| {
+            let u = policy.act(black_box(&obs));
+            obs = env.step(u).observation;
+        })
+    });
+    let mut env = Robot::new(RobotConfig {
+        max_steps: usize::MAX,
+        ..Default::default()
+    });
+    let mut policy = SwitchingController::new(&fixture(), 0.02, 0.07);
+    let mut obs = env.reset(1);
+    g.bench_function("robot_switching", |b| {
+        b.iter(|| {
+            let u = policy.act(black_box(&obs));
+            obs = env.step(u).observation;
+        })
+    });
+    g.finish();
+}
+
+fn episodes(c: &mut Criterion) {
+    let mut g = c.benchmark_group("episode_1000_steps");
+    g.throughput(Throughput::Elements(1000));
+    g.sample_size(30);
+    let cases = [
+        (Task::pendulum(), vec![0.0; 256]),
+        (Task::cartpole(), vec![10.0, 11.1, 66.3, 17.2]),
+        (Task::robot(), fixture()),
+    ];
+    for (task, params) in cases {
+        // Sanity: these episodes run all 1000 steps.
+        assert_eq!(task.episode(&params, 3).unwrap().steps, 1000);
+        g.bench_function(task.name(), |b| {
+            b.iter(|| black_box(task.episode(&params, 3).unwrap().ret))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, steps, episodes);
+criterion_main!(benches);
