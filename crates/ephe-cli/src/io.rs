@@ -7,6 +7,16 @@ use std::path::Path;
 /// Writes `bytes` to `path` atomically: a temporary file in the same directory, flushed
 /// and synced, then renamed over `path`, so a crash never leaves a torn file.
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_via_rename(path, bytes, true)
+}
+
+/// Like [`atomic_write`] without the sync: the rename is still atomic for a killed
+/// process, at a fraction of the cost (checkpoints written every iteration).
+pub fn atomic_write_fast(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_via_rename(path, bytes, false)
+}
+
+fn write_via_rename(path: &Path, bytes: &[u8], sync: bool) -> Result<()> {
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -23,7 +33,13 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
             .with_context(|| format!("setting permissions of {}", path.display()))?;
     }
     tmp.write_all(bytes)
-        .and_then(|()| tmp.as_file().sync_all())
+        .and_then(|()| {
+            if sync {
+                tmp.as_file().sync_all()
+            } else {
+                Ok(())
+            }
+        })
         .with_context(|| format!("writing {}", path.display()))?;
     tmp.persist(path)
         .with_context(|| format!("renaming the temporary file to {}", path.display()))?;

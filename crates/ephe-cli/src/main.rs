@@ -1,6 +1,7 @@
 //! The `ephe` command line: glue between the optimizers (`ephe`), the tasks (`ephe-envs`),
 //! files and plots.
 
+mod experiment;
 mod io;
 mod plot;
 mod simulate;
@@ -40,6 +41,36 @@ enum Command {
         #[arg(long)]
         params: PathBuf,
     },
+    /// Run one experiment file; write results/<name>/ (config, curves, plots, summary).
+    Run {
+        /// The experiment file (TOML), e.g. experiments/fig2_cartpole.toml.
+        file: PathBuf,
+        #[command(flatten)]
+        common: RunFlags,
+        /// Override the number of runs per method.
+        #[arg(long)]
+        runs: Option<usize>,
+        /// Override the number of iterations.
+        #[arg(long)]
+        iterations: Option<u64>,
+        /// Continue an interrupted run from its checkpoints.
+        #[arg(long)]
+        resume: bool,
+        /// Stop every job after this many iterations, leaving checkpoints (for testing resume).
+        #[arg(long)]
+        stop_after: Option<u64>,
+    },
+    /// Run every experiment of the paper (experiments/*.toml) and write results/README.md.
+    Reproduce {
+        /// A reduced version for a smoke test: 3 runs of 20 iterations, into results/quick.
+        #[arg(long)]
+        quick: bool,
+        /// Directory of the experiment files.
+        #[arg(long, default_value = "experiments")]
+        experiments: PathBuf,
+        #[command(flatten)]
+        common: RunFlags,
+    },
     /// Run one recorded episode; write its trajectory as CSV and a plot.
     Simulate {
         /// pendulum, cartpole or robot.
@@ -55,6 +86,29 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// Flags shared by `run` and `reproduce`.
+#[derive(clap::Args)]
+struct RunFlags {
+    /// Results root directory (default: results, or results/quick with --quick).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Worker threads (default: all cores); results do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+fn set_threads(threads: Option<usize>) -> Result<()> {
+    if let Some(n) = threads {
+        if n == 0 {
+            anyhow::bail!("--threads 0: give at least 1");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()?;
+    }
+    Ok(())
 }
 
 fn parse_task(s: &str) -> Result<TaskKind, String> {
@@ -73,6 +127,44 @@ fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Demo { generations, seed } => demo(generations, seed),
         Command::Evaluate { task, params } => simulate::evaluate(task, &params),
+        Command::Run {
+            file,
+            common,
+            runs,
+            iterations,
+            resume,
+            stop_after,
+        } => {
+            set_threads(common.threads)?;
+            let args = experiment::RunArgs {
+                out: common.out.unwrap_or_else(|| "results".into()),
+                runs,
+                iterations,
+                resume,
+                stop_after,
+            };
+            let spec = experiment::load(&file, &args)?;
+            match experiment::run_spec(&spec, &args)? {
+                Some(done) => {
+                    eprintln!("{}: done in {:.1} s", spec.name, done.seconds);
+                    println!("{}", done.dir.join("summary.md").display());
+                }
+                None => eprintln!(
+                    "{}: stopped after {} iterations per job; continue with --resume",
+                    spec.name,
+                    stop_after.unwrap_or(0)
+                ),
+            }
+            Ok(())
+        }
+        Command::Reproduce {
+            quick,
+            experiments,
+            common,
+        } => {
+            set_threads(common.threads)?;
+            reproduce(quick, &experiments, common.out)
+        }
         Command::Simulate {
             task,
             params,
@@ -80,6 +172,37 @@ fn dispatch(cli: Cli) -> Result<()> {
             out,
         } => simulate::simulate(task, &params, seed, &out),
     }
+}
+
+/// Runs every experiment file, then writes the index `README.md` in the results root.
+fn reproduce(quick: bool, experiments: &std::path::Path, out: Option<PathBuf>) -> Result<()> {
+    let out = out.unwrap_or_else(|| if quick { "results/quick" } else { "results" }.into());
+    let args = experiment::RunArgs {
+        out: out.clone(),
+        runs: quick.then_some(3),
+        iterations: quick.then_some(20),
+        ..Default::default()
+    };
+    let files = experiment::experiment_files(experiments)?;
+    // Validate every file before running any, so a typo fails in a second, not an hour.
+    let specs = files
+        .iter()
+        .map(|f| experiment::load(f, &args))
+        .collect::<Result<Vec<_>>>()?;
+    let start = std::time::Instant::now();
+    let mut done = Vec::new();
+    for spec in &specs {
+        let finished = experiment::run_spec(spec, &args)?
+            .ok_or_else(|| anyhow::anyhow!("{} was interrupted", spec.name))?;
+        eprintln!("{}: done in {:.1} s", spec.name, finished.seconds);
+        done.push(finished);
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let index = experiment::index_markdown(&done, seconds, rayon::current_num_threads());
+    io::atomic_write(&out.join("README.md"), index.as_bytes())?;
+    eprintln!("all {} experiments done in {seconds:.1} s", done.len());
+    println!("{}", out.join("README.md").display());
+    Ok(())
 }
 
 /// EPHE on exp(-|theta - target|^2 / 10) in 10 dimensions.

@@ -36,7 +36,7 @@ pub fn colour(i: usize) -> RGBColor {
 pub trait Figure {
     /// Pixel size (width, height).
     fn size(&self) -> (u32, u32) {
-        (900, 560)
+        (1100, 600)
     }
     /// Draws on `root`.
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
@@ -45,12 +45,15 @@ pub trait Figure {
 }
 
 /// Writes `dir/stem.svg` and `dir/stem.png`, each atomically; returns their paths.
-pub fn save(figure: &impl Figure, dir: &Path, stem: &str) -> Result<Vec<PathBuf>> {
+///
+/// `note` (the config hash, say) is printed small in the bottom-left corner.
+pub fn save(figure: &impl Figure, dir: &Path, stem: &str, note: &str) -> Result<Vec<PathBuf>> {
     let size = figure.size();
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
         figure.draw(&root)?;
+        draw_note(&root, note)?;
         root.present().map_err(|e| anyhow!("{e}"))?;
     }
     let svg_path = dir.join(format!("{stem}.svg"));
@@ -60,10 +63,26 @@ pub fn save(figure: &impl Figure, dir: &Path, stem: &str) -> Result<Vec<PathBuf>
     {
         let root = BitMapBackend::new(&tmp, size).into_drawing_area();
         figure.draw(&root)?;
+        draw_note(&root, note)?;
         root.present().map_err(|e| anyhow!("{e}"))?;
     }
     std::fs::rename(&tmp, &png_path).with_context(|| format!("writing {}", png_path.display()))?;
     Ok(vec![svg_path, png_path])
+}
+
+fn draw_note<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, note: &str) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    if !note.is_empty() {
+        let h = root.dim_in_pixel().1 as i32;
+        let style = ("sans-serif", 12)
+            .into_font()
+            .color(&RGBColor(110, 110, 110));
+        root.draw(&Text::new(note.to_string(), (6, h - 16), style))
+            .map_err(pe)?;
+    }
+    Ok(())
 }
 
 /// Converts a plotters error.
@@ -113,12 +132,37 @@ fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// Tick label: no decimals on wide ranges, more on narrow ones.
+fn tick(v: f64, span: f64) -> String {
+    if span >= 20.0 {
+        format!("{v:.0}")
+    } else if span >= 2.0 {
+        format!("{v:.1}")
+    } else if span >= 0.02 {
+        format!("{v:.3}")
+    } else {
+        format!("{v:.1e}")
+    }
+}
+
+/// Width of the legend column beside a chart.
+const LEGEND_WIDTH: u32 = 200;
+
 impl Figure for LineChart {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
     where
         DB::ErrorType: 'static,
     {
         root.fill(&WHITE).map_err(pe)?;
+        // The legend goes in a column of its own, so it never hides a curve.
+        let with_legend = self.series.iter().any(|s| !s.label.is_empty());
+        let (plot_area, legend_area) = if with_legend {
+            let w = root.dim_in_pixel().0;
+            let (a, b) = root.split_horizontally(w.saturating_sub(LEGEND_WIDTH));
+            (a, Some(b))
+        } else {
+            (root.clone(), None)
+        };
         let xs = self
             .series
             .iter()
@@ -129,19 +173,22 @@ impl Figure for LineChart {
             s.points.iter().map(|p| p.1).chain(band)
         });
         let (y0, y1) = padded_range(ys);
-        let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, ("sans-serif", 22))
-            .margin(16)
+        let mut chart = ChartBuilder::on(&plot_area)
+            .caption(&self.title, ("sans-serif", 20))
+            .margin(14)
             .x_label_area_size(44)
             .y_label_area_size(64)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(pe)?;
+        let (xspan, yspan) = (x1 - x0, y1 - y0);
         chart
             .configure_mesh()
             .x_desc(&self.x_label)
             .y_desc(&self.y_label)
+            .x_label_formatter(&|v| tick(*v, xspan))
+            .y_label_formatter(&|v| tick(*v, yspan))
             .label_style(("sans-serif", 14))
-            .light_line_style(RGBColor(235, 235, 235))
+            .light_line_style(RGBColor(238, 238, 238))
             .draw()
             .map_err(pe)?;
         for (i, s) in self.series.iter().enumerate() {
@@ -165,21 +212,28 @@ impl Figure for LineChart {
                     s.points.iter().copied(),
                     c.stroke_width(width),
                 ))
-                .map_err(pe)?
-                .label(&s.label)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(3))
-                });
-        }
-        if self.series.len() > 1 || self.series.iter().any(|s| !s.label.is_empty()) {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(RGBColor(180, 180, 180))
-                .label_font(("sans-serif", 15))
-                .draw()
                 .map_err(pe)?;
+            if s.points.len() <= 12 {
+                chart
+                    .draw_series(s.points.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                    .map_err(pe)?;
+            }
+        }
+        if let Some(area) = legend_area {
+            let style = ("sans-serif", 15).into_font().color(&BLACK);
+            for (i, s) in self
+                .series
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| !s.label.is_empty())
+            {
+                let y = 60 + 26 * i as i32;
+                let c = colour(i);
+                area.draw(&PathElement::new(vec![(6, y), (34, y)], c.stroke_width(3)))
+                    .map_err(pe)?;
+                area.draw(&Text::new(s.label.clone(), (42, y - 8), style.clone()))
+                    .map_err(pe)?;
+            }
         }
         Ok(())
     }

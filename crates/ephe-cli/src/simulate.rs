@@ -83,7 +83,7 @@ pub fn simulate(kind: TaskKind, params: &Path, seed: u64, out: &Path) -> Result<
         ep.steps,
         ep.success
     );
-    save(&Panels { title, panels }, out, "trajectory")?;
+    save(&Panels { title, panels }, out, "trajectory", "")?;
     println!(
         "{}",
         serde_json::json!({"return": ep.ret, "steps": ep.steps, "end": ep.end, "success": ep.success,

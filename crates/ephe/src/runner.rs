@@ -73,24 +73,7 @@ where
 {
     let mut reports = Vec::new();
     for _ in 0..options.max_generations {
-        let generation = optimizer.generation();
-        let candidates = optimizer.ask();
-        let returns: Vec<f64> = (0..candidates.len())
-            .into_par_iter()
-            .map(|sample| {
-                let seed = seed::derive(
-                    options.episode_seed,
-                    &[Stream::Episode as u64, generation, sample as u64],
-                );
-                let ctx = EvalContext {
-                    generation,
-                    sample,
-                    seed,
-                };
-                objective(candidates.get(sample), ctx)
-            })
-            .collect();
-        let report = optimizer.tell(&returns)?;
+        let report = generation(optimizer, &objective, options.episode_seed)?;
         observer(&report, optimizer);
         let reached = options
             .target_return
@@ -107,4 +90,36 @@ where
         reports,
         stop: StopReason::MaxGenerations,
     })
+}
+
+/// Runs one generation: ask, evaluate every candidate in parallel, tell.
+///
+/// Candidate `sample` of generation `g` gets the episode seed
+/// `derive(episode_seed, [Episode, g, sample])` (see [`EvalContext::seed`]); it is the
+/// building block of [`run`], for loops that checkpoint or log between generations.
+/// On an error (for example a non-finite return) the optimizer is left as `tell` leaves it:
+/// unchanged, with the generation still pending.
+pub fn generation<O, F>(optimizer: &mut O, objective: &F, episode_seed: u64) -> Result<Report>
+where
+    O: Optimizer + ?Sized,
+    F: Fn(&[f64], EvalContext) -> f64 + Sync,
+{
+    let generation = optimizer.generation();
+    let candidates = optimizer.ask();
+    let returns: Vec<f64> = (0..candidates.len())
+        .into_par_iter()
+        .map(|sample| {
+            let seed = seed::derive(
+                episode_seed,
+                &[Stream::Episode as u64, generation, sample as u64],
+            );
+            let ctx = EvalContext {
+                generation,
+                sample,
+                seed,
+            };
+            objective(candidates.get(sample), ctx)
+        })
+        .collect();
+    optimizer.tell(&returns)
 }

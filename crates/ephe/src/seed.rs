@@ -32,6 +32,9 @@ pub enum Stream {
     Evaluation = 4,
     /// Initial parameters drawn at random: `[Init, run]`.
     Init = 5,
+    /// Draws made after training, for figures (policies sampled from a final
+    /// distribution and their episodes): `[Analysis, run, k]`.
+    Analysis = 6,
 }
 
 /// SplitMix64 finaliser: a bijection on u64 with full avalanche.

@@ -1,0 +1,220 @@
+//! Experiments: a TOML file in, `results/<name>/` out (config, curves, final parameters,
+//! figures, summary), resumable from per-job checkpoints.
+
+pub mod figures;
+pub mod output;
+pub mod run;
+pub mod spec;
+pub mod summary;
+
+use crate::io::atomic_write;
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use run::RunControl;
+use spec::ExperimentSpec;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// How `ephe run` and `ephe reproduce` run an experiment.
+#[derive(Debug, Clone, Default)]
+pub struct RunArgs {
+    /// Results root; the experiment writes to `out/<name>/`.
+    pub out: PathBuf,
+    /// Override the number of runs.
+    pub runs: Option<usize>,
+    /// Override the number of iterations.
+    pub iterations: Option<u64>,
+    /// Continue from the checkpoints of an interrupted run.
+    pub resume: bool,
+    /// Stop each job after this many iterations (leaves checkpoints to resume from).
+    pub stop_after: Option<u64>,
+}
+
+/// What one finished experiment reports to the index.
+#[derive(Debug, Clone)]
+pub struct Finished {
+    /// The spec as run.
+    pub spec: ExperimentSpec,
+    /// Its directory.
+    pub dir: PathBuf,
+    /// Per-method aggregates.
+    pub summaries: Vec<output::MethodSummary>,
+    /// Claim verdicts.
+    pub verdicts: Vec<summary::Verdict>,
+    /// Wall time in seconds.
+    pub seconds: f64,
+}
+
+/// Loads `path`, applies the overrides and validates the result.
+pub fn load(path: &Path, args: &RunArgs) -> Result<ExperimentSpec> {
+    let mut spec = spec::load(path)?;
+    if let Some(r) = args.runs {
+        spec.runs = r;
+    }
+    if let Some(i) = args.iterations {
+        spec.iterations = i;
+    }
+    if let Some(t) = &mut spec.figures.trajectories {
+        t.run = t.run.min(spec.runs.saturating_sub(1));
+    }
+    spec.validate()
+        .with_context(|| format!("in experiment file {} (with overrides)", path.display()))?;
+    Ok(spec)
+}
+
+fn progress_bar(name: &str) -> ProgressBar {
+    let bar = ProgressBar::new(0);
+    if std::io::stderr().is_terminal() {
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{prefix:>24} [{bar:30}] {pos}/{len} iterations, {elapsed} elapsed, ~{eta} left",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar.set_prefix(name.to_string());
+    } else {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    bar
+}
+
+/// Runs one experiment and writes its outputs; None when `stop_after` interrupted it.
+pub fn run_spec(spec: &ExperimentSpec, args: &RunArgs) -> Result<Option<Finished>> {
+    let (config_text, hash) = output::config_and_hash(spec)?;
+    let dir = args.out.join(&spec.name);
+    let checkpoints = dir.join(".checkpoint");
+    let marker = checkpoints.join("config-sha256");
+    if args.resume {
+        match std::fs::read_to_string(&marker) {
+            Ok(h) if h.trim() == hash => {}
+            Ok(h) => bail!(
+                "cannot resume {}: its checkpoints come from config {} but the file now gives {hash}; \
+                 rerun without --resume to start over",
+                dir.display(),
+                h.trim()
+            ),
+            Err(_) => bail!(
+                "cannot resume {}: no checkpoint found in {}; rerun without --resume",
+                dir.display(),
+                checkpoints.display()
+            ),
+        }
+    } else if checkpoints.exists() {
+        std::fs::remove_dir_all(&checkpoints)
+            .with_context(|| format!("removing old checkpoints in {}", checkpoints.display()))?;
+    }
+    std::fs::create_dir_all(&checkpoints)
+        .with_context(|| format!("creating {}", checkpoints.display()))?;
+    atomic_write(&marker, hash.as_bytes())?;
+    let control = RunControl {
+        checkpoint_dir: Some(checkpoints.clone()),
+        resume: args.resume,
+        stop_after: args.stop_after,
+    };
+    let start = Instant::now();
+    let bar = progress_bar(&spec.name);
+    let results = run::run_experiment(spec, &control, &bar)?;
+    bar.finish_and_clear();
+    let Some(results) = results else {
+        return Ok(None);
+    };
+    let seconds = start.elapsed().as_secs_f64();
+    atomic_write(&dir.join("config.toml"), config_text.as_bytes())?;
+    atomic_write(
+        &dir.join("curves.csv"),
+        output::curves_csv(spec, &results, &hash)?.as_bytes(),
+    )?;
+    atomic_write(
+        &dir.join("final.csv"),
+        output::final_csv(spec, &results, &hash)?.as_bytes(),
+    )?;
+    let summaries = output::summarise(spec, &results);
+    let files = figures::write_all(spec, &results, &summaries, &hash, &dir)?;
+    let info = summary::SummaryInfo {
+        hash: &hash,
+        seconds,
+        threads: rayon::current_num_threads(),
+        figures: files
+            .iter()
+            .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .collect(),
+    };
+    atomic_write(
+        &dir.join("summary.md"),
+        summary::markdown(spec, &summaries, &info).as_bytes(),
+    )?;
+    std::fs::remove_dir_all(&checkpoints)
+        .with_context(|| format!("removing checkpoints in {}", checkpoints.display()))?;
+    let verdicts = summary::verdicts(spec, &summaries);
+    Ok(Some(Finished {
+        spec: spec.clone(),
+        dir,
+        summaries,
+        verdicts,
+        seconds,
+    }))
+}
+
+/// The experiment files of a directory, sorted by name.
+pub fn experiment_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading the experiments directory {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!("no experiment files (*.toml) in {}", dir.display());
+    }
+    Ok(files)
+}
+
+/// `results/README.md`: one line per experiment with its key figures and links.
+pub fn index_markdown(done: &[Finished], total_seconds: f64, threads: usize) -> String {
+    use std::fmt::Write;
+    let mut s = String::from("# Results\n\n");
+    let _ = writeln!(
+        s,
+        "Written by `ephe reproduce` in {total_seconds:.0} s on {threads} threads. Each directory holds \
+         `summary.md`, `config.toml`, `curves.csv`, `final.csv` and the figures (SVG and PNG).\n"
+    );
+    let _ = writeln!(
+        s,
+        "| experiment | runs x iterations | final mean return per method (mean ± s.e.) | success rates | claims agreeing | time |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---:|");
+    for f in done {
+        let name = &f.spec.name;
+        let last = |m: &output::MethodSummary| m.train.last().copied().unwrap_or((f64::NAN, 0.0));
+        let finals: Vec<String> = f
+            .summaries
+            .iter()
+            .map(|m| format!("{} {:.0} ± {:.0}", m.label, last(m).0, last(m).1))
+            .collect();
+        let rates: Vec<String> = f
+            .summaries
+            .iter()
+            .map(|m| format!("{} {}/{}", m.label, m.successes, m.runs))
+            .collect();
+        let checked: Vec<&summary::Verdict> = f
+            .verdicts
+            .iter()
+            .filter(|v| v.verdict != "not checked")
+            .collect();
+        let agree = checked.iter().filter(|v| v.verdict == "agrees").count();
+        let _ = writeln!(
+            s,
+            "| [{}]({name}/summary.md) ([curves]({name}/curves.png)) | {} x {} | {} | {} | {agree} of {} | {:.0} s |",
+            f.spec.title,
+            f.spec.runs,
+            f.spec.iterations,
+            finals.join("<br>"),
+            rates.join("<br>"),
+            checked.len(),
+            f.seconds
+        );
+    }
+    s
+}
