@@ -136,7 +136,7 @@ fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 fn tick(v: f64, span: f64) -> String {
     if span >= 20.0 {
         format!("{v:.0}")
-    } else if span >= 2.0 {
+    } else if span >= 1.0 {
         format!("{v:.1}")
     } else if span >= 0.02 {
         format!("{v:.3}")
@@ -338,19 +338,21 @@ impl Figure for BarChart {
                     .map_err(pe)?;
             }
             if let Some(Some(r)) = self.references.get(i) {
-                chart
+                let first = self.references[..i].iter().all(Option::is_none);
+                let drawn = chart
                     .draw_series(std::iter::once(PathElement::new(
                         vec![(x - 0.38, *r), (x + 0.38, *r)],
                         RGBColor(120, 120, 120).stroke_width(3),
                     )))
-                    .map_err(pe)?
-                    .label("paper")
-                    .legend(|(x, y)| {
+                    .map_err(pe)?;
+                if first {
+                    drawn.label("the paper").legend(|(x, y)| {
                         PathElement::new(
                             vec![(x, y), (x + 22, y)],
                             RGBColor(120, 120, 120).stroke_width(3),
                         )
                     });
+                }
             }
         }
         if self.references.iter().any(Option::is_some) {

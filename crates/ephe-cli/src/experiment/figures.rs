@@ -112,7 +112,7 @@ pub fn write_all(
     if let Some(t) = &spec.figures.trajectories {
         let episodes = sampled_episodes(spec, results, t)?;
         files.extend(save(
-            &trajectory_panels(spec, t, &episodes, &tag),
+            &trajectory_panels(spec, t, &episodes),
             dir,
             "trajectories",
             &note,
@@ -222,12 +222,7 @@ pub fn sampled_episodes(
         .collect()
 }
 
-fn trajectory_panels(
-    spec: &ExperimentSpec,
-    t: &TrajectoriesSpec,
-    episodes: &[Episode],
-    tag: &str,
-) -> Panels {
+fn trajectory_panels(spec: &ExperimentSpec, t: &TrajectoriesSpec, episodes: &[Episode]) -> Panels {
     let dt = 0.02;
     let names = spec.task.state_names();
     let degrees = matches!(spec.task, Task::Robot(_));
@@ -258,11 +253,10 @@ fn trajectory_panels(
         } else {
             1.0
         };
-        let unit = if degrees { " [deg]" } else { "" };
-        let label = if i == 0 {
-            format!("{name}{unit}")
-        } else {
-            format!("{name}{unit}/s")
+        let label = match (i, degrees) {
+            (0, true) => format!("{name} [deg]"),
+            (_, true) => format!("{name} [deg/s]"),
+            _ => (*name).to_string(),
         };
         panels.push(panel(label, series_of(&|tr, t| tr.states[t][i] * scale)));
     }
@@ -276,8 +270,7 @@ fn trajectory_panels(
     let ok = episodes.iter().filter(|e| e.success).count();
     Panels {
         title: format!(
-            "{}: {} policies sampled from {}'s final distribution (run {}), {ok} succeed {tag}",
-            spec.title,
+            "{} policies sampled from {}'s final distribution (run {}): {ok} succeed",
             episodes.len(),
             t.method,
             t.run

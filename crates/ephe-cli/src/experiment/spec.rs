@@ -281,7 +281,10 @@ pub fn load(path: &Path) -> Result<ExperimentSpec> {
 
 /// Parses and validates an experiment from TOML text.
 pub fn parse(text: &str) -> Result<ExperimentSpec> {
-    let spec: ExperimentSpec = toml::from_str(text)?;
+    let mut spec: ExperimentSpec = toml::from_str(text)?;
+    for m in &mut spec.methods {
+        m.fill_defaults();
+    }
     spec.validate()?;
     Ok(spec)
 }
@@ -493,6 +496,30 @@ impl ExperimentSpec {
 }
 
 impl MethodSpec {
+    /// Writes out the library's defaults for every key the method has and the file left
+    /// out, so that `config.toml` is the complete configuration.
+    fn fill_defaults(&mut self) {
+        match self.method {
+            MethodName::Ephe => {
+                let d = EpheConfig::new(Vec::new(), 1.0);
+                self.population.get_or_insert(d.population);
+                self.elite.get_or_insert(d.elite);
+                self.weights.get_or_insert(d.weights);
+                self.std_floor.get_or_insert(d.std_floor);
+            }
+            MethodName::Pgpe => {
+                let d = PgpeConfig::new(Vec::new(), 1.0, 1.0, 1.0);
+                self.population.get_or_insert(d.population);
+                self.symmetric.get_or_insert(d.symmetric);
+                self.std_floor.get_or_insert(d.std_floor);
+            }
+            MethodName::Fd => {
+                let d = FdConfig::new(Vec::new(), 1.0, 1.0);
+                self.population.get_or_insert(d.population);
+            }
+        }
+    }
+
     /// Rejects keys that the method does not have (a PGPE learning rate on EPHE, ...).
     fn check_keys(&self) -> Result<()> {
         let given: [(&str, bool); 8] = [
