@@ -1,9 +1,12 @@
 //! The `ephe` command line: glue between the optimizers (`ephe`), the tasks (`ephe-envs`),
 //! files and plots.
 
+mod drive;
 mod experiment;
 mod io;
 mod plot;
+mod protocol;
+mod protocol_cli;
 mod simulate;
 mod stats;
 
@@ -71,6 +74,40 @@ enum Command {
         #[command(flatten)]
         common: RunFlags,
     },
+    /// Create a state file for ask/tell from the command line (see docs/protocol.md).
+    Init {
+        /// The state file to create.
+        #[arg(long)]
+        state: PathBuf,
+        /// Replace an existing state file.
+        #[arg(long)]
+        force: bool,
+        #[command(flatten)]
+        method: protocol_cli::MethodFlags,
+    },
+    /// Print the current generation's candidates as JSON (the same ones until told).
+    Ask {
+        /// The state file.
+        #[arg(long)]
+        state: PathBuf,
+    },
+    /// Tell the returns of the asked candidates (a file, or - for stdin); print the report.
+    Tell {
+        /// The state file.
+        #[arg(long)]
+        state: PathBuf,
+        /// The returns: an array in candidate order, or {"generation", "returns"} by id.
+        #[arg(long)]
+        returns: PathBuf,
+    },
+    /// Print the distribution, the generation and the best return so far.
+    Status {
+        /// The state file.
+        #[arg(long)]
+        state: PathBuf,
+    },
+    /// Run an evaluator program (JSON lines on stdin/stdout) for a number of generations.
+    Drive(protocol_cli::DriveFlags),
     /// Run one recorded episode; write its trajectory as CSV and a plot.
     Simulate {
         /// pendulum, cartpole or robot.
@@ -165,6 +202,15 @@ fn dispatch(cli: Cli) -> Result<()> {
             set_threads(common.threads)?;
             reproduce(quick, &experiments, common.out)
         }
+        Command::Init {
+            state,
+            force,
+            method,
+        } => protocol_cli::init(&state, &method, force),
+        Command::Ask { state } => protocol_cli::ask(&state),
+        Command::Tell { state, returns } => protocol_cli::tell(&state, &returns),
+        Command::Status { state } => protocol_cli::show_status(&state),
+        Command::Drive(flags) => protocol_cli::drive_command(&flags),
         Command::Simulate {
             task,
             params,

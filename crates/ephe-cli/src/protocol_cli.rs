@@ -1,0 +1,217 @@
+//! The flags of `ephe init | ask | tell | status | drive` and their commands.
+
+use crate::drive::{DriveOptions, drive};
+use crate::protocol::{State, status, tell_command};
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use ephe::MethodConfig;
+use serde_json::{Map, Value};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// How to build the optimizer: a TOML file or flags.
+#[derive(Args, Debug, Clone, Default)]
+pub struct MethodFlags {
+    /// A TOML file with the method's config (`method = "ephe"`, `initial_mean = [...]`, ...).
+    #[arg(long, conflicts_with = "method")]
+    pub config: Option<PathBuf>,
+    /// ephe, pgpe or fd.
+    #[arg(long)]
+    pub method: Option<String>,
+    /// Initial mean (theta_0 for fd): a JSON array, e.g. "[1, 1, 10, 1]".
+    #[arg(long)]
+    pub initial_mean: Option<String>,
+    /// Initial std (ephe, pgpe): a number or a JSON array.
+    #[arg(long)]
+    pub initial_std: Option<String>,
+    /// Population N.
+    #[arg(long)]
+    pub population: Option<usize>,
+    /// Elite K (ephe).
+    #[arg(long)]
+    pub elite: Option<usize>,
+    /// raw or shifted (ephe).
+    #[arg(long)]
+    pub weights: Option<String>,
+    /// alpha_eta (pgpe): a number or a JSON array.
+    #[arg(long)]
+    pub learning_rate_mean: Option<String>,
+    /// alpha_sigma (pgpe): a number or a JSON array.
+    #[arg(long)]
+    pub learning_rate_std: Option<String>,
+    /// Symmetric sampling (pgpe).
+    #[arg(long)]
+    pub symmetric: bool,
+    /// Perturbation bounds (fd): a number or a JSON array.
+    #[arg(long)]
+    pub perturbation: Option<String>,
+    /// Learning rate alpha (fd): a number or a JSON array.
+    #[arg(long)]
+    pub learning_rate: Option<String>,
+    /// Seed of the optimizer's sampling.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Root of the episode seeds handed to the evaluator.
+    #[arg(long, default_value_t = 0)]
+    pub episode_seed: u64,
+}
+
+impl MethodFlags {
+    /// The config the flags or the file describe, checked by building it.
+    pub fn config(&self) -> Result<MethodConfig> {
+        let config: MethodConfig = if let Some(path) = &self.config {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            toml::from_str(&text).with_context(|| format!("in {}", path.display()))?
+        } else {
+            let Some(method) = &self.method else {
+                bail!("give --config <file.toml> or --method ephe|pgpe|fd with its settings");
+            };
+            let mut obj = Map::new();
+            obj.insert("method".into(), Value::String(method.clone()));
+            obj.insert("seed".into(), self.seed.into());
+            let json =
+                |flag: &str, text: &Option<String>, obj: &mut Map<String, Value>| -> Result<()> {
+                    if let Some(t) = text {
+                        let v: Value = serde_json::from_str(t).with_context(|| {
+                            format!("--{flag} {t:?} is not a number or a JSON array")
+                        })?;
+                        obj.insert(flag.replace('-', "_"), v);
+                    }
+                    Ok(())
+                };
+            json("initial-mean", &self.initial_mean, &mut obj)?;
+            json("initial-std", &self.initial_std, &mut obj)?;
+            json("learning-rate-mean", &self.learning_rate_mean, &mut obj)?;
+            json("learning-rate-std", &self.learning_rate_std, &mut obj)?;
+            json("perturbation", &self.perturbation, &mut obj)?;
+            json("learning-rate", &self.learning_rate, &mut obj)?;
+            if let Some(n) = self.population {
+                obj.insert("population".into(), n.into());
+            }
+            if let Some(k) = self.elite {
+                obj.insert("elite".into(), k.into());
+            }
+            if let Some(w) = &self.weights {
+                obj.insert("weights".into(), Value::String(w.clone()));
+            }
+            if self.symmetric {
+                obj.insert("symmetric".into(), true.into());
+            }
+            serde_json::from_value(Value::Object(obj)).context(
+                "the flags do not make a valid method config (a flag given to a method that does not have it, or a required one missing)",
+            )?
+        };
+        config.clone().build()?;
+        Ok(config)
+    }
+}
+
+/// `ephe init`: writes a new state file; refuses to overwrite one.
+pub fn init(state: &Path, flags: &MethodFlags, force: bool) -> Result<()> {
+    if state.exists() && !force {
+        bail!(
+            "{} exists; it holds a run in progress. Choose another path, or pass --force to replace it",
+            state.display()
+        );
+    }
+    let s = State::new(flags.config()?, flags.episode_seed)?;
+    s.save(state)?;
+    println!("{}", serde_json::to_string_pretty(&status(&s))?);
+    Ok(())
+}
+
+/// `ephe ask`: prints the pending candidates (drawing them first if needed).
+pub fn ask(state: &Path) -> Result<()> {
+    let mut s = State::load(state)?;
+    let had_pending = ephe::Optimizer::pending(&s.optimizer).is_some();
+    let out = s.ask();
+    if !had_pending {
+        s.save(state)?;
+    }
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}
+
+/// `ephe tell`: reads returns from a file or `-` (stdin).
+pub fn tell(state: &Path, returns: &Path) -> Result<()> {
+    let text = if returns == Path::new("-") {
+        let mut t = String::new();
+        std::io::stdin()
+            .read_to_string(&mut t)
+            .context("reading the returns from stdin")?;
+        t
+    } else {
+        std::fs::read_to_string(returns)
+            .with_context(|| format!("reading the returns from {}", returns.display()))?
+    };
+    let report = tell_command(state, &text)?;
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    Ok(())
+}
+
+/// `ephe status`.
+pub fn show_status(state: &Path) -> Result<()> {
+    let s = State::load(state)?;
+    println!("{}", serde_json::to_string_pretty(&status(&s))?);
+    Ok(())
+}
+
+/// Flags of `ephe drive`.
+#[derive(Args, Debug, Clone)]
+pub struct DriveFlags {
+    /// The state file; created from the method flags when it does not exist.
+    #[arg(long)]
+    pub state: PathBuf,
+    /// Generations to run.
+    #[arg(long, default_value_t = 30)]
+    pub generations: u64,
+    /// Evaluator processes at once.
+    #[arg(long, default_value_t = 1)]
+    pub workers: usize,
+    /// Seconds to wait for one reply before restarting the evaluator.
+    #[arg(long, default_value_t = 600.0)]
+    pub timeout: f64,
+    /// Re-evaluations of a candidate reported invalid before stopping.
+    #[arg(long, default_value_t = 3)]
+    pub max_invalid: u32,
+    /// Restarts of crashed or hung evaluators before stopping.
+    #[arg(long, default_value_t = 3)]
+    pub max_restarts: u32,
+    #[command(flatten)]
+    pub method: MethodFlags,
+    /// The evaluator command and its arguments, after `--`.
+    #[arg(last = true, required = true)]
+    pub command: Vec<String>,
+}
+
+/// `ephe drive`.
+pub fn drive_command(flags: &DriveFlags) -> Result<()> {
+    if !(flags.timeout.is_finite() && flags.timeout > 0.0) {
+        bail!(
+            "--timeout {}: give a positive number of seconds",
+            flags.timeout
+        );
+    }
+    if !flags.state.exists() {
+        let s = State::new(flags.method.config()?, flags.method.episode_seed)?;
+        s.save(&flags.state)?;
+    } else if flags.method.config.is_some() || flags.method.method.is_some() {
+        bail!(
+            "{} exists, so its method is already set; drop the method flags to continue it, or choose a new --state",
+            flags.state.display()
+        );
+    }
+    drive(
+        &flags.state,
+        &DriveOptions {
+            command: flags.command.clone(),
+            workers: flags.workers,
+            generations: flags.generations,
+            timeout: Duration::from_secs_f64(flags.timeout),
+            max_invalid: flags.max_invalid,
+            max_restarts: flags.max_restarts,
+        },
+    )
+}

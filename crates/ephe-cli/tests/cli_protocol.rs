@@ -1,0 +1,396 @@
+//! End to end: ask/tell over a state file, and `ephe drive` with the Python evaluator.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn ephe(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ephe"))
+        .args(args)
+        .output()
+        .expect("the ephe binary runs")
+}
+
+fn ephe_stdin(args: &[&str], input: &str) -> Output {
+    use std::io::Write;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ephe"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    child.wait_with_output().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn json(o: &Output) -> Value {
+    assert!(o.status.success(), "{}", stderr(o));
+    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {:?}", o.stdout))
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn evaluator() -> String {
+    let p: PathBuf =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/cartpole_evaluator.py");
+    p.to_str().unwrap().to_owned()
+}
+
+fn vecf(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn init_ask_tell_status_round_trip_with_the_hand_computed_update() {
+    let tmp = tempfile::tempdir().unwrap();
+    let state = tmp.path().join("run.json");
+    let st = s(&state);
+    let o = ephe(&[
+        "init",
+        "--state",
+        st,
+        "--method",
+        "ephe",
+        "--initial-mean",
+        "[0, 0]",
+        "--initial-std",
+        "1",
+        "--population",
+        "3",
+        "--elite",
+        "2",
+        "--seed",
+        "5",
+    ]);
+    assert_eq!(json(&o)["generation"], 0);
+    // Refuses to overwrite a run in progress.
+    let o = ephe(&[
+        "init",
+        "--state",
+        st,
+        "--method",
+        "ephe",
+        "--initial-mean",
+        "[0]",
+        "--initial-std",
+        "1",
+    ]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("--force"),
+        "{}",
+        stderr(&o)
+    );
+
+    let a1 = json(&ephe(&["ask", "--state", st]));
+    let a2 = json(&ephe(&["ask", "--state", st]));
+    assert_eq!(
+        a1, a2,
+        "asking twice without a tell gives the same candidates"
+    );
+    assert_eq!(a1["generation"], 0);
+    let cands = a1["candidates"].as_array().unwrap();
+    assert_eq!(cands.len(), 3);
+    let theta: Vec<Vec<f64>> = cands.iter().map(|c| vecf(&c["params"])).collect();
+    for (i, c) in cands.iter().enumerate() {
+        assert_eq!(c["id"], i);
+        assert!(c["seed"].is_u64());
+    }
+
+    // Returns by id, out of order: 1, 2, 3 for candidates 0, 1, 2.
+    let returns = r#"{"generation": 0, "returns": [{"id": 2, "return": 3.0}, {"id": 0, "return": 1.0}, {"id": 1, "return": 2.0}]}"#;
+    let report = json(&ephe_stdin(
+        &["tell", "--state", st, "--returns", "-"],
+        returns,
+    ));
+    assert_eq!(report["generation"], 0);
+    // Eq. 9 by hand: the elite is candidates 2 and 1 with weights 3 and 2.
+    let mut mean = [0.0; 2];
+    let mut std = [0.0; 2];
+    for d in 0..2 {
+        mean[d] = (3.0 * theta[2][d] + 2.0 * theta[1][d]) / 5.0;
+        std[d] = ((3.0 * (theta[2][d] - mean[d]).powi(2) + 2.0 * (theta[1][d] - mean[d]).powi(2))
+            / 5.0)
+            .sqrt();
+    }
+    let status = json(&ephe(&["status", "--state", st]));
+    assert_eq!(status["generation"], 1);
+    assert_eq!(status["pending"], false);
+    for d in 0..2 {
+        assert!((vecf(&status["mean"])[d] - mean[d]).abs() < 1e-12);
+        assert!((vecf(&status["std"])[d] - std[d]).abs() < 1e-12);
+    }
+    assert_eq!(status["best"]["return"], 3.0);
+    assert_eq!(vecf(&status["best"]["params"]), theta[2]);
+    // The journal holds one line per told candidate.
+    let journal = std::fs::read_to_string(tmp.path().join("run.json.journal.jsonl")).unwrap();
+    let lines: Vec<Value> = journal
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3);
+    assert_eq!(lines[2]["return"], 3.0);
+    // The next ask is a new generation.
+    let a3 = json(&ephe(&["ask", "--state", st]));
+    assert_eq!(a3["generation"], 1);
+}
+
+#[test]
+fn bad_tells_leave_the_state_byte_identical() {
+    let tmp = tempfile::tempdir().unwrap();
+    let state = tmp.path().join("run.json");
+    let st = s(&state);
+    assert!(
+        ephe(&[
+            "init",
+            "--state",
+            st,
+            "--method",
+            "ephe",
+            "--initial-mean",
+            "[0, 0]",
+            "--initial-std",
+            "1",
+            "--population",
+            "3",
+            "--elite",
+            "2"
+        ])
+        .status
+        .success()
+    );
+    // A tell before any ask.
+    let o = ephe_stdin(&["tell", "--state", st, "--returns", "-"], "[1, 2, 3]");
+    assert!(
+        !o.status.success() && stderr(&o).contains("ephe ask"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(ephe(&["ask", "--state", st]).status.success());
+    // One good generation, so that generation 0 is in the past.
+    assert!(
+        ephe_stdin(&["tell", "--state", st, "--returns", "-"], "[1, 2, 3]")
+            .status
+            .success()
+    );
+    assert!(ephe(&["ask", "--state", st]).status.success());
+    let before = std::fs::read(&state).unwrap();
+    let journal_before = std::fs::read(tmp.path().join("run.json.journal.jsonl")).unwrap();
+    let cases = [
+        ("[1, 2", "not valid JSON"),
+        ("[1, 2]", "2 returns given for the 3 candidates"),
+        (
+            r#"{"generation": 1, "returns": [{"id": 0, "return": 1}, {"id": 9, "return": 1}, {"id": 1, "return": 1}]}"#,
+            "unknown candidate id 9",
+        ),
+        (
+            r#"{"generation": 1, "returns": [{"id": 0, "return": 1}, {"id": 0, "return": 1}, {"id": 1, "return": 1}]}"#,
+            "id 0 is given twice",
+        ),
+        (r#"{"generation": 0, "returns": [1, 2, 3]}"#, "already told"),
+        (r#"[1, "NaN", 3]"#, "not a finite number"),
+        ("[1, 1e999, 3]", "not valid JSON"),
+        ("[-1, -2, 3]", "weights = \"shifted\""),
+        ("[0, 0, 0]", "weights = \"shifted\""),
+    ];
+    for (text, expected) in cases {
+        let o = ephe_stdin(&["tell", "--state", st, "--returns", "-"], text);
+        assert!(!o.status.success(), "{text} was accepted");
+        assert!(stderr(&o).contains(expected), "{text}: {}", stderr(&o));
+        assert_eq!(
+            std::fs::read(&state).unwrap(),
+            before,
+            "{text} changed the state"
+        );
+    }
+    assert_eq!(
+        std::fs::read(tmp.path().join("run.json.journal.jsonl")).unwrap(),
+        journal_before
+    );
+    // A state file that is not one.
+    std::fs::write(tmp.path().join("junk.json"), "{\"format\": 3}").unwrap();
+    let o = ephe(&["ask", "--state", s(&tmp.path().join("junk.json"))]);
+    assert!(
+        !o.status.success() && stderr(&o).contains("not an ephe state file"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+fn python_ok() -> bool {
+    Command::new("python3")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+/// Runs `ephe drive` for cart-pole EPHE from (1, 1, 10, 1), sigma 35.
+fn drive(dir: &Path, name: &str, generations: &str, extra: &[&str], eval_args: &[&str]) -> Output {
+    let state = dir.join(name);
+    let ev = evaluator();
+    let mut args = vec![
+        "drive",
+        "--state",
+        s(&state),
+        "--generations",
+        generations,
+        "--method",
+        "ephe",
+        "--initial-mean",
+        "[1, 1, 10, 1]",
+        "--initial-std",
+        "35",
+        "--seed",
+        "3",
+        "--episode-seed",
+        "9",
+    ];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--", "python3", ev.as_str()]);
+    args.extend_from_slice(eval_args);
+    ephe(&args)
+}
+
+fn mean_returns(o: &Output) -> Vec<f64> {
+    assert!(o.status.success(), "{}", stderr(o));
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<Value>(l).unwrap()["mean_return"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn drive_learns_the_cartpole_through_the_python_evaluator() {
+    if !python_ok() {
+        panic!("python3 is needed for this test (CI installs it)");
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let one = drive(tmp.path(), "w1.json", "30", &[], &[]);
+    let curve = mean_returns(&one);
+    assert_eq!(curve.len(), 30);
+    let best = curve.iter().copied().fold(f64::MIN, f64::max);
+    assert!(
+        best > 900.0,
+        "the best generation's mean return is {best}: {curve:?}"
+    );
+    // Two workers: the same numbers.
+    let two = drive(tmp.path(), "w2.json", "30", &["--workers", "2"], &[]);
+    assert_eq!(curve, mean_returns(&two));
+    let state = |n: &str| -> Value {
+        let v: Value = serde_json::from_slice(&std::fs::read(tmp.path().join(n)).unwrap()).unwrap();
+        v["optimizer"].clone()
+    };
+    assert_eq!(state("w1.json"), state("w2.json"));
+    // Every evaluation is in the journal.
+    let journal = std::fs::read_to_string(tmp.path().join("w1.json.journal.jsonl")).unwrap();
+    assert_eq!(journal.lines().count(), 30 * 20);
+}
+
+#[test]
+fn the_python_cartpole_matches_the_in_process_task() {
+    if !python_ok() {
+        panic!("python3 is needed for this test (CI installs it)");
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let o = drive(tmp.path(), "p.json", "1", &[], &["--protocol"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let journal = std::fs::read_to_string(tmp.path().join("p.json.journal.jsonl")).unwrap();
+    let mut checked = 0;
+    for line in journal.lines().take(6) {
+        let rec: Value = serde_json::from_str(line).unwrap();
+        let params = tmp.path().join("params.json");
+        std::fs::write(&params, rec["params"].to_string()).unwrap();
+        let ev = json(&ephe(&[
+            "evaluate",
+            "--task",
+            "cartpole",
+            "--params",
+            s(&params),
+        ]));
+        let ours = ev["mean"].as_f64().unwrap();
+        let python = rec["return"].as_f64().unwrap();
+        assert!(
+            (ours - python).abs() <= 1e-9 * ours.abs().max(1.0),
+            "{ours} vs {python}"
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 6);
+}
+
+#[test]
+fn drive_survives_crashes_and_invalid_episodes_and_reports_garbage_and_hangs() {
+    if !python_ok() {
+        panic!("python3 is needed for this test (CI installs it)");
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let clean = mean_returns(&drive(tmp.path(), "clean.json", "2", &[], &[]));
+    // A crash every 7 replies: restarted, the in-flight episode retried with the same seed.
+    let crashing = drive(
+        tmp.path(),
+        "crash.json",
+        "2",
+        &["--max-restarts", "20"],
+        &["--crash-after", "7"],
+    );
+    assert_eq!(mean_returns(&crashing), clean);
+    assert!(
+        stderr(&crashing).contains("exited while evaluating"),
+        "{}",
+        stderr(&crashing)
+    );
+    // Invalid episodes are retried with new seeds and never enter the update.
+    let invalid = drive(tmp.path(), "inv.json", "2", &[], &["--invalid-every", "4"]);
+    assert_eq!(mean_returns(&invalid).len(), 2);
+    let journal = std::fs::read_to_string(tmp.path().join("inv.json.journal.jsonl")).unwrap();
+    let invalids = journal
+        .lines()
+        .filter(|l| l.contains("\"invalid\":true"))
+        .count();
+    assert_eq!(invalids, 2 * 5, "ids 0, 4, 8, 12, 16 of each generation");
+    // Garbage stops the run with a clear error; the state stays at its last generation.
+    let g = drive(
+        tmp.path(),
+        "garbage.json",
+        "2",
+        &[],
+        &["--garbage-after", "25"],
+    );
+    assert!(!g.status.success());
+    assert!(stderr(&g).contains("this is not json"), "{}", stderr(&g));
+    let st: Value =
+        serde_json::from_slice(&std::fs::read(tmp.path().join("garbage.json")).unwrap()).unwrap();
+    assert_eq!(
+        st["optimizer"]["generation"], 1,
+        "generation 0 was told, generation 1 was not"
+    );
+    // A hang hits the timeout.
+    let h = drive(
+        tmp.path(),
+        "hang.json",
+        "1",
+        &["--timeout", "0.5", "--max-restarts", "0"],
+        &["--hang-after", "3"],
+    );
+    assert!(!h.status.success());
+    assert!(stderr(&h).contains("--timeout"), "{}", stderr(&h));
+}
