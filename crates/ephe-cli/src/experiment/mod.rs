@@ -49,11 +49,19 @@ pub struct Finished {
 /// Loads `path`, applies the overrides and validates the result.
 pub fn load(path: &Path, args: &RunArgs) -> Result<ExperimentSpec> {
     let mut spec = spec::load(path)?;
+    let full = (spec.runs, spec.iterations);
     if let Some(r) = args.runs {
         spec.runs = r;
     }
     if let Some(i) = args.iterations {
         spec.iterations = i;
+    }
+    if (spec.runs, spec.iterations) != full && !spec.discussion.is_empty() {
+        spec.discussion = format!(
+            "*This run was reduced to {} runs of {} iterations; the discussion below is about the \
+             file's full scale, {} runs of {}.*\n\n{}",
+            spec.runs, spec.iterations, full.0, full.1, spec.discussion
+        );
     }
     if let Some(t) = &mut spec.figures.trajectories {
         t.run = t.run.min(spec.runs.saturating_sub(1));

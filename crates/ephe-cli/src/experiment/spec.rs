@@ -39,6 +39,10 @@ pub struct ExperimentSpec {
     /// What the experiment shows, for the summary.
     #[serde(default)]
     pub description: String,
+    /// Our reading of the results (Markdown), printed in the summary under "Discussion".
+    /// Written after running the file with its seed: check it against the tables above it.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub discussion: String,
     /// Independent runs per method.
     pub runs: usize,
     /// Iterations (generations) per run.

@@ -250,6 +250,15 @@ pub fn markdown(spec: &ExperimentSpec, sums: &[MethodSummary], info: &SummaryInf
             let _ = writeln!(s, "| {} | **{}** | {} |", v.text, v.verdict, v.evidence);
         }
     }
+    if !spec.discussion.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n## Discussion\n\n{}\n\n*Written by the ephe developers after running this file with seed {}; \
+             if you changed the file, check it against the tables above.*",
+            spec.discussion.trim(),
+            spec.seed
+        );
+    }
     let _ = writeln!(s, "\n## Figures\n");
     for f in info.figures.iter().filter(|f| f.ends_with(".png")) {
         let _ = writeln!(s, "![{f}]({f})\n");
