@@ -13,13 +13,13 @@ use std::time::Duration;
 /// How to build the optimizer: a TOML file or flags.
 #[derive(Args, Debug, Clone, Default)]
 pub struct MethodFlags {
-    /// A TOML file with the method's config (`method = "ephe"`, `initial_mean = [...]`, ...).
+    /// A TOML file with the method's config (`method = "ephe"`, `initial_mean = \[...\]`, ...).
     #[arg(long, conflicts_with = "method")]
     pub config: Option<PathBuf>,
     /// ephe, pgpe or fd.
     #[arg(long)]
     pub method: Option<String>,
-    /// Initial mean (theta_0 for fd): a JSON array, e.g. "[1, 1, 10, 1]".
+    /// Initial mean (theta_0 for fd): a JSON array, e.g. "\[1, 1, 10, 1\]".
     #[arg(long)]
     pub initial_mean: Option<String>,
     /// Initial std (ephe, pgpe): a number or a JSON array.

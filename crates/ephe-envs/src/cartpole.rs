@@ -10,37 +10,37 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CartPoleConfig {
-    /// Gravity g [m/s^2]; 9.8 [S: Barto et al. 1983].
+    /// Gravity g \[m/s^2\]; 9.8 \[S: Barto et al. 1983\].
     pub gravity: f64,
-    /// Cart mass m_c [kg]; 1.0 [S].
+    /// Cart mass m_c \[kg\]; 1.0 \[S\].
     pub cart_mass: f64,
-    /// Pole mass m_p [kg]; 0.1 [S].
+    /// Pole mass m_p \[kg\]; 0.1 \[S\].
     pub pole_mass: f64,
-    /// Half pole length l [m]; 0.5 [S].
+    /// Half pole length l \[m\]; 0.5 \[S\].
     pub half_length: f64,
-    /// Control period dt [s]; 0.02 [P].
+    /// Control period dt \[s\]; 0.02 \[P\].
     pub dt: f64,
-    /// Step limit; 1000 [P].
+    /// Step limit; 1000 \[P\].
     pub max_steps: usize,
-    /// Std of the noise added to xdot after each step [m/s]; 0.01 [P].
+    /// Std of the noise added to xdot after each step \[m/s\]; 0.01 \[P\].
     pub noise_xdot: f64,
-    /// Std of the noise added to thetadot after each step [rad/s]; 0.001 [P].
+    /// Std of the noise added to thetadot after each step \[rad/s\]; 0.001 \[P\].
     pub noise_thetadot: f64,
-    /// Termination at |x| >= this [m]; 2.4 [P].
+    /// Termination at |x| >= this \[m\]; 2.4 \[P\].
     pub x_limit: f64,
-    /// Termination at |theta| >= this [rad]; 0.7 [P].
+    /// Termination at |theta| >= this \[rad\]; 0.7 \[P\].
     pub theta_limit: f64,
-    /// Start: x0 ~ U[-a, a] [m]; 0.5 [P].
+    /// Start: x0 ~ U\[-a, a\] \[m\]; 0.5 \[P\].
     pub start_x: f64,
-    /// Start: theta0 ~ U[-a, a] [rad]; 0.2 [P].
+    /// Start: theta0 ~ U\[-a, a\] \[rad\]; 0.2 \[P\].
     pub start_theta: f64,
-    /// Success: the final |x| and |theta| within this; 0.05 [P].
+    /// Success: the final |x| and |theta| within this; 0.05 \[P\].
     pub target: f64,
-    /// Optional force limit |u| <= this [N]; none by default [P: unclipped].
+    /// Optional force limit |u| <= this \[N\]; none by default \[P: unclipped\].
     pub max_force: Option<f64>,
-    /// Q on (x, xdot, theta, thetadot); (1, 0.1, 1, 0.1) [C].
+    /// Q on (x, xdot, theta, thetadot); (1, 0.1, 1, 0.1) \[C\].
     pub q: [f64; 4],
-    /// R on u; 0.01 [C].
+    /// R on u; 0.01 \[C\].
     pub r: f64,
 }
 
@@ -120,7 +120,7 @@ impl CartPole {
 impl Env for CartPole {
     type Obs = [f64; 4];
 
-    /// x0 ~ U[-0.5, 0.5], theta0 ~ U[-0.2, 0.2], zero velocities [P]; the same stream then
+    /// x0 ~ U\[-0.5, 0.5\], theta0 ~ U\[-0.2, 0.2\], zero velocities \[P\]; the same stream then
     /// drives the dynamics noise.
     fn reset(&mut self, seed: u64) -> [f64; 4] {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
@@ -140,7 +140,7 @@ impl Env for CartPole {
     }
 
     /// Euler step, then xdot += N(0, noise_xdot^2), thetadot += N(0, noise_thetadot^2)
-    /// [P for the stds, C for where they enter]. A zero std draws nothing.
+    /// \[P for the stds, C for where they enter\]. A zero std draws nothing.
     fn step(&mut self, action: f64) -> Step<[f64; 4]> {
         let u = match self.config.max_force {
             Some(m) => action.clamp(-m, m),

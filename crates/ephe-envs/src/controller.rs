@@ -6,14 +6,14 @@ use crate::policy::Policy;
 /// Names of the 7 parameters, in order.
 pub const PARAM_NAMES: [&str; 7] = ["k1", "k2", "k3", "k4", "phi_s_deg", "omega", "beta"];
 
-/// theta = (k1, k2, k3, k4, phi_s [deg], omega [rad/s], beta) (TASKS.md section 3).
+/// theta = (k1, k2, k3, k4, phi_s \[deg\], omega \[rad/s\], beta) (TASKS.md section 3).
 ///
 /// If |phi_obs| < phi_s: u = k1 phi + k2 phidot + k3 vartheta + k4 varthetadot (observed);
 /// else u = y_c, the CPG's output. Then u is saturated to +-max_torque. The CPG
 /// x_c' = omega y_c + beta phidot_obs, y_c' = -omega x_c runs at every step, whichever
 /// controller acts, discretised exactly over dt with the input held: a rotation by
 /// omega dt of the old state, then x_c += beta phidot sin(omega dt) / omega and
-/// y_c -= beta phidot (1 - cos(omega dt)) / omega. phi_s is clamped to [1, 89] deg; no
+/// y_c -= beta phidot (1 - cos(omega dt)) / omega. phi_s is clamped to \[1, 89\] deg; no
 /// other parameter is clamped.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SwitchingController {

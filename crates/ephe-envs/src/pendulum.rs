@@ -10,27 +10,27 @@ use std::f64::consts::PI;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PendulumConfig {
-    /// Mass m [kg]; 1 [S: Doya 2000].
+    /// Mass m \[kg\]; 1 \[S: Doya 2000\].
     pub mass: f64,
-    /// Length l [m]; 1 [S: Doya 2000].
+    /// Length l \[m\]; 1 \[S: Doya 2000\].
     pub length: f64,
-    /// Gravity g [m/s^2]; 9.8 [S: Doya 2000].
+    /// Gravity g \[m/s^2\]; 9.8 \[S: Doya 2000\].
     pub gravity: f64,
-    /// Viscous friction mu [N m s]; 0.01 [S: Doya 2000].
+    /// Viscous friction mu \[N m s\]; 0.01 \[S: Doya 2000\].
     pub friction: f64,
-    /// Torque limit |u| <= u_max [N m]; 5 [P].
+    /// Torque limit |u| <= u_max \[N m\]; 5 \[P\].
     pub max_torque: f64,
-    /// Control period dt [s]; 0.02 [P].
+    /// Control period dt \[s\]; 0.02 \[P\].
     pub dt: f64,
-    /// RK4 substeps per control period; 4 [C].
+    /// RK4 substeps per control period; 4 \[C\].
     pub substeps: usize,
-    /// Step limit; 1000 [P].
+    /// Step limit; 1000 \[P\].
     pub max_steps: usize,
-    /// Termination when |phidot| >= this [rad/s]; 4 pi [P].
+    /// Termination when |phidot| >= this \[rad/s\]; 4 pi \[P\].
     pub max_speed: f64,
-    /// Q on (phi wrapped, phidot); (1, 0.1) [C].
+    /// Q on (phi wrapped, phidot); (1, 0.1) \[C\].
     pub q: [f64; 2],
-    /// R on u; 0.01 [C].
+    /// R on u; 0.01 \[C\].
     pub r: f64,
 }
 
@@ -99,7 +99,7 @@ impl Pendulum {
 impl Env for Pendulum {
     type Obs = [f64; 2];
 
-    /// phi0 ~ U[-pi, pi), phidot0 = 0 [P].
+    /// phi0 ~ U\[-pi, pi), phidot0 = 0 [P\].
     fn reset(&mut self, seed: u64) -> [f64; 2] {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let u: f64 = rng.random();

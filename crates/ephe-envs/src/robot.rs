@@ -14,45 +14,45 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobotConfig {
-    /// Wheel mass m [kg]; 0.03 [S: NXTway-GS].
+    /// Wheel mass m \[kg\]; 0.03 \[S: NXTway-GS\].
     pub wheel_mass: f64,
-    /// Wheel radius R [m]; 0.04 [S].
+    /// Wheel radius R \[m\]; 0.04 \[S\].
     pub wheel_radius: f64,
-    /// Body mass M [kg]; 0.6 [S].
+    /// Body mass M \[kg\]; 0.6 \[S\].
     pub body_mass: f64,
-    /// Distance from the axle to the body's centre of mass L [m]; 0.072 [S].
+    /// Distance from the axle to the body's centre of mass L \[m\]; 0.072 \[S\].
     pub com_distance: f64,
-    /// Motor inertia Jm [kg m^2]; 1e-5 [S].
+    /// Motor inertia Jm \[kg m^2\]; 1e-5 \[S\].
     pub motor_inertia: f64,
-    /// Friction between body and motor fm; 0.0022 [S].
+    /// Friction between body and motor fm; 0.0022 \[S\].
     pub motor_friction: f64,
-    /// Friction between wheel and floor fw; 0 [S].
+    /// Friction between wheel and floor fw; 0 \[S\].
     pub wheel_friction: f64,
-    /// Gravity g [m/s^2]; 9.81 [S].
+    /// Gravity g \[m/s^2\]; 9.81 \[S\].
     pub gravity: f64,
-    /// The bumpers act beyond |phi| > phi_c [deg]; 30 [C].
+    /// The bumpers act beyond |phi| > phi_c \[deg\]; 30 \[C\].
     pub bumper_angle_deg: f64,
-    /// The body rests on its bumper at this tilt [deg] (sets k_b); 60 [P].
+    /// The body rests on its bumper at this tilt \[deg\] (sets k_b); 60 \[P\].
     pub rest_angle_deg: f64,
-    /// Damping ratio zeta of the bounce (sets c_b); 0.1 [C].
+    /// Damping ratio zeta of the bounce (sets c_b); 0.1 \[C\].
     pub bumper_damping_ratio: f64,
-    /// Torque limit per wheel |u| <= u_max [N m]; 0.07 [C].
+    /// Torque limit per wheel |u| <= u_max \[N m\]; 0.07 \[C\].
     pub max_torque: f64,
-    /// Control period dt [s]; 0.02 [P].
+    /// Control period dt \[s\]; 0.02 \[P\].
     pub dt: f64,
-    /// RK4 substeps per control period; 5 [C].
+    /// RK4 substeps per control period; 5 \[C\].
     pub substeps: usize,
-    /// Step limit (the only end of an episode); 1000 [P].
+    /// Step limit (the only end of an episode); 1000 \[P\].
     pub max_steps: usize,
-    /// Std of the noise added to each observed state component; 0.01 [P].
+    /// Std of the noise added to each observed state component; 0.01 \[P\].
     pub observation_noise: f64,
-    /// Q on (phi, phidot, vartheta, varthetadot); (5, 0.05, 0, 0.01) [C].
+    /// Q on (phi, phidot, vartheta, varthetadot); (5, 0.05, 0, 0.01) \[C\].
     pub q: [f64; 4],
-    /// R on u; 1 [C].
+    /// R on u; 1 \[C\].
     pub r: f64,
-    /// Success: |phi| below this [deg] ...; 10 [C].
+    /// Success: |phi| below this \[deg\] ...; 10 \[C\].
     pub success_angle_deg: f64,
-    /// ... in each of the last this many pre-step states; 100 [C].
+    /// ... in each of the last this many pre-step states; 100 \[C\].
     pub success_window: usize,
 }
 
@@ -100,7 +100,7 @@ pub struct RobotModel {
     pub fm: f64,
     /// fw.
     pub fw: f64,
-    /// phi_c [rad].
+    /// phi_c \[rad\].
     pub phi_c: f64,
     /// k_b = M g L sin(rest) / (rest - phi_c).
     pub k_b: f64,
@@ -152,7 +152,7 @@ impl RobotModel {
     }
 
     /// d/dt (phi, phidot, vartheta, varthetadot) under wheel torque `u`: the 2x2 mass
-    /// matrix [[E11, E12], [E12, E22]] on (vartheta'', phi'') solved by Cramer's rule.
+    /// matrix \[[E11, E12\], \[E12, E22\]] on (vartheta'', phi'') solved by Cramer's rule.
     #[inline]
     pub fn derivative(&self, x: &[f64; 4], u: f64) -> [f64; 4] {
         let [phi, phidot, _theta, thetadot] = *x;
@@ -221,7 +221,7 @@ impl Robot {
 impl Env for Robot {
     type Obs = [f64; 4];
 
-    /// Rest on the bumper: phi = +60 deg, all rates 0, vartheta = 0 [P]; the seed drives the
+    /// Rest on the bumper: phi = +60 deg, all rates 0, vartheta = 0 \[P\]; the seed drives the
     /// observation noise only.
     fn reset(&mut self, seed: u64) -> [f64; 4] {
         let start = [self.config.rest_angle_deg.to_radians(), 0.0, 0.0, 0.0];

@@ -107,9 +107,9 @@ pub const EVAL_EPISODES: usize = 10;
 /// Episodes that must succeed for the policy to count as a success.
 pub const EVAL_SUCCESS_MIN: usize = 9;
 /// The robot's evaluation episodes use the noise seeds `ROBOT_EVAL_SEED + k`, fixed so that
-/// the same parameters always get the same evaluation [C].
+/// the same parameters always get the same evaluation \[C\].
 pub const ROBOT_EVAL_SEED: u64 = 0x0E7A_1000;
-/// The pendulum's success rule [C]: not terminated, and |phi| below this [rad] in each of
+/// The pendulum's success rule \[C\]: not terminated, and |phi| below this \[rad\] in each of
 /// the last [`PENDULUM_SUCCESS_WINDOW`] pre-step states (upright at the end).
 pub const PENDULUM_SUCCESS_ANGLE: f64 = 0.2;
 /// See [`PENDULUM_SUCCESS_ANGLE`].
@@ -295,9 +295,9 @@ impl Task {
     /// One training episode: every random draw (start state, dynamics noise, observation
     /// noise) comes from `seed` alone.
     ///
-    /// Success rules: pendulum [C], upright (|phi| < 0.2 rad) in each of the last 100
-    /// pre-step states and not terminated; cart-pole [P], all steps run and the final state
-    /// in the target region |x|, |theta| <= 0.05; robot [C], |phi| < 10 deg in each of the
+    /// Success rules: pendulum \[C\], upright (|phi| < 0.2 rad) in each of the last 100
+    /// pre-step states and not terminated; cart-pole \[P\], all steps run and the final state
+    /// in the target region |x|, |theta| <= 0.05; robot \[C\], |phi| < 10 deg in each of the
     /// states x_900 ... x_999.
     pub fn episode(&self, params: &[f64], seed: u64) -> Result<Episode, EnvError> {
         self.check_params(params)?;

@@ -2,7 +2,7 @@
 //!
 //! Each generation perturbs the current parameters theta by N uniform steps
 //! dtheta_n ~ U(-b, b) (per coordinate), evaluates J(theta + dtheta_n), and regresses
-//! the returns on [dtheta_n, 1] by least squares: the slope is the gradient estimate and the
+//! the returns on \[dtheta_n, 1\] by least squares: the slope is the gradient estimate and the
 //! intercept stands for J(theta). Then theta += alpha * gradient (per coordinate).
 //! When N < dim + 1 the system is underdetermined and the minimum-norm solution is taken
 //! (the pseudo-inverse, through nalgebra's SVD).
@@ -155,9 +155,9 @@ impl FiniteDifference {
     }
 }
 
-/// Least-squares fit of `returns` on `[dtheta_n, 1]`: returns (gradient, intercept).
+/// Least-squares fit of `returns` on `\[dtheta_n, 1\]`: returns (gradient, intercept).
 ///
-/// Solves min ||A x - J||_2 with A's rows [dtheta_n, 1]; among the minimisers it takes the
+/// Solves min ||A x - J||_2 with A's rows \[dtheta_n, 1\]; among the minimisers it takes the
 /// one of least norm (pseudo-inverse by SVD, singular values below
 /// max(N, d+1) * eps * s_max treated as zero).
 pub fn regress_gradient(perturbations: &[&[f64]], returns: &[f64]) -> (Vec<f64>, f64) {

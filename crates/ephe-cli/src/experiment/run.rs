@@ -197,7 +197,7 @@ fn run_job(
     }))
 }
 
-/// A diverged run scores 0 from its divergence on: its policy is unusable [our choice].
+/// A diverged run scores 0 from its divergence on: its policy is unusable \[our choice\].
 fn diverged_row(iteration: u64) -> Row {
     Row {
         iteration,

@@ -107,7 +107,7 @@ pub enum MeanSetting {
     Named(String),
 }
 
-/// One method entry (`[[methods]]`).
+/// One method entry (`\[[methods\]]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MethodSpec {
@@ -201,7 +201,7 @@ pub struct TrajectoriesSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Claim {
-    /// `method`'s mean curve is above each of `others` at every iteration in [from, to].
+    /// `method`'s mean curve is above each of `others` at every iteration in \[from, to\].
     Ahead {
         /// The claim in words.
         text: String,
@@ -215,7 +215,7 @@ pub enum Claim {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         to: Option<u64>,
     },
-    /// `method`'s mean curve is below each of `others` at every iteration in [from, to].
+    /// `method`'s mean curve is below each of `others` at every iteration in \[from, to\].
     Behind {
         /// The claim in words.
         text: String,
@@ -248,7 +248,7 @@ pub enum Claim {
         text: String,
         /// The method.
         method: String,
-        /// The paper's rate in [0, 1].
+        /// The paper's rate in \[0, 1\].
         paper: f64,
     },
     /// `method` has the highest success rate (ties count as agreement).
@@ -367,8 +367,8 @@ impl ExperimentSpec {
     }
 
     /// The config of method `m` for run `r`: settings resolved against the task, the run's
-    /// seed `derive(seed, [Run, r])` and, for `initial_mean = "uniform"`, a start drawn from
-    /// the stream `[Init, r]`. Every method's run r shares these seeds and this start
+    /// seed `derive(seed, \[Run, r\])` and, for `initial_mean = "uniform"`, a start drawn from
+    /// the stream `\[Init, r\]`. Every method's run r shares these seeds and this start
     /// (common random numbers, so that methods are compared on equal terms).
     pub fn method_config(&self, m: usize, r: usize) -> Result<MethodConfig> {
         let spec = &self.methods[m];
