@@ -2,7 +2,7 @@
 //! each in JSON lines over its stdin and stdout.
 //!
 //! Request, one line per candidate: `{"id": 3, "generation": 0, "attempt": 0, "seed": 123,
-//! "params": \[...\]}`. Reply, one line: `{"id": 3, "return": 41.5}` or
+//! "params": [...]}`. Reply, one line: `{"id": 3, "return": 41.5}` or
 //! `{"id": 3, "invalid": true, "reason": "fell off the table"}`.
 //! An invalid episode is evaluated again with the seed of the next attempt, up to
 //! `max_invalid` times; it never enters the update. A crashed or hung (timeout) evaluator is

@@ -97,7 +97,7 @@ impl State {
 
     /// The episode seed of candidate `id` of `generation`, attempt `attempt` (0 first; an
     /// episode reported invalid is retried with the next attempt's seed):
-    /// `derive(episode_seed, \[Episode, generation, id\])` for attempt 0, with `attempt`
+    /// `derive(episode_seed, [Episode, generation, id])` for attempt 0, with `attempt`
     /// appended to the path after that.
     pub fn episode_seed(&self, generation: u64, id: usize, attempt: u32) -> u64 {
         let base = [Stream::Episode as u64, generation, id as u64];
@@ -177,7 +177,7 @@ pub struct AskOutput {
 }
 
 /// Parses what `tell` reads: either a JSON array of returns in candidate order, or
-/// `{"generation": g, "returns": \[...\]}` where the returns are numbers in order or
+/// `{"generation": g, "returns": [...]}` where the returns are numbers in order or
 /// `{"id": i, "return": r}` objects in any order. Returns the returns in candidate order.
 pub fn parse_returns(text: &str, generation: u64, count: usize) -> Result<Vec<f64>> {
     let value: Value = serde_json::from_str(text).context(

@@ -13,7 +13,7 @@ use std::time::Duration;
 /// How to build the optimizer: a TOML file or flags.
 #[derive(Args, Debug, Clone, Default)]
 pub struct MethodFlags {
-    /// A TOML file with the method's config (`method = "ephe"`, `initial_mean = \[...\]`, ...).
+    /// A TOML file with the method's config (`method = "ephe"`, `initial_mean = [...]`, ...).
     #[arg(long, conflicts_with = "method")]
     pub config: Option<PathBuf>,
     /// ephe, pgpe or fd.

@@ -155,7 +155,7 @@ impl FiniteDifference {
     }
 }
 
-/// Least-squares fit of `returns` on `\[dtheta_n, 1\]`: returns (gradient, intercept).
+/// Least-squares fit of `returns` on `[dtheta_n, 1]`: returns (gradient, intercept).
 ///
 /// Solves min ||A x - J||_2 with A's rows \[dtheta_n, 1\]; among the minimisers it takes the
 /// one of least norm (pseudo-inverse by SVD, singular values below

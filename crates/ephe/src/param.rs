@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 /// A setting given either as one scalar for every parameter or as one value per parameter.
 ///
 /// In TOML and JSON a scalar is written as a number (`initial_std = 1.0`) and a vector as an
-/// array (`initial_std = \[1.0, 0.5\]`).
+/// array (`initial_std = [1.0, 0.5]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum PerParam {

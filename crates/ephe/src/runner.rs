@@ -12,7 +12,7 @@ pub struct EvalContext {
     pub generation: u64,
     /// The candidate's index in the generation.
     pub sample: usize,
-    /// The episode's seed, `derive(episode_seed, \[Episode, generation, sample\])`: use it for
+    /// The episode's seed, `derive(episode_seed, [Episode, generation, sample])`: use it for
     /// every random draw of the episode (start state, noise).
     pub seed: u64,
 }
@@ -95,7 +95,7 @@ where
 /// Runs one generation: ask, evaluate every candidate in parallel, tell.
 ///
 /// Candidate `sample` of generation `g` gets the episode seed
-/// `derive(episode_seed, \[Episode, g, sample\])` (see [`EvalContext::seed`]); it is the
+/// `derive(episode_seed, [Episode, g, sample])` (see [`EvalContext::seed`]); it is the
 /// building block of [`run`], for loops that checkpoint or log between generations.
 /// On an error (for example a non-finite return) the optimizer is left as `tell` leaves it:
 /// unchanged, with the generation still pending.

@@ -1,7 +1,7 @@
 //! Derivation of every random stream from the user's seed.
 //!
 //! One function, [`derive()`], maps a user seed and a path of indices
-//! (for example `\[Stream::Sample, run, generation, sample\]`) to a 64-bit stream seed,
+//! (for example `[Stream::Sample, run, generation, sample]`) to a 64-bit stream seed,
 //! and [`rng`] turns that into a portable generator. Because each stream depends only on
 //! its path, never on the order in which work items are scheduled, results are identical
 //! bit for bit at any thread count and on every platform.
@@ -22,18 +22,18 @@ const GOLDEN: u64 = 0x9E37_79B9_7F4A_7C15;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u64)]
 pub enum Stream {
-    /// Sampling of candidates by an optimizer: `\[Sample, generation, sample\]`.
+    /// Sampling of candidates by an optimizer: `[Sample, generation, sample]`.
     Sample = 1,
-    /// Episode randomness (start state, noise): `\[Episode, run, generation, sample\]`.
+    /// Episode randomness (start state, noise): `[Episode, run, generation, sample]`.
     Episode = 2,
-    /// Per-run seeds of an experiment: `\[Run, run\]`.
+    /// Per-run seeds of an experiment: `[Run, run]`.
     Run = 3,
-    /// Episodes of an evaluation protocol: `\[Evaluation, run, generation, episode\]`.
+    /// Episodes of an evaluation protocol: `[Evaluation, run, generation, episode]`.
     Evaluation = 4,
-    /// Initial parameters drawn at random: `\[Init, run\]`.
+    /// Initial parameters drawn at random: `[Init, run]`.
     Init = 5,
     /// Draws made after training, for figures (policies sampled from a final
-    /// distribution and their episodes): `\[Analysis, run, k\]`.
+    /// distribution and their episodes): `[Analysis, run, k]`.
     Analysis = 6,
 }
 
@@ -47,7 +47,7 @@ fn mix(mut z: u64) -> u64 {
 
 /// Derives the seed of the stream at `path` under the user's `seed`.
 ///
-/// `derive(s, &\[a, b, c\])` = `m(m(m(m(s) + a + G) + b + G) + c + G)` with `m` the SplitMix64
+/// `derive(s, &[a, b, c])` = `m(m(m(m(s) + a + G) + b + G) + c + G)` with `m` the SplitMix64
 /// finaliser and `G` its golden-ratio increment (wrapping arithmetic).
 pub fn derive(seed: u64, path: &[u64]) -> u64 {
     path.iter().fold(mix(seed), |acc, &p| {

@@ -186,8 +186,8 @@ fn sweep_chart(spec: &ExperimentSpec, summaries: &[MethodSummary], tag: &str) ->
 }
 
 /// Fig. 6: policies drawn from the final distribution N(eta, sigma^2) of one run, each
-/// run for one noisy episode. Policy k uses the stream `\[Analysis, run, k\]` for its
-/// parameters and the episode seed `derive(seed, \[Analysis, run, k, 1\])`.
+/// run for one noisy episode. Policy k uses the stream `[Analysis, run, k]` for its
+/// parameters and the episode seed `derive(seed, [Analysis, run, k, 1])`.
 pub fn sampled_episodes(
     spec: &ExperimentSpec,
     results: &[RunResult],

@@ -107,7 +107,7 @@ pub enum MeanSetting {
     Named(String),
 }
 
-/// One method entry (`\[[methods\]]`).
+/// One method entry (`[[methods]]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MethodSpec {
@@ -367,8 +367,8 @@ impl ExperimentSpec {
     }
 
     /// The config of method `m` for run `r`: settings resolved against the task, the run's
-    /// seed `derive(seed, \[Run, r\])` and, for `initial_mean = "uniform"`, a start drawn from
-    /// the stream `\[Init, r\]`. Every method's run r shares these seeds and this start
+    /// seed `derive(seed, [Run, r])` and, for `initial_mean = "uniform"`, a start drawn from
+    /// the stream `[Init, r]`. Every method's run r shares these seeds and this start
     /// (common random numbers, so that methods are compared on equal terms).
     pub fn method_config(&self, m: usize, r: usize) -> Result<MethodConfig> {
         let spec = &self.methods[m];
