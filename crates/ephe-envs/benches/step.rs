@@ -77,5 +77,28 @@ fn episodes(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, steps, episodes);
+/// The same episodes, [`batch::LANES`] at a time in SIMD lanes (`Task::episodes_batch`).
+fn batched(c: &mut Criterion) {
+    let mut g = c.benchmark_group("episodes_batched_1000_steps");
+    let lanes = batch::LANES;
+    g.throughput(Throughput::Elements(1000 * lanes as u64));
+    g.sample_size(30);
+    let cases = [
+        (Task::pendulum(), vec![0.0; 256]),
+        (Task::cartpole(), vec![10.0, 11.1, 66.3, 17.2]),
+        (Task::robot(), fixture()),
+    ];
+    for (task, params) in cases {
+        let refs: Vec<&[f64]> = vec![params.as_slice(); lanes];
+        let seeds: Vec<u64> = (0..lanes as u64).collect();
+        let eps = task.episodes_batch(&refs, &seeds).unwrap();
+        assert!(eps.iter().all(|e| e.steps == 1000));
+        g.bench_function(task.name(), |b| {
+            b.iter(|| black_box(task.episodes_batch(&refs, &seeds).unwrap()[0].ret))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, steps, episodes, batched);
 criterion_main!(benches);

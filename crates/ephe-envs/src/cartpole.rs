@@ -98,7 +98,7 @@ impl CartPole {
         let c = &self.config;
         let [x, xdot, theta, thetadot] = s;
         let total = c.cart_mass + c.pole_mass;
-        let (sin, cos) = theta.sin_cos();
+        let (sin, cos) = crate::math::sin_cos(theta);
         let temp = (u + c.pole_mass * c.half_length * thetadot * thetadot * sin) / total;
         let theta_acc = (c.gravity * sin - cos * temp)
             / (c.half_length * (4.0 / 3.0 - c.pole_mass * cos * cos / total));
@@ -117,16 +117,22 @@ impl CartPole {
     }
 }
 
+/// The start drawn from `seed` and the generator, left where the noise continues from.
+pub(crate) fn random_start(c: &CartPoleConfig, seed: u64) -> ([f64; 4], Xoshiro256PlusPlus) {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let x = c.start_x * (2.0 * rng.random::<f64>() - 1.0);
+    let theta = c.start_theta * (2.0 * rng.random::<f64>() - 1.0);
+    ([x, 0.0, theta, 0.0], rng)
+}
+
 impl Env for CartPole {
     type Obs = [f64; 4];
 
     /// x0 ~ U\[-0.5, 0.5\], theta0 ~ U\[-0.2, 0.2\], zero velocities \[P\]; the same stream then
     /// drives the dynamics noise.
     fn reset(&mut self, seed: u64) -> [f64; 4] {
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        let x = self.config.start_x * (2.0 * rng.random::<f64>() - 1.0);
-        let theta = self.config.start_theta * (2.0 * rng.random::<f64>() - 1.0);
-        self.state = [x, 0.0, theta, 0.0];
+        let (state, rng) = random_start(&self.config, seed);
+        self.state = state;
         self.steps = 0;
         self.rng = rng;
         self.state

@@ -79,6 +79,20 @@ impl SwitchingController {
         self.yc = -self.sin * x + self.cos * y - b * self.input_y;
     }
 
+    /// (gains, threshold \[rad\], beta, cos(omega dt), sin(omega dt), input_x, input_y): what the
+    /// batched rollout needs to run this controller lane-wise.
+    pub(crate) fn coefficients(&self) -> ([f64; 4], f64, f64, f64, f64, f64, f64) {
+        (
+            self.gains,
+            self.threshold,
+            self.beta,
+            self.cos,
+            self.sin,
+            self.input_x,
+            self.input_y,
+        )
+    }
+
     /// Sets the CPG's state (for tests and for a warm start).
     pub fn set_cpg_state(&mut self, xc: f64, yc: f64) {
         self.xc = xc;

@@ -34,7 +34,7 @@ pub trait Env {
 #[inline]
 pub fn quadratic_reward(x: &[f64], q_diag: &[f64], u: f64, r: f64) -> f64 {
     let cost: f64 = x.iter().zip(q_diag).map(|(x, q)| q * x * x).sum();
-    (-cost - r * u * u).exp()
+    crate::math::exp(-cost - r * u * u)
 }
 
 /// One classic fourth-order Runge-Kutta step of `dx/dt = f(x)` over `h`.

@@ -22,10 +22,12 @@
 //! # Ok::<(), ephe_envs::EnvError>(())
 //! ```
 
+pub mod batch;
 pub mod cartpole;
 pub mod controller;
 pub mod env;
 pub mod error;
+pub mod math;
 pub mod pendulum;
 pub mod policy;
 pub mod robot;

@@ -119,7 +119,12 @@ impl Env for Pendulum {
         let reward = self.reward(&self.state, u);
         let ml2 = c.mass * c.length * c.length;
         let (a_fric, a_grav, a_u) = (c.friction / ml2, c.gravity / c.length, u / ml2);
-        let f = |x: &[f64; 2]| [x[1], -a_fric * x[1] + a_grav * x[0].sin() + a_u];
+        let f = |x: &[f64; 2]| {
+            [
+                x[1],
+                -a_fric * x[1] + a_grav * crate::math::sin_cos(x[0]).0 + a_u,
+            ]
+        };
         let h = c.dt / c.substeps as f64;
         for _ in 0..c.substeps {
             self.state = rk4(self.state, h, f);

@@ -101,8 +101,8 @@ impl RbfPolicy {
         let mut a = [0.0; RBF_GRID];
         let mut b = [0.0; RBF_GRID];
         for k in 0..RBF_GRID {
-            a[k] = (ka * (phi_w - RbfGrid::angle_centre(k)).powi(2)).exp();
-            b[k] = (kb * (phidot - RbfGrid::velocity_centre(k)).powi(2)).exp();
+            a[k] = crate::math::exp(ka * (phi_w - RbfGrid::angle_centre(k)).powi(2));
+            b[k] = crate::math::exp(kb * (phidot - RbfGrid::velocity_centre(k)).powi(2));
         }
         (a, b)
     }
@@ -131,6 +131,6 @@ impl RbfPolicy {
 impl Policy for RbfPolicy {
     #[inline]
     fn act(&mut self, observation: &[f64]) -> f64 {
-        self.max_action * self.activation(observation[0], observation[1]).tanh()
+        self.max_action * crate::math::tanh(self.activation(observation[0], observation[1]))
     }
 }

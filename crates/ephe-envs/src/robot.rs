@@ -156,7 +156,7 @@ impl RobotModel {
     #[inline]
     pub fn derivative(&self, x: &[f64; 4], u: f64) -> [f64; 4] {
         let [phi, phidot, _theta, thetadot] = *x;
-        let (sin, cos) = phi.sin_cos();
+        let (sin, cos) = crate::math::sin_cos(phi);
         let e12 = self.mlr * cos - self.two_jm;
         let rhs1 = 2.0 * u + self.mlr * phidot * phidot * sin
             - 2.0 * (self.fm + self.fw) * thetadot

@@ -54,4 +54,6 @@ pub use crate::method::{AnyOptimizer, MethodConfig};
 pub use crate::optimizer::{Details, Optimizer, Report, ReturnStats};
 pub use crate::param::{Candidates, PerParam};
 pub use crate::pgpe::{Pgpe, PgpeConfig};
-pub use crate::runner::{EvalContext, RunOptions, RunOutcome, StopReason, generation, run};
+pub use crate::runner::{
+    EvalContext, RunOptions, RunOutcome, StopReason, generation, generation_batched, run,
+};

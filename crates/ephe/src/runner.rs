@@ -123,3 +123,49 @@ where
         .collect();
     optimizer.tell(&returns)
 }
+
+/// Like [`generation`], for an objective that evaluates several candidates at once (a
+/// batched simulator): the candidates are cut into chunks of `batch` (the last may be
+/// shorter), the chunks are evaluated in parallel, and `objective` gets each chunk's
+/// parameters and contexts and returns one return per candidate, in order. The episode
+/// seeds are those of [`generation`], so a batched objective that computes what a per-episode
+/// one computes gives the same run.
+pub fn generation_batched<O, F>(
+    optimizer: &mut O,
+    batch: usize,
+    objective: &F,
+    episode_seed: u64,
+) -> Result<Report>
+where
+    O: Optimizer + ?Sized,
+    F: Fn(&[&[f64]], &[EvalContext]) -> Vec<f64> + Sync,
+{
+    let generation = optimizer.generation();
+    let candidates = optimizer.ask();
+    let n = candidates.len();
+    let batch = batch.max(1);
+    let chunks: Vec<Vec<f64>> = (0..n.div_ceil(batch))
+        .into_par_iter()
+        .map(|c| {
+            let (lo, hi) = (c * batch, ((c + 1) * batch).min(n));
+            let params: Vec<&[f64]> = (lo..hi).map(|i| candidates.get(i)).collect();
+            let contexts: Vec<EvalContext> = (lo..hi)
+                .map(|sample| EvalContext {
+                    generation,
+                    sample,
+                    seed: seed::derive(
+                        episode_seed,
+                        &[Stream::Episode as u64, generation, sample as u64],
+                    ),
+                })
+                .collect();
+            let mut returns = objective(&params, &contexts);
+            // A short answer would misalign every later return: pad with NaN, which tell
+            // rejects with the candidate's index.
+            returns.resize(hi - lo, f64::NAN);
+            returns
+        })
+        .collect();
+    let returns: Vec<f64> = chunks.into_iter().flatten().collect();
+    optimizer.tell(&returns)
+}

@@ -139,10 +139,14 @@ fn run_job(
     progress.inc(state.rows.len() as u64);
     let task = &spec.task;
     let episode_root = seed::derive(spec.seed, &[Stream::Episode as u64, r as u64]);
-    let objective = |p: &[f64], ctx: ephe::EvalContext| match task.episode(p, ctx.seed) {
-        Ok(e) => e.ret,
-        // Non-finite parameters: the optimizer has diverged; tell rejects the NaN.
-        Err(_) => f64::NAN,
+    // Episodes run in SIMD lanes (bit for bit the scalar episodes, see ephe_envs::batch).
+    let objective = |ps: &[&[f64]], ctxs: &[ephe::EvalContext]| {
+        let seeds: Vec<u64> = ctxs.iter().map(|c| c.seed).collect();
+        match task.episodes_batch(ps, &seeds) {
+            Ok(eps) => eps.iter().map(|e| e.ret).collect(),
+            // Non-finite parameters: the optimizer has diverged; tell rejects the NaN.
+            Err(_) => vec![f64::NAN; ps.len()],
+        }
     };
     let mut done_now = 0;
     while (state.rows.len() as u64) < spec.iterations {
@@ -153,8 +157,9 @@ fn run_job(
         let row = if state.diverged_at.is_some() {
             diverged_row(iteration)
         } else {
-            match ephe::generation(&mut state.optimizer, &objective, episode_root) {
-                Ok(report) => match task.evaluate(state.optimizer.mean()) {
+            let batch = ephe_envs::batch::LANES;
+            match ephe::generation_batched(&mut state.optimizer, batch, &objective, episode_root) {
+                Ok(report) => match task.evaluate_batch(state.optimizer.mean()) {
                     Ok(eval) => Row {
                         iteration,
                         mean_return: report.returns.mean,
@@ -185,7 +190,7 @@ fn run_job(
     }
     let evaluation = match state.diverged_at {
         Some(_) => None,
-        None => Some(task.evaluate(state.optimizer.mean())?),
+        None => Some(task.evaluate_batch(state.optimizer.mean())?),
     };
     Ok(Some(RunResult {
         method: m,

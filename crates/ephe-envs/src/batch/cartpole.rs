@@ -1,0 +1,109 @@
+//! The cart-pole with the linear policy, [`LANES`] episodes at a time.
+
+use super::Book;
+use super::lanes::{LANES, V, exp, sin_cos};
+use crate::cartpole::CartPoleConfig;
+use rand::rngs::Xoshiro256PlusPlus;
+use rand_distr::{Distribution, StandardNormal};
+
+/// One chunk's result per lane: return, steps, terminated, in the target region at the end.
+pub(crate) type LaneResult = (f64, usize, bool, bool);
+
+/// Runs up to [`LANES`] episodes (`gains[l]`, from `starts[l]`, noise from `rngs[l]`, which
+/// continue where the start was drawn) in lockstep.
+pub(crate) fn run_chunk(
+    c: &CartPoleConfig,
+    gains: &[&[f64]],
+    starts: &[[f64; 4]],
+    rngs: &mut [Xoshiro256PlusPlus],
+) -> Vec<LaneResult> {
+    let active = gains.len();
+    let mut k = [[0.0; LANES]; 4];
+    let mut s = [[0.0; LANES]; 4];
+    for l in 0..LANES {
+        let src = l.min(active - 1);
+        for i in 0..4 {
+            k[i][l] = gains[src][i];
+            s[i][l] = starts[src][i];
+        }
+    }
+    let mut book = Book::new(active, c.max_steps, 0);
+    chunk_loop(c, &k, &mut s, &mut book, rngs);
+    (0..active)
+        .map(|l| {
+            let in_target = s[0][l].abs() <= c.target && s[2][l].abs() <= c.target;
+            (
+                book.ret[l],
+                book.steps[l],
+                book.terminated[l],
+                !book.terminated[l] && in_target,
+            )
+        })
+        .collect()
+}
+
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512dq+avx512vl", "x86_64+avx2+fma"))]
+fn chunk_loop(
+    c: &CartPoleConfig,
+    k: &[V; 4],
+    s: &mut [V; 4],
+    book: &mut Book,
+    rngs: &mut [Xoshiro256PlusPlus],
+) {
+    let total = c.cart_mass + c.pole_mass;
+    while book.any_alive() {
+        let mut u = [0.0; LANES];
+        let mut cost = [0.0; LANES];
+        for l in 0..LANES {
+            // LinearPolicy: sum of k_i x_i (f64's Sum starts from -0.0).
+            let a = -0.0 + k[0][l] * s[0][l] + k[1][l] * s[1][l] + k[2][l] * s[2][l];
+            u[l] = a + k[3][l] * s[3][l];
+            if let Some(m) = c.max_force {
+                u[l] = u[l].clamp(-m, m);
+            }
+            let q = &c.q;
+            cost[l] = -0.0
+                + q[0] * s[0][l] * s[0][l]
+                + q[1] * s[1][l] * s[1][l]
+                + q[2] * s[2][l] * s[2][l]
+                + q[3] * s[3][l] * s[3][l];
+            cost[l] = -cost[l] - c.r * u[l] * u[l];
+        }
+        let reward = exp(&cost);
+        // CartPole::euler_step, Gymnasium's order.
+        let (sin, cos) = sin_cos(&s[2]);
+        for l in 0..LANES {
+            let (xdot, thetadot) = (s[1][l], s[3][l]);
+            let temp = (u[l] + c.pole_mass * c.half_length * thetadot * thetadot * sin[l]) / total;
+            let theta_acc = (c.gravity * sin[l] - cos[l] * temp)
+                / (c.half_length * (4.0 / 3.0 - c.pole_mass * cos[l] * cos[l] / total));
+            let x_acc = temp - c.pole_mass * c.half_length * theta_acc * cos[l] / total;
+            s[0][l] += c.dt * xdot;
+            s[1][l] = xdot + c.dt * x_acc;
+            s[2][l] += c.dt * thetadot;
+            s[3][l] = thetadot + c.dt * theta_acc;
+        }
+        // Dynamics noise, drawn per running lane in the scalar path's order.
+        for (l, rng) in rngs.iter_mut().enumerate() {
+            if !book.alive[l] {
+                continue;
+            }
+            if c.noise_xdot > 0.0 {
+                let z: f64 = StandardNormal.sample(rng);
+                s[1][l] += c.noise_xdot * z;
+            }
+            if c.noise_thetadot > 0.0 {
+                let z: f64 = StandardNormal.sample(rng);
+                s[3][l] += c.noise_thetadot * z;
+            }
+        }
+        let mut terminated = [false; LANES];
+        for l in 0..LANES {
+            terminated[l] = !(s[0][l].abs() < c.x_limit
+                && s[2][l].abs() < c.theta_limit
+                && s[1][l].is_finite()
+                && s[3][l].is_finite());
+        }
+        book.record(&reward, &terminated);
+    }
+}

@@ -1,0 +1,95 @@
+//! Batched rollouts: up to [`LANES`] episodes of one task advance together, one control
+//! step at a time, in structure-of-arrays layout, so that the arithmetic of all of them runs
+//! in SIMD registers (AVX-512: 8 doubles; AVX2: 4).
+//!
+//! The scalar path (`Task::episode`) stays the reference. The batched path computes the same
+//! equations with the same operations in the same order and the same transcendental kernels
+//! ([`crate::math`]), so each of its episodes is bit for bit the scalar one (tested on every
+//! task, with random and evaluation starts). Its results do not depend on the CPU: each
+//! chunk's step function is compiled for AVX-512, AVX2 and baseline x86-64 (the
+//! `multiversion` crate picks one at run time), and none of them fuses or reorders
+//! floating-point operations.
+//! Terminated episodes stay in their lane, masked out, their return frozen.
+
+pub mod cartpole;
+mod episodes;
+pub mod lanes;
+pub mod pendulum;
+pub mod robot;
+
+use crate::task::EndReason;
+pub use lanes::LANES;
+
+/// Per-lane bookkeeping of a chunk of episodes: return, steps, end, success window.
+#[derive(Debug, Clone)]
+pub(crate) struct Book {
+    pub ret: [f64; LANES],
+    pub steps: [usize; LANES],
+    pub alive: [bool; LANES],
+    pub terminated: [bool; LANES],
+    pub window_ok: [bool; LANES],
+    max_steps: usize,
+    window_start: usize,
+}
+
+impl Book {
+    /// `active` lanes run; the others start finished and are ignored.
+    pub fn new(active: usize, max_steps: usize, window: usize) -> Self {
+        let mut alive = [false; LANES];
+        alive[..active].fill(true);
+        Book {
+            ret: [0.0; LANES],
+            steps: [0; LANES],
+            alive,
+            terminated: [false; LANES],
+            window_ok: [true; LANES],
+            max_steps,
+            window_start: max_steps.saturating_sub(window),
+        }
+    }
+
+    /// Any lane still running.
+    #[inline(always)]
+    pub fn any_alive(&self) -> bool {
+        self.alive.iter().any(|&a| a)
+    }
+
+    /// Before step `t`: marks lanes whose state fails the success predicate in the window.
+    #[inline(always)]
+    pub fn check_window(&mut self, t: usize, ok: &[bool; LANES]) {
+        if t >= self.window_start {
+            for l in 0..LANES {
+                if self.alive[l] && !ok[l] {
+                    self.window_ok[l] = false;
+                }
+            }
+        }
+    }
+
+    /// After a step: adds the rewards of the running lanes and ends those that terminated or
+    /// reached the step limit.
+    #[inline(always)]
+    pub fn record(&mut self, reward: &[f64; LANES], terminated: &[bool; LANES]) {
+        for l in 0..LANES {
+            if self.alive[l] {
+                self.ret[l] += reward[l];
+                self.steps[l] += 1;
+                if terminated[l] {
+                    self.terminated[l] = true;
+                    self.alive[l] = false;
+                } else if self.steps[l] >= self.max_steps {
+                    self.alive[l] = false;
+                }
+            }
+        }
+    }
+
+    /// Lane `l`'s end reason and whether its success window held (false when terminated).
+    pub fn end(&self, l: usize) -> (EndReason, bool) {
+        if self.terminated[l] {
+            (EndReason::Terminated, false)
+        } else {
+            (EndReason::Truncated, self.window_ok[l])
+        }
+    }
+}

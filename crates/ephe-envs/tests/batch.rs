@@ -1,0 +1,137 @@
+//! The batched rollouts against the scalar reference path.
+
+use ephe_envs::Task;
+use rand::rngs::Xoshiro256PlusPlus;
+use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
+
+fn normal(rng: &mut Xoshiro256PlusPlus) -> f64 {
+    StandardNormal.sample(rng)
+}
+
+/// The batched path promises the scalar path's bits, not merely close numbers.
+fn close(a: f64, b: f64) -> bool {
+    a.to_bits() == b.to_bits()
+}
+
+/// Parameter vectors of every kind for `task`: random around typical scales, plus fixed ones.
+fn parameter_sets(task: &Task, rng: &mut Xoshiro256PlusPlus) -> Vec<Vec<f64>> {
+    let mut sets = Vec::new();
+    match task {
+        Task::Pendulum(_) => {
+            for scale in [0.5, 1.0, 2.0, 5.0, 20.0] {
+                for _ in 0..4 {
+                    sets.push((0..256).map(|_| scale * normal(rng)).collect());
+                }
+            }
+            sets.push(vec![0.0; 256]);
+        }
+        Task::Cartpole(_) => {
+            sets.push(vec![10.0, 11.1, 66.3, 17.2]);
+            sets.push(vec![0.0; 4]);
+            sets.push(vec![1.0, 1.0, 10.0, 1.0]);
+            sets.push(vec![1e6, -1e6, 1e7, 1e5]);
+            for _ in 0..20 {
+                sets.push((0..4).map(|_| 35.0 * normal(rng)).collect());
+            }
+        }
+        Task::Robot(_) => {
+            let text = std::fs::read_to_string(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/fixtures/robot_standing.json"
+            ))
+            .unwrap();
+            sets.push(serde_json::from_str(&text).unwrap());
+            sets.push(vec![0.0; 7]);
+            let (lo, hi) = task.parameter_box().unwrap();
+            for _ in 0..20 {
+                sets.push(
+                    lo.iter()
+                        .zip(&hi)
+                        .map(|(l, h)| rng.random_range(*l..*h))
+                        .collect(),
+                );
+            }
+        }
+    }
+    sets
+}
+
+fn tasks() -> [Task; 3] {
+    [Task::pendulum(), Task::cartpole(), Task::robot()]
+}
+
+#[test]
+fn batched_evaluation_protocols_equal_the_scalar_ones() {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+    for task in tasks() {
+        let mut successes = 0;
+        for p in parameter_sets(&task, &mut rng) {
+            let scalar = task.evaluate(&p).unwrap();
+            let batch = task.evaluate_batch(&p).unwrap();
+            for (a, b) in scalar.returns.iter().zip(&batch.returns) {
+                assert!(close(*a, *b), "{}: {a} vs {b} for {p:?}", task.name());
+            }
+            assert_eq!(scalar.successes, batch.successes, "{}", task.name());
+            successes += scalar.successes;
+        }
+        // The fixed sets include successful policies, so the success logic is exercised.
+        if !matches!(task, Task::Pendulum(_)) {
+            assert!(successes > 0, "{}", task.name());
+        }
+    }
+}
+
+#[test]
+fn batched_random_episodes_equal_the_scalar_ones() {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(12);
+    for task in tasks() {
+        // 21 or 24 vectors: full chunks and a partial one.
+        let sets = parameter_sets(&task, &mut rng);
+        let seeds: Vec<u64> = (0..sets.len() as u64).map(|i| 1000 + 7 * i).collect();
+        let refs: Vec<&[f64]> = sets.iter().map(Vec::as_slice).collect();
+        let batch = task.episodes_batch(&refs, &seeds).unwrap();
+        assert_eq!(batch.len(), sets.len());
+        for ((p, s), b) in sets.iter().zip(&seeds).zip(&batch) {
+            let e = task.episode(p, *s).unwrap();
+            assert!(
+                close(e.ret, b.ret),
+                "{}: {} vs {}",
+                task.name(),
+                e.ret,
+                b.ret
+            );
+            assert_eq!(
+                (e.steps, e.end, e.success),
+                (b.steps, b.end, b.success),
+                "{}",
+                task.name()
+            );
+        }
+    }
+}
+
+#[test]
+fn batched_episodes_do_not_depend_on_their_chunk() {
+    // A vector's episode is the same whether it runs alone or with seven others.
+    let task = Task::robot();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(13);
+    let sets = parameter_sets(&task, &mut rng);
+    let refs: Vec<&[f64]> = sets.iter().map(Vec::as_slice).collect();
+    let seeds: Vec<u64> = (0..refs.len() as u64).collect();
+    let together = task.episodes_batch(&refs, &seeds).unwrap();
+    for i in [0, 5, 9] {
+        let alone = task.episodes_batch(&refs[i..=i], &seeds[i..=i]).unwrap();
+        assert_eq!(alone[0].ret.to_bits(), together[i].ret.to_bits());
+    }
+}
+
+#[test]
+fn batched_paths_reject_bad_parameters() {
+    let task = Task::cartpole();
+    assert!(task.evaluate_batch(&[1.0, 2.0]).is_err());
+    assert!(
+        task.episodes_batch(&[&[1.0, f64::NAN, 0.0, 0.0]], &[0])
+            .is_err()
+    );
+}
