@@ -100,5 +100,36 @@ fn batched(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, steps, episodes, batched);
+/// One EPHE generation on each task as the experiments run it: ask (N = 20), the 20 episodes
+/// batched, tell, and the evaluation protocol of the new mean (10 episodes, batched).
+fn generation(c: &mut Criterion) {
+    use ephe::{EpheConfig, Optimizer};
+    let mut g = c.benchmark_group("generation_ephe_n20");
+    g.sample_size(20);
+    let cases = [
+        (Task::pendulum(), vec![0.0; 256], 1.0),
+        (Task::cartpole(), vec![1.0, 1.0, 10.0, 1.0], 35.0),
+        (Task::robot(), fixture(), 0.05),
+    ];
+    for (task, mean, std) in cases {
+        let mut opt = EpheConfig::new(mean, std).seed(1).build().unwrap();
+        let objective = |ps: &[&[f64]], cs: &[ephe::EvalContext]| -> Vec<f64> {
+            let seeds: Vec<u64> = cs.iter().map(|c| c.seed).collect();
+            task.episodes_batch(ps, &seeds)
+                .unwrap()
+                .iter()
+                .map(|e| e.ret)
+                .collect()
+        };
+        g.bench_function(task.name(), |b| {
+            b.iter(|| {
+                ephe::generation_batched(&mut opt, batch::LANES, &objective, 7).unwrap();
+                black_box(task.evaluate_batch(opt.mean()).unwrap().mean)
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, steps, episodes, batched, generation);
 criterion_main!(benches);

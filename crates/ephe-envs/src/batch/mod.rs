@@ -11,6 +11,9 @@
 //! floating-point operations.
 //! Terminated episodes stay in their lane, masked out, their return frozen.
 
+// Lane loops index several arrays by the same lane; iterators would hide that.
+#![allow(clippy::needless_range_loop)]
+
 pub mod cartpole;
 mod episodes;
 pub mod lanes;
