@@ -270,6 +270,16 @@ impl Figure for Panels {
     }
 }
 
+/// The label of category `x` on an axis whose categories sit at 0, 1, 2, ...; empty between.
+fn category_label(labels: &[String], x: f64) -> String {
+    let i = x.round();
+    if (x - i).abs() < 1e-6 && i >= 0.0 {
+        labels.get(i as usize).cloned().unwrap_or_default()
+    } else {
+        String::new()
+    }
+}
+
 /// Bars with 95 % intervals (success rates).
 #[derive(Debug, Clone)]
 pub struct BarChart {
@@ -303,14 +313,7 @@ impl Figure for BarChart {
             .disable_x_mesh()
             .y_desc(&self.y_label)
             .x_labels(self.bars.len().max(1))
-            .x_label_formatter(&|x| {
-                let i = x.round();
-                if (x - i).abs() < 1e-6 && i >= 0.0 {
-                    labels.get(i as usize).cloned().unwrap_or_default()
-                } else {
-                    String::new()
-                }
-            })
+            .x_label_formatter(&|x| category_label(&labels, *x))
             .label_style(("sans-serif", 15))
             .draw()
             .map_err(pe)?;
@@ -410,14 +413,7 @@ impl Figure for StripPanels {
                 .configure_mesh()
                 .disable_x_mesh()
                 .x_labels(self.groups.len().max(1))
-                .x_label_formatter(&|x| {
-                    let i = x.round();
-                    if (x - i).abs() < 1e-6 && i >= 0.0 {
-                        labels.get(i as usize).cloned().unwrap_or_default()
-                    } else {
-                        String::new()
-                    }
-                })
+                .x_label_formatter(&|x| category_label(&labels, *x))
                 .label_style(("sans-serif", 12))
                 .draw()
                 .map_err(pe)?;

@@ -102,6 +102,36 @@ pub struct Evaluation {
     pub success: bool,
 }
 
+/// Start k of the pendulum's evaluation: phi0_k = -pi + (k + 0.5) 2 pi / 10, at rest.
+pub(crate) fn pendulum_eval_start(k: usize) -> [f64; 2] {
+    [
+        -PI + (k as f64 + 0.5) * 2.0 * PI / EVAL_EPISODES as f64,
+        0.0,
+    ]
+}
+
+/// Start k of the cart-pole's evaluation: x0_k = -0.45 + 0.1 k,
+/// theta0_k = -0.18 + 0.04 ((3k) mod 10), at rest.
+pub(crate) fn cartpole_eval_start(k: usize) -> [f64; 4] {
+    let x0 = -0.45 + 0.1 * k as f64;
+    let theta0 = -0.18 + 0.04 * ((3 * k) % 10) as f64;
+    [x0, 0.0, theta0, 0.0]
+}
+
+impl Evaluation {
+    /// The evaluation made of these episodes: their returns, mean and successes.
+    pub fn of(episodes: &[Episode]) -> Evaluation {
+        let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
+        let successes = episodes.iter().filter(|e| e.success).count();
+        Evaluation {
+            mean: returns.iter().sum::<f64>() / returns.len() as f64,
+            returns,
+            successes,
+            success: successes >= EVAL_SUCCESS_MIN,
+        }
+    }
+}
+
 /// Number of episodes of each evaluation protocol.
 pub const EVAL_EPISODES: usize = 10;
 /// Episodes that must succeed for the policy to count as a success.
@@ -410,10 +440,7 @@ impl Task {
         self.check_params(params)?;
         let episodes: Vec<Episode> = match self {
             Task::Pendulum(_) => (0..EVAL_EPISODES)
-                .map(|k| {
-                    let phi0 = -PI + (k as f64 + 0.5) * 2.0 * PI / EVAL_EPISODES as f64;
-                    self.run(params, 0, Start::At(&[phi0, 0.0]), false)
-                })
+                .map(|k| self.run(params, 0, Start::At(&pendulum_eval_start(k)), false))
                 .collect(),
             Task::Cartpole(c) => {
                 let quiet = Task::Cartpole(CartPoleConfig {
@@ -422,25 +449,14 @@ impl Task {
                     ..c.clone()
                 });
                 (0..EVAL_EPISODES)
-                    .map(|k| {
-                        let x0 = -0.45 + 0.1 * k as f64;
-                        let theta0 = -0.18 + 0.04 * ((3 * k) % 10) as f64;
-                        quiet.run(params, 0, Start::At(&[x0, 0.0, theta0, 0.0]), false)
-                    })
+                    .map(|k| quiet.run(params, 0, Start::At(&cartpole_eval_start(k)), false))
                     .collect()
             }
             Task::Robot(_) => (0..EVAL_EPISODES as u64)
                 .map(|k| self.run(params, ROBOT_EVAL_SEED + k, Start::Random, false))
                 .collect(),
         };
-        let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
-        let successes = episodes.iter().filter(|e| e.success).count();
-        Ok(Evaluation {
-            mean: returns.iter().sum::<f64>() / returns.len() as f64,
-            returns,
-            successes,
-            success: successes >= EVAL_SUCCESS_MIN,
-        })
+        Ok(Evaluation::of(&episodes))
     }
 
     /// The box from which the robot's initial parameters are drawn, U(lo, hi)

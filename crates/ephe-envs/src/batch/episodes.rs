@@ -6,12 +6,11 @@ use crate::env::Env;
 use crate::error::EnvError;
 use crate::pendulum::Pendulum;
 use crate::task::{
-    EVAL_EPISODES, EVAL_SUCCESS_MIN, EndReason, Episode, Evaluation, PENDULUM_SUCCESS_ANGLE,
-    PENDULUM_SUCCESS_WINDOW, ROBOT_EVAL_SEED, Task,
+    EVAL_EPISODES, EndReason, Episode, Evaluation, PENDULUM_SUCCESS_ANGLE, PENDULUM_SUCCESS_WINDOW,
+    ROBOT_EVAL_SEED, Task, cartpole_eval_start, pendulum_eval_start,
 };
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
-use std::f64::consts::PI;
 
 /// Where each batched episode starts.
 enum Starts<'a> {
@@ -58,12 +57,7 @@ impl Task {
         let episodes = match self {
             Task::Pendulum(_) => {
                 let starts: Vec<Vec<f64>> = (0..EVAL_EPISODES)
-                    .map(|k| {
-                        vec![
-                            -PI + (k as f64 + 0.5) * 2.0 * PI / EVAL_EPISODES as f64,
-                            0.0,
-                        ]
-                    })
+                    .map(|k| pendulum_eval_start(k).to_vec())
                     .collect();
                 self.run_batch(&all, Starts::At(&starts, &[0; EVAL_EPISODES]))
             }
@@ -74,11 +68,7 @@ impl Task {
                     ..c.clone()
                 });
                 let starts: Vec<Vec<f64>> = (0..EVAL_EPISODES)
-                    .map(|k| {
-                        let x0 = -0.45 + 0.1 * k as f64;
-                        let theta0 = -0.18 + 0.04 * ((3 * k) % 10) as f64;
-                        vec![x0, 0.0, theta0, 0.0]
-                    })
+                    .map(|k| cartpole_eval_start(k).to_vec())
                     .collect();
                 quiet.run_batch(&all, Starts::At(&starts, &[0; EVAL_EPISODES]))
             }
@@ -89,14 +79,7 @@ impl Task {
                 self.run_batch(&all, Starts::Random(&seeds))
             }
         };
-        let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
-        let successes = episodes.iter().filter(|e| e.success).count();
-        Ok(Evaluation {
-            mean: returns.iter().sum::<f64>() / returns.len() as f64,
-            returns,
-            successes,
-            success: successes >= EVAL_SUCCESS_MIN,
-        })
+        Ok(Evaluation::of(&episodes))
     }
 
     fn run_batch(&self, params: &[&[f64]], starts: Starts<'_>) -> Vec<Episode> {
