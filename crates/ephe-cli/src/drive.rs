@@ -312,3 +312,46 @@ fn evaluate_generation(
     // Every slot is filled: the loop ends only then.
     Ok(results.into_iter().map(|r| r.unwrap_or(f64::NAN)).collect())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn replies_are_parsed_or_named() {
+        assert!(
+            matches!(parse_reply(r#"{"id": 2, "return": 4.5}"#, 2), Ok(Reply::Return(r)) if r == 4.5)
+        );
+        assert!(matches!(
+            parse_reply(r#"{"id": 2, "invalid": true, "reason": "fell"}"#, 2),
+            Ok(Reply::Invalid(r)) if r == "fell"
+        ));
+        for bad in [
+            r#"{"id": 3, "return": 4.5}"#,
+            r#"{"id": 2, "return": "x"}"#,
+            r#"{"id": 2}"#,
+            "[1]",
+            "garbage",
+            r#"{"id": 2, "return": 1e999}"#,
+        ] {
+            let e = format!("{:#}", parse_reply(bad, 2).err().unwrap());
+            assert!(e.contains("candidate 2"), "{bad}: {e}");
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn the_reply_parser_never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..120), id in 0usize..5) {
+            let _ = parse_reply(&String::from_utf8_lossy(&bytes), id);
+        }
+
+        #[test]
+        fn the_reply_parser_never_panics_on_json(id in -2i64..6, r in prop_oneof![Just(f64::NAN), any::<f64>()], invalid in any::<bool>()) {
+            let text = serde_json::json!({"id": id, "return": r, "invalid": invalid}).to_string();
+            if let Ok(Reply::Return(x)) = parse_reply(&text, 2) {
+                prop_assert!(x.is_finite());
+            }
+        }
+    }
+}
