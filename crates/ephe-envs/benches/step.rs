@@ -77,11 +77,10 @@ fn episodes(c: &mut Criterion) {
     g.finish();
 }
 
-/// The same episodes, [`batch::LANES`] at a time in SIMD lanes (`Task::episodes_batch`).
+/// The same episodes, one chunk of `Task::batch_lanes` at a time in SIMD lanes
+/// (`Task::episodes_batch`); throughput in steps.
 fn batched(c: &mut Criterion) {
     let mut g = c.benchmark_group("episodes_batched_1000_steps");
-    let lanes = batch::LANES;
-    g.throughput(Throughput::Elements(1000 * lanes as u64));
     g.sample_size(30);
     let cases = [
         (Task::pendulum(), vec![0.0; 256]),
@@ -89,6 +88,8 @@ fn batched(c: &mut Criterion) {
         (Task::robot(), fixture()),
     ];
     for (task, params) in cases {
+        let lanes = task.batch_lanes();
+        g.throughput(Throughput::Elements(1000 * lanes as u64));
         let refs: Vec<&[f64]> = vec![params.as_slice(); lanes];
         let seeds: Vec<u64> = (0..lanes as u64).collect();
         let eps = task.episodes_batch(&refs, &seeds).unwrap();
@@ -97,6 +98,20 @@ fn batched(c: &mut Criterion) {
             b.iter(|| black_box(task.episodes_batch(&refs, &seeds).unwrap()[0].ret))
         });
     }
+    // The cart-pole without its dynamics noise: what the Gaussian draws cost.
+    let quiet = Task::Cartpole(CartPoleConfig {
+        noise_xdot: 0.0,
+        noise_thetadot: 0.0,
+        ..Default::default()
+    });
+    let gains = [10.0, 11.1, 66.3, 17.2];
+    let lanes = quiet.batch_lanes();
+    g.throughput(Throughput::Elements(1000 * lanes as u64));
+    let refs: Vec<&[f64]> = vec![&gains; lanes];
+    let seeds: Vec<u64> = (0..lanes as u64).collect();
+    g.bench_function("cartpole_without_noise", |b| {
+        b.iter(|| black_box(quiet.episodes_batch(&refs, &seeds).unwrap()[0].ret))
+    });
     g.finish();
 }
 
@@ -123,7 +138,7 @@ fn generation(c: &mut Criterion) {
         };
         g.bench_function(task.name(), |b| {
             b.iter(|| {
-                ephe::generation_batched(&mut opt, batch::LANES, &objective, 7).unwrap();
+                ephe::generation_batched(&mut opt, task.batch_lanes(), &objective, 7).unwrap();
                 black_box(task.evaluate_batch(opt.mean()).unwrap().mean)
             })
         });

@@ -3,7 +3,6 @@
 use crate::env::{Env, Step, quadratic_reward};
 use rand::rngs::Xoshiro256PlusPlus;
 use rand::{RngExt, SeedableRng};
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 /// Constants of the cart-pole; the defaults are TASKS.md section 2's.
@@ -117,6 +116,21 @@ impl CartPole {
     }
 }
 
+/// The two uniforms of one step's noise, u1 in (0, 1] and u2 in [0, 1), drawn in this order.
+#[inline]
+pub(crate) fn noise_uniforms(rng: &mut Xoshiro256PlusPlus) -> (f64, f64) {
+    let u1 = 1.0 - rng.random::<f64>();
+    (u1, rng.random::<f64>())
+}
+
+/// One step's noise: two N(0, 1) draws (for xdot and thetadot) by Box-Muller
+/// ([`crate::math::normal_pair`]), the transform the batched path vectorises \[C\].
+#[inline]
+fn noise_pair(rng: &mut Xoshiro256PlusPlus) -> (f64, f64) {
+    let (u1, u2) = noise_uniforms(rng);
+    crate::math::normal_pair(u1, u2)
+}
+
 /// The start drawn from `seed` and the generator, left where the noise continues from.
 pub(crate) fn random_start(c: &CartPoleConfig, seed: u64) -> ([f64; 4], Xoshiro256PlusPlus) {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
@@ -154,13 +168,14 @@ impl Env for CartPole {
         };
         let reward = quadratic_reward(&self.state, &self.config.q, u, self.config.r);
         let mut s = self.euler_step(self.state, u);
-        if self.config.noise_xdot > 0.0 {
-            let z: f64 = StandardNormal.sample(&mut self.rng);
-            s[1] += self.config.noise_xdot * z;
-        }
-        if self.config.noise_thetadot > 0.0 {
-            let z: f64 = StandardNormal.sample(&mut self.rng);
-            s[3] += self.config.noise_thetadot * z;
+        if self.config.noise_xdot > 0.0 || self.config.noise_thetadot > 0.0 {
+            let (z1, z2) = noise_pair(&mut self.rng);
+            if self.config.noise_xdot > 0.0 {
+                s[1] += self.config.noise_xdot * z1;
+            }
+            if self.config.noise_thetadot > 0.0 {
+                s[3] += self.config.noise_thetadot * z2;
+            }
         }
         self.state = s;
         self.steps += 1;

@@ -149,6 +149,55 @@ pub fn tanh(x: f64) -> f64 {
     if ax < 0.5 { small } else { large }
 }
 
+/// 1/(2k+1) for k = 1..=11, highest first: the series of atanh.
+const ATANH_SERIES: [f64; 11] = [
+    1.0 / 23.0,
+    1.0 / 21.0,
+    1.0 / 19.0,
+    1.0 / 17.0,
+    1.0 / 15.0,
+    1.0 / 13.0,
+    1.0 / 11.0,
+    1.0 / 9.0,
+    1.0 / 7.0,
+    1.0 / 5.0,
+    1.0 / 3.0,
+];
+
+/// ln x for one lane, x positive and normal: x = 2^e m with m in [sqrt(1/2), sqrt(2)),
+/// ln m = 2 atanh(f) with f = (m - 1) / (m + 1), |f| <= 0.172, its series to degree 23
+/// (truncation below 1e-20), plus e ln 2 in the two parts of [`exp`].
+#[inline(always)]
+pub fn ln(x: f64) -> f64 {
+    const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3DEA_39EF_3579_3C76);
+    const MANTISSA: u64 = (1 << 52) - 1;
+    let bits = x.to_bits();
+    let e = ((bits >> 52) & 0x7FF) as i64 - 1023;
+    let m = f64::from_bits((bits & MANTISSA) | (1023 << 52));
+    let big = m > std::f64::consts::SQRT_2;
+    let m = if big { 0.5 * m } else { m };
+    let e = (if big { e + 1 } else { e }) as f64;
+    let f = (m - 1.0) / (m + 1.0);
+    let f2 = f * f;
+    let mut p = ATANH_SERIES[0];
+    for c in &ATANH_SERIES[1..] {
+        p = p * f2 + c;
+    }
+    let ln_m = 2.0 * f + 2.0 * f * f2 * p;
+    e * LN2_HI + (ln_m + e * LN2_LO)
+}
+
+/// Two independent N(0, 1) draws from two uniforms, u1 in (0, 1] and u2 in [0, 1), by the
+/// Box-Muller transform: r = sqrt(-2 ln u1), (r cos 2 pi u2, r sin 2 pi u2). Branch-free, so
+/// the batched cart-pole draws its noise in SIMD lanes; the scalar cart-pole uses it too.
+#[inline(always)]
+pub fn normal_pair(u1: f64, u2: f64) -> (f64, f64) {
+    let r = (-2.0 * ln(u1)).sqrt();
+    let (s, c) = sin_cos(2.0 * std::f64::consts::PI * u2);
+    (r * c, r * s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -193,6 +242,40 @@ mod tests {
             }
         }
         assert_eq!(sin_cos(0.0), (0.0, 1.0));
+    }
+
+    #[test]
+    fn ln_is_within_two_ulp_of_libm() {
+        let worst = grid(1e-16_f64.ln(), 0.0, 200_000)
+            .map(f64::exp)
+            .chain(grid(0.5, 2.0, 100_000))
+            .chain([f64::MIN_POSITIVE, 1.0, 2.0, 1e300])
+            .map(|x| (x, ulps(ln(x), x.ln())))
+            .max_by_key(|p| p.1)
+            .unwrap();
+        assert!(worst.1 <= 2, "worst {} ulp at {}", worst.1, worst.0);
+        assert_eq!(ln(1.0), 0.0);
+    }
+
+    #[test]
+    fn box_muller_draws_have_mean_0_and_variance_1() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(3);
+        let n = 200_000;
+        let (mut s1, mut s2, mut cross) = (0.0, 0.0, 0.0);
+        for _ in 0..n {
+            let (a, b) = normal_pair(1.0 - rng.random::<f64>(), rng.random::<f64>());
+            s1 += a + b;
+            s2 += a * a + b * b;
+            cross += a * b;
+        }
+        let m = s1 / (2 * n) as f64;
+        let v = s2 / (2 * n) as f64 - m * m;
+        // Standard errors: 1/sqrt(2n) = 0.0016 for the mean, sqrt(2/(2n)) = 0.0022 for the
+        // variance; 4 of them.
+        assert!(m.abs() < 0.0064, "mean {m}");
+        assert!((v - 1.0).abs() < 0.009, "variance {v}");
+        assert!((cross / n as f64).abs() < 0.009, "the pair is correlated");
     }
 
     #[test]

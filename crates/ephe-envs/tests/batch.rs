@@ -86,7 +86,7 @@ fn batched_evaluation_protocols_equal_the_scalar_ones() {
 fn batched_random_episodes_equal_the_scalar_ones() {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(12);
     for task in tasks() {
-        // 21 or 24 vectors: full chunks and a partial one.
+        // 21 to 24 vectors: full chunks and a partial one.
         let sets = parameter_sets(&task, &mut rng);
         let seeds: Vec<u64> = (0..sets.len() as u64).map(|i| 1000 + 7 * i).collect();
         let refs: Vec<&[f64]> = sets.iter().map(Vec::as_slice).collect();

@@ -157,7 +157,7 @@ fn run_job(
         let row = if state.diverged_at.is_some() {
             diverged_row(iteration)
         } else {
-            let batch = ephe_envs::batch::LANES;
+            let batch = task.batch_lanes();
             match ephe::generation_batched(&mut state.optimizer, batch, &objective, episode_root) {
                 Ok(report) => match task.evaluate_batch(state.optimizer.mean()) {
                     Ok(eval) => Row {

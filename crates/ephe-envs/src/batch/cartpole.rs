@@ -1,15 +1,19 @@
-//! The cart-pole with the linear policy, [`LANES`] episodes at a time.
+//! The cart-pole with the linear policy, [`LANES`](super::CARTPOLE_LANES) episodes at a time.
 
 use super::Book;
-use super::lanes::{LANES, V, exp, sin_cos};
-use crate::cartpole::CartPoleConfig;
+use super::CARTPOLE_LANES as LANES;
+use super::lanes::{exp, sin_cos};
+use crate::cartpole::{CartPoleConfig, noise_uniforms};
+use crate::math;
 use rand::rngs::Xoshiro256PlusPlus;
-use rand_distr::{Distribution, StandardNormal};
+
+/// One value per lane.
+type V = [f64; LANES];
 
 /// One chunk's result per lane: return, steps, terminated, in the target region at the end.
 pub(crate) type LaneResult = (f64, usize, bool, bool);
 
-/// Runs up to [`LANES`] episodes (`gains[l]`, from `starts[l]`, noise from `rngs[l]`, which
+/// Runs up to [`LANES`](super::CARTPOLE_LANES) episodes (`gains[l]`, from `starts[l]`, noise from `rngs[l]`, which
 /// continue where the start was drawn) in lockstep.
 pub(crate) fn run_chunk(
     c: &CartPoleConfig,
@@ -47,7 +51,7 @@ fn chunk_loop(
     c: &CartPoleConfig,
     k: &[V; 4],
     s: &mut [V; 4],
-    book: &mut Book,
+    book: &mut Book<LANES>,
     rngs: &mut [Xoshiro256PlusPlus],
 ) {
     let total = c.cart_mass + c.pole_mass;
@@ -83,18 +87,28 @@ fn chunk_loop(
             s[2][l] += c.dt * thetadot;
             s[3][l] = thetadot + c.dt * theta_acc;
         }
-        // Dynamics noise, drawn per running lane in the scalar path's order.
-        for (l, rng) in rngs.iter_mut().enumerate() {
-            if !book.alive[l] {
-                continue;
+        // Dynamics noise: the uniforms drawn per running lane from its own stream, in the
+        // scalar path's order, then the Box-Muller transform in SIMD lanes.
+        if c.noise_xdot > 0.0 || c.noise_thetadot > 0.0 {
+            let mut u1 = [1.0; LANES];
+            let mut u2 = [0.0; LANES];
+            for (l, rng) in rngs.iter_mut().enumerate() {
+                if book.alive[l] {
+                    (u1[l], u2[l]) = noise_uniforms(rng);
+                }
             }
-            if c.noise_xdot > 0.0 {
-                let z: f64 = StandardNormal.sample(rng);
-                s[1][l] += c.noise_xdot * z;
+            let mut z1 = [0.0; LANES];
+            let mut z2 = [0.0; LANES];
+            for l in 0..LANES {
+                (z1[l], z2[l]) = math::normal_pair(u1[l], u2[l]);
             }
-            if c.noise_thetadot > 0.0 {
-                let z: f64 = StandardNormal.sample(rng);
-                s[3][l] += c.noise_thetadot * z;
+            for l in 0..LANES {
+                if c.noise_xdot > 0.0 {
+                    s[1][l] += c.noise_xdot * z1[l];
+                }
+                if c.noise_thetadot > 0.0 {
+                    s[3][l] += c.noise_thetadot * z2[l];
+                }
             }
         }
         let mut terminated = [false; LANES];

@@ -1,6 +1,6 @@
-//! [`Task`]'s batched entry points: many episodes, [`LANES`] at a time.
+//! [`Task`]'s batched entry points: many episodes, a chunk of lanes at a time.
 
-use super::LANES;
+use super::{CARTPOLE_LANES, PENDULUM_LANES, ROBOT_LANES};
 use crate::cartpole::{CartPoleConfig, random_start};
 use crate::env::Env;
 use crate::error::EnvError;
@@ -36,7 +36,7 @@ fn episode(ret: f64, steps: usize, terminated: bool, success: bool) -> Episode {
 
 impl Task {
     /// One episode per (parameters, seed) pair, as [`Task::episode`] runs them, stepped
-    /// [`LANES`] at a time in SIMD lanes (see [`crate::batch`]). Returns and successes agree
+    /// [`Task::batch_lanes`] at a time in SIMD lanes (see [`crate::batch`]). Returns and successes agree
     /// with the scalar path to about 1e-12 relative; no trajectory is recorded.
     pub fn episodes_batch(
         &self,
@@ -82,11 +82,21 @@ impl Task {
         Ok(Evaluation::of(&episodes))
     }
 
+    /// How many episodes of this task one batched chunk steps together.
+    pub fn batch_lanes(&self) -> usize {
+        match self {
+            Task::Pendulum(_) => PENDULUM_LANES,
+            Task::Cartpole(_) => CARTPOLE_LANES,
+            Task::Robot(_) => ROBOT_LANES,
+        }
+    }
+
     fn run_batch(&self, params: &[&[f64]], starts: Starts<'_>) -> Vec<Episode> {
         let n = params.len();
+        let lanes = self.batch_lanes();
         let mut out = Vec::with_capacity(n);
-        for lo in (0..n).step_by(LANES) {
-            let hi = (lo + LANES).min(n);
+        for lo in (0..n).step_by(lanes) {
+            let hi = (lo + lanes).min(n);
             let chunk = &params[lo..hi];
             match self {
                 Task::Pendulum(c) => {

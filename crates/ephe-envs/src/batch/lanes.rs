@@ -1,4 +1,4 @@
-//! Lane-wise kernels on `[f64; LANES]`: the batched rollouts' arithmetic.
+//! Lane-wise kernels on `[f64; L]`: the batched rollouts' arithmetic.
 //!
 //! Every function is a loop over the lanes with no branch that depends on a lane's value
 //! (selections compile to blends), so that LLVM vectorises it for whatever instruction set
@@ -7,17 +7,11 @@
 
 use crate::math;
 
-/// Episodes stepped together: 8 doubles fill one AVX-512 register (two AVX2 registers).
-pub const LANES: usize = 8;
-
-/// One value per lane.
-pub type V = [f64; LANES];
-
 /// Lane-wise `f(a)`.
 #[inline(always)]
-pub fn map(a: &V, f: impl Fn(f64) -> f64) -> V {
-    let mut out = [0.0; LANES];
-    for l in 0..LANES {
+pub fn map<const L: usize>(a: &[f64; L], f: impl Fn(f64) -> f64) -> [f64; L] {
+    let mut out = [0.0; L];
+    for l in 0..L {
         out[l] = f(a[l]);
     }
     out
@@ -25,16 +19,16 @@ pub fn map(a: &V, f: impl Fn(f64) -> f64) -> V {
 
 /// Lane-wise e^x.
 #[inline(always)]
-pub fn exp(x: &V) -> V {
+pub fn exp<const L: usize>(x: &[f64; L]) -> [f64; L] {
     map(x, math::exp)
 }
 
 /// Lane-wise (sin x, cos x).
 #[inline(always)]
-pub fn sin_cos(x: &V) -> (V, V) {
-    let mut s = [0.0; LANES];
-    let mut c = [0.0; LANES];
-    for l in 0..LANES {
+pub fn sin_cos<const L: usize>(x: &[f64; L]) -> ([f64; L], [f64; L]) {
+    let mut s = [0.0; L];
+    let mut c = [0.0; L];
+    for l in 0..L {
         (s[l], c[l]) = math::sin_cos(x[l]);
     }
     (s, c)
@@ -42,6 +36,6 @@ pub fn sin_cos(x: &V) -> (V, V) {
 
 /// Lane-wise tanh.
 #[inline(always)]
-pub fn tanh(x: &V) -> V {
+pub fn tanh<const L: usize>(x: &[f64; L]) -> [f64; L] {
     map(x, math::tanh)
 }

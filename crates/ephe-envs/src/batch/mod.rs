@@ -1,6 +1,7 @@
-//! Batched rollouts: up to [`LANES`] episodes of one task advance together, one control
+//! Batched rollouts: up to 8 or 16 episodes of one task advance together, one control
 //! step at a time, in structure-of-arrays layout, so that the arithmetic of all of them runs
-//! in SIMD registers (AVX-512: 8 doubles; AVX2: 4).
+//! in SIMD registers (AVX-512: 8 doubles; AVX2: 4); [`crate::Task::batch_lanes`] says how
+//! many per task.
 //!
 //! The scalar path (`Task::episode`) stays the reference. The batched path computes the same
 //! equations with the same operations in the same order and the same transcendental kernels
@@ -21,31 +22,37 @@ pub mod pendulum;
 pub mod robot;
 
 use crate::task::EndReason;
-pub use lanes::LANES;
+/// Lanes of the pendulum's chunks: 16, two AVX-512 registers per value, so that two
+/// independent dependency chains hide the latency of the polynomial kernels.
+pub const PENDULUM_LANES: usize = 16;
+/// Lanes of the cart-pole's chunks (16, as the pendulum's).
+pub const CARTPOLE_LANES: usize = 16;
+/// Lanes of the robot's chunks: 8, as its RK4 state of 16 lanes spills out of registers.
+pub const ROBOT_LANES: usize = 8;
 
 /// Per-lane bookkeeping of a chunk of episodes: return, steps, end, success window.
 #[derive(Debug, Clone)]
-pub(crate) struct Book {
-    pub ret: [f64; LANES],
-    pub steps: [usize; LANES],
-    pub alive: [bool; LANES],
-    pub terminated: [bool; LANES],
-    pub window_ok: [bool; LANES],
+pub(crate) struct Book<const L: usize> {
+    pub ret: [f64; L],
+    pub steps: [usize; L],
+    pub alive: [bool; L],
+    pub terminated: [bool; L],
+    pub window_ok: [bool; L],
     max_steps: usize,
     window_start: usize,
 }
 
-impl Book {
+impl<const L: usize> Book<L> {
     /// `active` lanes run; the others start finished and are ignored.
     pub fn new(active: usize, max_steps: usize, window: usize) -> Self {
-        let mut alive = [false; LANES];
+        let mut alive = [false; L];
         alive[..active].fill(true);
         Book {
-            ret: [0.0; LANES],
-            steps: [0; LANES],
+            ret: [0.0; L],
+            steps: [0; L],
             alive,
-            terminated: [false; LANES],
-            window_ok: [true; LANES],
+            terminated: [false; L],
+            window_ok: [true; L],
             max_steps,
             window_start: max_steps.saturating_sub(window),
         }
@@ -59,9 +66,9 @@ impl Book {
 
     /// Before step `t`: marks lanes whose state fails the success predicate in the window.
     #[inline(always)]
-    pub fn check_window(&mut self, t: usize, ok: &[bool; LANES]) {
+    pub fn check_window(&mut self, t: usize, ok: &[bool; L]) {
         if t >= self.window_start {
-            for l in 0..LANES {
+            for l in 0..L {
                 if self.alive[l] && !ok[l] {
                     self.window_ok[l] = false;
                 }
@@ -72,8 +79,8 @@ impl Book {
     /// After a step: adds the rewards of the running lanes and ends those that terminated or
     /// reached the step limit.
     #[inline(always)]
-    pub fn record(&mut self, reward: &[f64; LANES], terminated: &[bool; LANES]) {
-        for l in 0..LANES {
+    pub fn record(&mut self, reward: &[f64; L], terminated: &[bool; L]) {
+        for l in 0..L {
             if self.alive[l] {
                 self.ret[l] += reward[l];
                 self.steps[l] += 1;

@@ -1,15 +1,19 @@
-//! The pendulum swing-up with the 16x16 RBF policy, [`LANES`] episodes at a time.
+//! The pendulum swing-up with the 16x16 RBF policy, [`LANES`](super::PENDULUM_LANES) episodes at a time.
 
 use super::Book;
-use super::lanes::{LANES, V, exp, sin_cos, tanh};
+use super::PENDULUM_LANES as LANES;
+use super::lanes::{exp, sin_cos, tanh};
 use crate::pendulum::PendulumConfig;
 use crate::policy::{RBF_GRID, RbfGrid};
 use std::f64::consts::PI;
 
+/// One value per lane.
+type V = [f64; LANES];
+
 /// One chunk's result per lane: return, steps, terminated, success window held.
 pub(crate) type LaneResult = (f64, usize, bool, bool);
 
-/// Runs up to [`LANES`] episodes (`thetas[l]` with 256 weights, from `starts[l]`) in lockstep;
+/// Runs up to [`LANES`](super::PENDULUM_LANES) episodes (`thetas[l]` with 256 weights, from `starts[l]`) in lockstep;
 /// `window` and `angle` are the success rule (|phi_w| < angle over the last `window`
 /// pre-step states).
 pub(crate) fn run_chunk(
@@ -68,7 +72,7 @@ fn chunk_loop(
     theta: &[[V; RBF_GRID]; RBF_GRID],
     phi: &mut V,
     phidot: &mut V,
-    book: &mut Book,
+    book: &mut Book<LANES>,
     angle: f64,
 ) {
     let ka = -0.5 / (RbfGrid::ANGLE_WIDTH * RbfGrid::ANGLE_WIDTH);

@@ -1,12 +1,16 @@
-//! The smartphone robot with the switching controller, [`LANES`] episodes at a time.
+//! The smartphone robot with the switching controller, [`LANES`](super::ROBOT_LANES) episodes at a time.
 
 use super::Book;
-use super::lanes::{LANES, V, exp, sin_cos};
+use super::ROBOT_LANES as LANES;
+use super::lanes::{exp, sin_cos};
 use crate::controller::SwitchingController;
 use crate::robot::{RobotConfig, RobotModel};
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 use rand_distr::{Distribution, StandardNormal};
+
+/// One value per lane.
+type V = [f64; LANES];
 
 /// One chunk's result per lane: return, steps, success window held.
 pub(crate) type LaneResult = (f64, usize, bool);
@@ -22,7 +26,7 @@ struct Controllers {
     input_y: V,
 }
 
-/// Runs up to [`LANES`] episodes (`params[l]`, from `starts[l]`, observation noise seeded by
+/// Runs up to [`LANES`](super::ROBOT_LANES) episodes (`params[l]`, from `starts[l]`, observation noise seeded by
 /// `seeds[l]`) in lockstep; success is |phi| < `limit` over the last `window` pre-step states.
 pub(crate) fn run_chunk(
     c: &RobotConfig,
@@ -70,7 +74,12 @@ pub(crate) fn run_chunk(
 /// The observation: the true state plus N(0, noise^2) per component, lane by lane in the
 /// scalar path's order.
 #[inline(always)]
-fn observe(c: &RobotConfig, x: &[V; 4], rngs: &mut [Xoshiro256PlusPlus], book: &Book) -> [V; 4] {
+fn observe(
+    c: &RobotConfig,
+    x: &[V; 4],
+    rngs: &mut [Xoshiro256PlusPlus],
+    book: &Book<LANES>,
+) -> [V; 4] {
     let mut o = *x;
     if c.observation_noise > 0.0 {
         for (l, rng) in rngs.iter_mut().enumerate() {
@@ -120,7 +129,7 @@ fn chunk_loop(
     m: &RobotModel,
     ctl: &Controllers,
     x: &mut [V; 4],
-    book: &mut Book,
+    book: &mut Book<LANES>,
     rngs: &mut [Xoshiro256PlusPlus],
     limit: f64,
 ) {
