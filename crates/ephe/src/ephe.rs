@@ -286,7 +286,12 @@ impl Optimizer for Ephe {
 }
 
 /// The weights of the elite `order[..k]`, in that order.
-fn elite_weights(mode: Weights, returns: &[f64], order: &[usize], k: usize) -> Result<Vec<f64>> {
+pub(crate) fn elite_weights(
+    mode: Weights,
+    returns: &[f64],
+    order: &[usize],
+    k: usize,
+) -> Result<Vec<f64>> {
     let elite = &order[..k];
     match mode {
         Weights::Raw => {

@@ -38,6 +38,7 @@
 //! ```
 
 pub mod ephe;
+pub mod ephe_full;
 pub mod error;
 pub mod fd;
 pub mod method;
@@ -48,6 +49,7 @@ pub mod runner;
 pub mod seed;
 
 pub use crate::ephe::{Ephe, EpheConfig, Weights};
+pub use crate::ephe_full::EpheFull;
 pub use crate::error::{Error, Result};
 pub use crate::fd::{FdConfig, FiniteDifference};
 pub use crate::method::{AnyOptimizer, MethodConfig};

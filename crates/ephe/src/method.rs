@@ -3,7 +3,7 @@
 use crate::error::Result;
 use crate::optimizer::{Optimizer, Report};
 use crate::param::Candidates;
-use crate::{Ephe, EpheConfig, FdConfig, FiniteDifference, Pgpe, PgpeConfig};
+use crate::{Ephe, EpheConfig, EpheFull, FdConfig, FiniteDifference, Pgpe, PgpeConfig};
 use serde::{Deserialize, Serialize};
 
 /// The config of any method, tagged by `method = "ephe" | "pgpe" | "fd"` in TOML and JSON.
@@ -12,6 +12,9 @@ use serde::{Deserialize, Serialize};
 pub enum MethodConfig {
     /// EPHE.
     Ephe(EpheConfig),
+    /// EPHE with a full covariance matrix (`method = "ephe_full"`; the paper's future work).
+    #[serde(rename = "ephe_full")]
+    EpheFull(EpheConfig),
     /// PGPE.
     Pgpe(PgpeConfig),
     /// Finite differences.
@@ -23,6 +26,7 @@ impl MethodConfig {
     pub fn name(&self) -> &'static str {
         match self {
             MethodConfig::Ephe(_) => "ephe",
+            MethodConfig::EpheFull(_) => "ephe_full",
             MethodConfig::Pgpe(_) => "pgpe",
             MethodConfig::Fd(_) => "fd",
         }
@@ -31,7 +35,7 @@ impl MethodConfig {
     /// Sets the seed of the sampling streams.
     pub fn with_seed(mut self, seed: u64) -> Self {
         match &mut self {
-            MethodConfig::Ephe(c) => c.seed = seed,
+            MethodConfig::Ephe(c) | MethodConfig::EpheFull(c) => c.seed = seed,
             MethodConfig::Pgpe(c) => c.seed = seed,
             MethodConfig::Fd(c) => c.seed = seed,
         }
@@ -41,7 +45,7 @@ impl MethodConfig {
     /// Sets the initial mean (theta_0 for finite differences).
     pub fn with_initial_mean(mut self, mean: Vec<f64>) -> Self {
         match &mut self {
-            MethodConfig::Ephe(c) => c.initial_mean = mean,
+            MethodConfig::Ephe(c) | MethodConfig::EpheFull(c) => c.initial_mean = mean,
             MethodConfig::Pgpe(c) => c.initial_mean = mean,
             MethodConfig::Fd(c) => c.initial_mean = mean,
         }
@@ -52,6 +56,7 @@ impl MethodConfig {
     pub fn build(self) -> Result<AnyOptimizer> {
         Ok(match self {
             MethodConfig::Ephe(c) => AnyOptimizer::Ephe(c.build()?),
+            MethodConfig::EpheFull(c) => AnyOptimizer::EpheFull(c.build_full()?),
             MethodConfig::Pgpe(c) => AnyOptimizer::Pgpe(c.build()?),
             MethodConfig::Fd(c) => AnyOptimizer::Fd(c.build()?),
         })
@@ -64,6 +69,9 @@ impl MethodConfig {
 pub enum AnyOptimizer {
     /// EPHE.
     Ephe(Ephe),
+    /// EPHE with a full covariance matrix.
+    #[serde(rename = "ephe_full")]
+    EpheFull(EpheFull),
     /// PGPE.
     Pgpe(Pgpe),
     /// Finite differences.
@@ -74,6 +82,7 @@ macro_rules! dispatch {
     ($self:expr, $o:ident => $body:expr) => {
         match $self {
             AnyOptimizer::Ephe($o) => $body,
+            AnyOptimizer::EpheFull($o) => $body,
             AnyOptimizer::Pgpe($o) => $body,
             AnyOptimizer::Fd($o) => $body,
         }
@@ -90,6 +99,7 @@ impl AnyOptimizer {
     pub fn name(&self) -> &'static str {
         match self {
             AnyOptimizer::Ephe(_) => "ephe",
+            AnyOptimizer::EpheFull(_) => "ephe_full",
             AnyOptimizer::Pgpe(_) => "pgpe",
             AnyOptimizer::Fd(_) => "fd",
         }

@@ -67,6 +67,9 @@ pub struct ExperimentSpec {
 pub enum MethodName {
     /// EPHE.
     Ephe,
+    /// EPHE with a full covariance matrix (`ephe_full`).
+    #[serde(rename = "ephe_full")]
+    EpheFull,
     /// PGPE.
     Pgpe,
     /// Finite differences.
@@ -113,7 +116,7 @@ pub enum MeanSetting {
 pub struct MethodSpec {
     /// Name in plots, CSV files and claims; unique within the experiment.
     pub label: String,
-    /// ephe, pgpe or fd.
+    /// ephe, ephe_full, pgpe or fd.
     pub method: MethodName,
     /// N (default 20).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -343,10 +346,11 @@ impl ExperimentSpec {
             let Some(m) = self.methods.iter().find(|m| m.label == t.method) else {
                 return Err(unknown_label("figures.trajectories.method", &t.method));
             };
-            if m.method == MethodName::Fd {
+            if !matches!(m.method, MethodName::Ephe | MethodName::Pgpe) {
                 bail!(
-                    "figures.trajectories.method = {:?} is a finite-difference method, which has no distribution to sample policies from; name an EPHE or PGPE method",
-                    t.method
+                    "figures.trajectories.method = {:?} is a {} method; the figure samples policies from a diagonal Gaussian, so name an EPHE or PGPE method",
+                    t.method,
+                    method_str(m.method)
                 );
             }
             if t.run >= self.runs {
@@ -385,13 +389,17 @@ impl ExperimentSpec {
         };
         let run_seed = seed::derive(self.seed, &[Stream::Run as u64, r as u64]);
         let config = match spec.method {
-            MethodName::Ephe => {
+            MethodName::Ephe | MethodName::EpheFull => {
                 let mut c = EpheConfig::new(mean, resolve("initial_std", &spec.initial_std)?);
                 c.population = spec.population.unwrap_or(c.population);
                 c.elite = spec.elite.unwrap_or(c.elite);
                 c.weights = spec.weights.unwrap_or(c.weights);
                 c.std_floor = spec.std_floor.unwrap_or(c.std_floor);
-                MethodConfig::Ephe(c)
+                if spec.method == MethodName::Ephe {
+                    MethodConfig::Ephe(c)
+                } else {
+                    MethodConfig::EpheFull(c)
+                }
             }
             MethodName::Pgpe => {
                 let mut c = PgpeConfig::new(
@@ -504,7 +512,7 @@ impl MethodSpec {
     /// out, so that `config.toml` is the complete configuration.
     fn fill_defaults(&mut self) {
         match self.method {
-            MethodName::Ephe => {
+            MethodName::Ephe | MethodName::EpheFull => {
                 let d = EpheConfig::new(Vec::new(), 1.0);
                 self.population.get_or_insert(d.population);
                 self.elite.get_or_insert(d.elite);
@@ -537,7 +545,9 @@ impl MethodSpec {
             ("perturbation", self.perturbation.is_some()),
         ];
         let allowed: &[&str] = match self.method {
-            MethodName::Ephe => &["elite", "initial_std", "weights", "std_floor"],
+            MethodName::Ephe | MethodName::EpheFull => {
+                &["elite", "initial_std", "weights", "std_floor"]
+            }
             MethodName::Pgpe => &[
                 "initial_std",
                 "std_floor",
@@ -554,7 +564,8 @@ impl MethodSpec {
                     "`{key}` does not apply to method {:?}; its keys are population, initial_mean, {}",
                     method_str(self.method),
                     match self.method {
-                        MethodName::Ephe => "elite, initial_std, weights, std_floor",
+                        MethodName::Ephe | MethodName::EpheFull =>
+                            "elite, initial_std, weights, std_floor",
                         MethodName::Pgpe =>
                             "initial_std, learning_rate_mean, learning_rate_std, symmetric, std_floor",
                         MethodName::Fd => "perturbation, learning_rate",
@@ -579,6 +590,7 @@ impl MethodSpec {
 fn method_str(m: MethodName) -> &'static str {
     match m {
         MethodName::Ephe => "ephe",
+        MethodName::EpheFull => "ephe_full",
         MethodName::Pgpe => "pgpe",
         MethodName::Fd => "fd",
     }
@@ -586,7 +598,7 @@ fn method_str(m: MethodName) -> &'static str {
 
 fn config_dim(c: &MethodConfig) -> usize {
     match c {
-        MethodConfig::Ephe(c) => c.initial_mean.len(),
+        MethodConfig::Ephe(c) | MethodConfig::EpheFull(c) => c.initial_mean.len(),
         MethodConfig::Pgpe(c) => c.initial_mean.len(),
         MethodConfig::Fd(c) => c.initial_mean.len(),
     }

@@ -1,4 +1,4 @@
-//! The cart-pole with the linear policy, [`LANES`](super::CARTPOLE_LANES) episodes at a time.
+//! The cart-pole with the linear policy, [`super::CARTPOLE_LANES`] episodes at a time.
 
 use super::Book;
 use super::CARTPOLE_LANES as LANES;
@@ -13,7 +13,7 @@ type V = [f64; LANES];
 /// One chunk's result per lane: return, steps, terminated, in the target region at the end.
 pub(crate) type LaneResult = (f64, usize, bool, bool);
 
-/// Runs up to [`LANES`](super::CARTPOLE_LANES) episodes (`gains[l]`, from `starts[l]`, noise from `rngs[l]`, which
+/// Runs up to [`super::CARTPOLE_LANES`] episodes (`gains[l]`, from `starts[l]`, noise from `rngs[l]`, which
 /// continue where the start was drawn) in lockstep.
 pub(crate) fn run_chunk(
     c: &CartPoleConfig,

@@ -1,4 +1,4 @@
-//! The pendulum swing-up with the 16x16 RBF policy, [`LANES`](super::PENDULUM_LANES) episodes at a time.
+//! The pendulum swing-up with the 16x16 RBF policy, [`super::PENDULUM_LANES`] episodes at a time.
 
 use super::Book;
 use super::PENDULUM_LANES as LANES;
@@ -13,7 +13,7 @@ type V = [f64; LANES];
 /// One chunk's result per lane: return, steps, terminated, success window held.
 pub(crate) type LaneResult = (f64, usize, bool, bool);
 
-/// Runs up to [`LANES`](super::PENDULUM_LANES) episodes (`thetas[l]` with 256 weights, from `starts[l]`) in lockstep;
+/// Runs up to [`super::PENDULUM_LANES`] episodes (`thetas[l]` with 256 weights, from `starts[l]`) in lockstep;
 /// `window` and `angle` are the success rule (|phi_w| < angle over the last `window`
 /// pre-step states).
 pub(crate) fn run_chunk(

@@ -1,4 +1,4 @@
-//! The smartphone robot with the switching controller, [`LANES`](super::ROBOT_LANES) episodes at a time.
+//! The smartphone robot with the switching controller, [`super::ROBOT_LANES`] episodes at a time.
 
 use super::Book;
 use super::ROBOT_LANES as LANES;
@@ -26,7 +26,7 @@ struct Controllers {
     input_y: V,
 }
 
-/// Runs up to [`LANES`](super::ROBOT_LANES) episodes (`params[l]`, from `starts[l]`, observation noise seeded by
+/// Runs up to [`super::ROBOT_LANES`] episodes (`params[l]`, from `starts[l]`, observation noise seeded by
 /// `seeds[l]`) in lockstep; success is |phi| < `limit` over the last `window` pre-step states.
 pub(crate) fn run_chunk(
     c: &RobotConfig,

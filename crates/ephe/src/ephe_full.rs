@@ -1,0 +1,263 @@
+//! EPHE with a full covariance matrix: the extension the paper names as future work
+//! ("taking into account the correlation of the parameters", section 5).
+//!
+//! Candidates are drawn from N(eta, C) instead of N(eta, diag sigma^2); the update keeps
+//! EPHE's reward-weighted average over the K best (Eq. 9, first line) and replaces Eq. 9's
+//! per-parameter variance by the reward-weighted covariance around the new mean:
+//!
+//! C'_ij = sum_k R_k (theta_i^k - eta'_i)(theta_j^k - eta'_j) / sum_k R_k,
+//!
+//! of which Eq. 9's second line is the diagonal. No learning rate is added. With K - 1 below
+//! the number of parameters C' is singular, so a ridge rho I is added before the Cholesky
+//! factorisation used for sampling: rho = std_floor^2, multiplied by 10 until the
+//! factorisation succeeds [our choice; it only matters once the elite spans fewer dimensions
+//! than there are parameters]. The settings are those of [`EpheConfig`]; build with
+//! [`EpheConfig::build_full`]. The first generation is bit for bit that of diagonal EPHE.
+//!
+//! What it buys, measured on a narrow valley along theta_0 = theta_1 (the tests): after 5
+//! generations its covariance is aligned with the valley (correlation > 0.9) in at least 17
+//! of 20 seeds; but like diagonal EPHE it shrinks too fast to travel along the valley (with
+//! N = 20, K = 10 and 60 generations from (0, 0), 19 of 20 runs of either variant end more
+//! than 0.1 from the optimum), so it is no substitute for a step-size control such as
+//! CMA-ES's.
+//!
+//! ```
+//! use ephe::{EpheConfig, Optimizer};
+//! // theta_0 and theta_1 must move together: a narrow valley along the diagonal.
+//! let f = |t: &[f64]| (-(50.0 * (t[0] - t[1]).powi(2) + (t[0] + t[1] - 2.0).powi(2))).exp();
+//! let mut opt = EpheConfig::new(vec![0.0, 0.0], 1.0).seed(3).build_full()?;
+//! for _ in 0..5 {
+//!     let r: Vec<f64> = opt.ask().iter().map(f).collect();
+//!     opt.tell(&r)?;
+//! }
+//! let c = opt.covariance(); // row-major 2 x 2
+//! assert!(c[1] / (c[0] * c[3]).sqrt() > 0.9); // sampled along the valley
+//! # Ok::<(), ephe::Error>(())
+//! ```
+
+use crate::ephe::{EpheConfig, elite_weights};
+use crate::error::{Error, Result};
+use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_state, check_tell, ranking};
+use crate::param::Candidates;
+use crate::seed::{self, Stream};
+use nalgebra::DMatrix;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// EPHE with a full covariance matrix; build it with [`EpheConfig::build_full`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpheFull {
+    config: EpheConfig,
+    mean: Vec<f64>,
+    /// C, row-major, dim x dim (with its ridge: the matrix that is sampled).
+    covariance: Vec<f64>,
+    /// The lower Cholesky factor L of C, row-major.
+    cholesky: Vec<f64>,
+    /// sqrt(C_ii), for reports.
+    std: Vec<f64>,
+    generation: u64,
+    pending: Option<Candidates>,
+}
+
+impl EpheConfig {
+    /// Checks every setting (as [`build`](EpheConfig::build)) and builds EPHE with a full
+    /// covariance matrix, starting from C = diag(sigma_0^2).
+    pub fn build_full(self) -> Result<EpheFull> {
+        let diagonal = self.clone().build()?;
+        let std = diagonal.std().map(<[f64]>::to_vec).unwrap_or_default();
+        let dim = std.len();
+        let mut covariance = vec![0.0; dim * dim];
+        let mut cholesky = vec![0.0; dim * dim];
+        for i in 0..dim {
+            covariance[i * dim + i] = std[i] * std[i];
+            cholesky[i * dim + i] = std[i];
+        }
+        Ok(EpheFull {
+            mean: self.initial_mean.clone(),
+            config: self,
+            covariance,
+            cholesky,
+            std,
+            generation: 0,
+            pending: None,
+        })
+    }
+}
+
+impl EpheFull {
+    /// The configuration it was built from.
+    pub fn config(&self) -> &EpheConfig {
+        &self.config
+    }
+
+    /// The covariance C that the next candidates are drawn from, row-major.
+    pub fn covariance(&self) -> &[f64] {
+        &self.covariance
+    }
+
+    /// Checks a deserialised state (a checkpoint) for consistency.
+    pub fn validate(&self) -> Result<()> {
+        self.config.clone().build()?;
+        let dim = self.config.initial_mean.len();
+        check_state(
+            dim,
+            self.config.population,
+            &self.mean,
+            Some(&self.std),
+            self.pending.as_ref(),
+        )?;
+        for (name, m) in [
+            ("covariance", &self.covariance),
+            ("cholesky", &self.cholesky),
+        ] {
+            if m.len() != dim * dim {
+                return Err(Error::InvalidState(format!(
+                    "{name} has {} entries, expected {dim} x {dim}",
+                    m.len()
+                )));
+            }
+            if let Some(v) = m.iter().find(|v| !v.is_finite()) {
+                return Err(Error::InvalidState(format!("{name} holds {v}")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The lower Cholesky factor of `c + rho I` (row-major), with rho = floor^2 multiplied by
+/// 10 until the factorisation succeeds; returns the factor and the regularised matrix.
+fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> (Vec<f64>, Vec<f64>) {
+    // A floor of 0 still needs some ridge for a rank-deficient C.
+    let mut rho = if floor > 0.0 { floor * floor } else { 1e-300 };
+    loop {
+        let mut m = c.to_vec();
+        for i in 0..dim {
+            m[i * dim + i] += rho;
+        }
+        let matrix = DMatrix::from_row_slice(dim, dim, &m);
+        if let Some(ch) = matrix.cholesky() {
+            let l = ch.l();
+            let mut out = vec![0.0; dim * dim];
+            for i in 0..dim {
+                for j in 0..=i {
+                    out[i * dim + j] = l[(i, j)];
+                }
+            }
+            return (out, m);
+        }
+        rho *= 10.0;
+    }
+}
+
+impl Optimizer for EpheFull {
+    fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    fn population(&self) -> usize {
+        self.config.population
+    }
+
+    fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    fn mean(&self) -> &[f64] {
+        &self.mean
+    }
+
+    fn std(&self) -> Option<&[f64]> {
+        Some(&self.std)
+    }
+
+    /// theta_n = eta + L z_n, z_n ~ N(0, I) from the stream (seed, generation, n), L L' = C.
+    fn ask(&mut self) -> &Candidates {
+        let (seed, generation, dim) = (self.config.seed, self.generation, self.mean.len());
+        let (mean, l) = (&self.mean, &self.cholesky);
+        self.pending.get_or_insert_with(|| {
+            let mut c = Candidates::zeros(self.config.population, dim);
+            let mut z = vec![0.0; dim];
+            for (n, row) in c.iter_mut().enumerate() {
+                let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, n as u64]);
+                for zi in z.iter_mut() {
+                    *zi = StandardNormal.sample(&mut rng);
+                }
+                for (i, t) in row.iter_mut().enumerate() {
+                    let lz: f64 = (0..=i).map(|j| l[i * dim + j] * z[j]).sum();
+                    *t = mean[i] + lz;
+                }
+            }
+            c
+        })
+    }
+
+    fn pending(&self) -> Option<&Candidates> {
+        self.pending.as_ref()
+    }
+
+    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
+        let k = self.config.elite;
+        let order = ranking(returns);
+        let elite = &order[..k];
+        let weights = elite_weights(self.config.weights, returns, &order, k)?;
+        let weight_sum: f64 = weights.iter().sum();
+        let dim = self.mean.len();
+        // Eq. (9), first line: eta_i = sum_k R_k theta_i^k / sum_k R_k.
+        let mut mean = vec![0.0; dim];
+        for (&n, &w) in elite.iter().zip(&weights) {
+            for (m, &t) in mean.iter_mut().zip(candidates.get(n)) {
+                *m += w * t;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= weight_sum);
+        // Eq. (9)'s second line generalised to the full matrix, around the new mean:
+        // C_ij = sum_k R_k (theta_i^k - eta_i)(theta_j^k - eta_j) / sum_k R_k.
+        let mut c = vec![0.0; dim * dim];
+        let mut d = vec![0.0; dim];
+        for (&n, &w) in elite.iter().zip(&weights) {
+            for ((di, &t), &m) in d.iter_mut().zip(candidates.get(n)).zip(&mean) {
+                *di = t - m;
+            }
+            for i in 0..dim {
+                for j in 0..=i {
+                    c[i * dim + j] += w * d[i] * d[j];
+                }
+            }
+        }
+        for i in 0..dim {
+            for j in 0..=i {
+                let v = c[i * dim + j] / weight_sum;
+                c[i * dim + j] = v;
+                c[j * dim + i] = v;
+            }
+        }
+        if let Some(index) = mean.iter().chain(&c).position(|v| !v.is_finite()) {
+            return Err(Error::Diverged {
+                method: "ephe_full",
+                index: index.min(dim.saturating_sub(1)),
+                hint: "the returns' scale overflowed the covariance; rescale the returns",
+            });
+        }
+        let (cholesky, covariance) = regularised_cholesky(&c, dim, self.config.std_floor);
+        let std: Vec<f64> = (0..dim).map(|i| covariance[i * dim + i].sqrt()).collect();
+        let report = Report {
+            generation: self.generation,
+            returns: ReturnStats::of(returns),
+            best_candidate: candidates.get(order[0]).to_vec(),
+            mean: mean.clone(),
+            std: Some(std.clone()),
+            details: Details::Ephe {
+                elite_threshold: returns[order[k - 1]],
+                weight_sum,
+            },
+        };
+        self.mean = mean;
+        self.covariance = covariance;
+        self.cholesky = cholesky;
+        self.std = std;
+        self.generation += 1;
+        self.pending = None;
+        Ok(report)
+    }
+}
