@@ -246,15 +246,7 @@ impl Optimizer for Ephe {
         let weights = elite_weights(self.config.weights, returns, &order, k)?;
         let weight_sum: f64 = weights.iter().sum();
         let dim = self.mean.len();
-        // Eq. (9), first line: eta_i = sum_k R_k theta_i^k / sum_k R_k.
-        // (Accumulated row by row for contiguous access; the order of the sum is the rank.)
-        let mut mean = vec![0.0; dim];
-        for (&n, &w) in elite.iter().zip(&weights) {
-            for (m, &t) in mean.iter_mut().zip(candidates.get(n)) {
-                *m += w * t;
-            }
-        }
-        mean.iter_mut().for_each(|m| *m /= weight_sum);
+        let mean = weighted_mean(candidates, elite, &weights, weight_sum);
         // Eq. (9), second line, around the new mean eta_i:
         // sigma_i = sqrt(sum_k R_k (theta_i^k - eta_i)^2 / sum_k R_k).
         let mut std = vec![0.0; dim];
@@ -283,6 +275,25 @@ impl Optimizer for Ephe {
         self.pending = None;
         Ok(report)
     }
+}
+
+/// Eq. (9), first line: eta_i = sum_k R_k theta_i^k / sum_k R_k over the elite, with
+/// `weights` the R_k in rank order. (Accumulated row by row for contiguous access; the
+/// order of the sum is the rank, so permuting the candidates changes no bit.)
+pub(crate) fn weighted_mean(
+    candidates: &Candidates,
+    elite: &[usize],
+    weights: &[f64],
+    weight_sum: f64,
+) -> Vec<f64> {
+    let mut mean = vec![0.0; candidates.dim()];
+    for (&n, &w) in elite.iter().zip(weights) {
+        for (m, &t) in mean.iter_mut().zip(candidates.get(n)) {
+            *m += w * t;
+        }
+    }
+    mean.iter_mut().for_each(|m| *m /= weight_sum);
+    mean
 }
 
 /// The weights of the elite `order[..k]`, in that order.

@@ -35,7 +35,7 @@
 //! # Ok::<(), ephe::Error>(())
 //! ```
 
-use crate::ephe::{EpheConfig, elite_weights};
+use crate::ephe::{EpheConfig, elite_weights, weighted_mean};
 use crate::error::{Error, Result};
 use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_state, check_tell, ranking};
 use crate::param::Candidates;
@@ -203,14 +203,8 @@ impl Optimizer for EpheFull {
         let weights = elite_weights(self.config.weights, returns, &order, k)?;
         let weight_sum: f64 = weights.iter().sum();
         let dim = self.mean.len();
-        // Eq. (9), first line: eta_i = sum_k R_k theta_i^k / sum_k R_k.
-        let mut mean = vec![0.0; dim];
-        for (&n, &w) in elite.iter().zip(&weights) {
-            for (m, &t) in mean.iter_mut().zip(candidates.get(n)) {
-                *m += w * t;
-            }
-        }
-        mean.iter_mut().for_each(|m| *m /= weight_sum);
+        // Eq. (9), first line, as in diagonal EPHE.
+        let mean = weighted_mean(candidates, elite, &weights, weight_sum);
         // Eq. (9)'s second line generalised to the full matrix, around the new mean:
         // C_ij = sum_k R_k (theta_i^k - eta_i)(theta_j^k - eta_j) / sum_k R_k.
         let mut c = vec![0.0; dim * dim];
