@@ -29,4 +29,14 @@ pub enum EnvError {
     /// An unknown task name.
     #[error("unknown task {0:?}; choose pendulum, cartpole or robot")]
     UnknownTask(String),
+    /// Two inputs that must have the same length do not.
+    #[error("{what}: expected {expected}, got {found}")]
+    LengthMismatch {
+        /// What was counted, and what to change.
+        what: &'static str,
+        /// The length expected.
+        expected: usize,
+        /// The length given.
+        found: usize,
+    },
 }

@@ -350,7 +350,13 @@ impl Task {
         record: bool,
     ) -> Result<Episode, EnvError> {
         self.check_params(params)?;
-        assert_eq!(state.len(), self.state_names().len(), "start state length");
+        if state.len() != self.state_names().len() {
+            return Err(EnvError::LengthMismatch {
+                what: "start state components (one per state variable)",
+                expected: self.state_names().len(),
+                found: state.len(),
+            });
+        }
         Ok(self.run(params, seed, Start::At(state), record))
     }
 

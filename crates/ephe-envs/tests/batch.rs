@@ -135,3 +135,15 @@ fn batched_paths_reject_bad_parameters() {
             .is_err()
     );
 }
+
+#[test]
+fn mismatched_lengths_are_errors_not_panics() {
+    let task = Task::cartpole();
+    let gains = [10.0, 11.1, 66.3, 17.2];
+    let e = task.episodes_batch(&[&gains, &gains], &[1]).unwrap_err();
+    assert!(e.to_string().contains("one per parameter vector"), "{e}");
+    let e = task
+        .episode_from(&gains, &[0.0, 0.0], 1, false)
+        .unwrap_err();
+    assert!(e.to_string().contains("expected 4, got 2"), "{e}");
+}

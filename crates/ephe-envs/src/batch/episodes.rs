@@ -43,7 +43,13 @@ impl Task {
         params: &[&[f64]],
         seeds: &[u64],
     ) -> Result<Vec<Episode>, EnvError> {
-        assert_eq!(params.len(), seeds.len(), "one seed per parameter vector");
+        if params.len() != seeds.len() {
+            return Err(EnvError::LengthMismatch {
+                what: "episode seeds (give one per parameter vector)",
+                expected: params.len(),
+                found: seeds.len(),
+            });
+        }
         for p in params {
             self.check_params(p)?;
         }
