@@ -267,31 +267,96 @@ fn an_interrupted_run_resumes_to_the_same_bytes() {
     let whole = tmp.path().join("whole");
     let o = run(tmp.path(), TINY, whole.to_str().unwrap(), &[]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let parts = tmp.path().join("parts");
-    let p = parts.to_str().unwrap();
-    let o = run(tmp.path(), TINY, p, &["--stop-after", "2"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("--resume"), "{}", stderr(&o));
-    assert!(!parts.join("tiny/curves.csv").exists());
-    let o = run(tmp.path(), TINY, p, &["--resume", "--stop-after", "0"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let o = run(tmp.path(), TINY, p, &["--resume", "--threads", "1"]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    for f in ["curves.csv", "final.csv"] {
-        assert_eq!(
-            std::fs::read(whole.join("tiny").join(f)).unwrap(),
-            std::fs::read(parts.join("tiny").join(f)).unwrap(),
-            "{f}"
+    // Interrupted after every possible iteration (1 and 2 of 3), then resumed, possibly twice.
+    for stop in ["1", "2"] {
+        let parts = tmp.path().join(format!("parts{stop}"));
+        let p = parts.to_str().unwrap();
+        let o = run(tmp.path(), TINY, p, &["--stop-after", stop]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(stderr(&o).contains("--resume"), "{}", stderr(&o));
+        assert!(!parts.join("tiny/curves.csv").exists());
+        if stop == "1" {
+            // Resumed and interrupted again, at iteration 2.
+            let o = run(tmp.path(), TINY, p, &["--resume", "--stop-after", "1"]);
+            assert!(o.status.success(), "{}", stderr(&o));
+            assert!(!parts.join("tiny/curves.csv").exists());
+        }
+        let o = run(tmp.path(), TINY, p, &["--resume", "--threads", "1"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        for f in ["curves.csv", "final.csv"] {
+            assert_eq!(
+                std::fs::read(whole.join("tiny").join(f)).unwrap(),
+                std::fs::read(parts.join("tiny").join(f)).unwrap(),
+                "{f} after a stop at {stop}"
+            );
+        }
+        // Resuming a finished run (no checkpoints) is refused, with a way out.
+        let o = run(tmp.path(), TINY, p, &["--resume"]);
+        assert!(!o.status.success());
+        assert!(
+            stderr(&o).contains("rerun without --resume"),
+            "{}",
+            stderr(&o)
         );
     }
-    // Resuming a finished run (no checkpoints) is refused, with a way out.
-    let o = run(tmp.path(), TINY, p, &["--resume"]);
+    // Checkpoints of another config are not resumed from.
+    let parts = tmp.path().join("other");
+    let p = parts.to_str().unwrap();
+    assert!(
+        run(tmp.path(), TINY, p, &["--stop-after", "1"])
+            .status
+            .success()
+    );
+    let changed = TINY.replace("seed = 7", "seed = 8");
+    let o = run(tmp.path(), &changed, p, &["--resume"]);
     assert!(!o.status.success());
     assert!(
-        stderr(&o).contains("rerun without --resume"),
+        stderr(&o).contains("checkpoints come from config"),
         "{}",
         stderr(&o)
     );
+}
+
+#[test]
+fn reproduce_runs_a_directory_and_writes_the_index() {
+    let tmp = tempfile::tempdir().unwrap();
+    let specs = tmp.path().join("experiments");
+    std::fs::create_dir_all(&specs).unwrap();
+    std::fs::write(specs.join("a.toml"), TINY).unwrap();
+    std::fs::write(
+        specs.join("b.toml"),
+        TINY.replace("name = \"tiny\"", "name = \"tiny_b\"")
+            .replace("seed = 7", "seed = 9"),
+    )
+    .unwrap();
+    let out = tmp.path().join("results");
+    let o = ephe(&[
+        "reproduce",
+        "--experiments",
+        specs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let index = std::fs::read_to_string(out.join("README.md")).unwrap();
+    for name in ["tiny", "tiny_b"] {
+        assert!(index.contains(&format!("({name}/summary.md)")), "{index}");
+        assert!(out.join(name).join("summary.md").exists());
+        assert!(out.join(name).join("curves.png").exists());
+    }
+    // A bad file among good ones stops reproduce before any work.
+    std::fs::write(specs.join("c.toml"), TINY.replace("runs = 2", "runs = 0")).unwrap();
+    let out2 = tmp.path().join("results2");
+    let o = ephe(&[
+        "reproduce",
+        "--experiments",
+        specs.to_str().unwrap(),
+        "--out",
+        out2.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("c.toml"), "{}", stderr(&o));
+    assert!(!out2.exists());
 }
 
 #[test]
