@@ -16,7 +16,7 @@ pub struct MethodFlags {
     /// A TOML file with the method's config (`method = "ephe"`, `initial_mean = [...]`, ...).
     #[arg(long, conflicts_with = "method")]
     pub config: Option<PathBuf>,
-    /// ephe, ephe_full (full covariance), pgpe or fd.
+    /// ephe, ephe_full (full covariance), pgpe, fd or cmaes.
     #[arg(long)]
     pub method: Option<String>,
     /// Initial mean (theta_0 for fd): a JSON array, e.g. "\[1, 1, 10, 1\]".
@@ -66,7 +66,9 @@ impl MethodFlags {
             toml::from_str(&text).with_context(|| format!("in {}", path.display()))?
         } else {
             let Some(method) = &self.method else {
-                bail!("give --config <file.toml> or --method ephe|ephe_full|pgpe|fd with its settings");
+                bail!(
+                    "give --config <file.toml> or --method ephe|ephe_full|pgpe|fd|cmaes with its settings"
+                );
             };
             let mut obj = Map::new();
             obj.insert("method".into(), Value::String(method.clone()));

@@ -429,3 +429,80 @@ fn malformed_experiment_files_are_rejected_and_write_nothing() {
         assert!(!out.exists(), "{expected}: something was written");
     }
 }
+
+#[test]
+fn every_method_runs_in_an_experiment() {
+    let spec = r#"
+name = "all_methods"
+title = "Every method"
+runs = 2
+iterations = 3
+seed = 1
+
+[task]
+task = "cartpole"
+
+[[methods]]
+label = "EPHE"
+method = "ephe"
+initial_mean = [1.0, 1.0, 10.0, 1.0]
+initial_std = 35.0
+
+[[methods]]
+label = "EPHE full"
+method = "ephe_full"
+initial_mean = [1.0, 1.0, 10.0, 1.0]
+initial_std = 35.0
+
+[[methods]]
+label = "PGPE"
+method = "pgpe"
+initial_mean = [1.0, 1.0, 10.0, 1.0]
+initial_std = 5.0
+learning_rate_mean = 1e-3
+learning_rate_std = 1e-4
+symmetric = true
+
+[[methods]]
+label = "FD"
+method = "fd"
+initial_mean = [1.0, 1.0, 10.0, 1.0]
+perturbation = 3.9
+learning_rate = 0.01
+
+[[methods]]
+label = "CMA-ES"
+method = "cmaes"
+population = 20
+initial_mean = [1.0, 1.0, 10.0, 1.0]
+initial_std = 35.0
+"#;
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("results");
+    let o = run(tmp.path(), spec, out.to_str().unwrap(), &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary = std::fs::read_to_string(out.join("all_methods/summary.md")).unwrap();
+    for label in ["EPHE", "EPHE full", "PGPE", "FD", "CMA-ES"] {
+        assert!(
+            summary.contains(&format!("| {label} |")),
+            "{label}:\n{summary}"
+        );
+    }
+    // CMA-ES takes no learning rate.
+    let bad = spec.replace(
+        "method = \"cmaes\"\npopulation = 20",
+        "method = \"cmaes\"\npopulation = 20\nlearning_rate = 0.1",
+    );
+    let o = run(
+        tmp.path(),
+        &bad,
+        tmp.path().join("bad").to_str().unwrap(),
+        &[],
+    );
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("does not apply to method \"cmaes\""),
+        "{}",
+        stderr(&o)
+    );
+}

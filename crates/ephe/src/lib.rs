@@ -37,6 +37,7 @@
 //! # Ok::<(), ephe::Error>(())
 //! ```
 
+pub mod cmaes;
 pub mod ephe;
 pub mod ephe_full;
 pub mod error;
@@ -48,6 +49,7 @@ pub mod pgpe;
 pub mod runner;
 pub mod seed;
 
+pub use crate::cmaes::{Cmaes, CmaesConfig};
 pub use crate::ephe::{Ephe, EpheConfig, Weights};
 pub use crate::ephe_full::EpheFull;
 pub use crate::error::{Error, Result};

@@ -3,7 +3,9 @@
 use crate::error::Result;
 use crate::optimizer::{Optimizer, Report};
 use crate::param::Candidates;
-use crate::{Ephe, EpheConfig, EpheFull, FdConfig, FiniteDifference, Pgpe, PgpeConfig};
+use crate::{
+    Cmaes, CmaesConfig, Ephe, EpheConfig, EpheFull, FdConfig, FiniteDifference, Pgpe, PgpeConfig,
+};
 use serde::{Deserialize, Serialize};
 
 /// The config of any method, tagged by `method = "ephe" | "pgpe" | "fd"` in TOML and JSON.
@@ -19,6 +21,8 @@ pub enum MethodConfig {
     Pgpe(PgpeConfig),
     /// Finite differences.
     Fd(FdConfig),
+    /// CMA-ES (`method = "cmaes"`), for comparison.
+    Cmaes(CmaesConfig),
 }
 
 impl MethodConfig {
@@ -29,6 +33,7 @@ impl MethodConfig {
             MethodConfig::EpheFull(_) => "ephe_full",
             MethodConfig::Pgpe(_) => "pgpe",
             MethodConfig::Fd(_) => "fd",
+            MethodConfig::Cmaes(_) => "cmaes",
         }
     }
 
@@ -38,6 +43,7 @@ impl MethodConfig {
             MethodConfig::Ephe(c) | MethodConfig::EpheFull(c) => c.seed = seed,
             MethodConfig::Pgpe(c) => c.seed = seed,
             MethodConfig::Fd(c) => c.seed = seed,
+            MethodConfig::Cmaes(c) => c.seed = seed,
         }
         self
     }
@@ -48,6 +54,7 @@ impl MethodConfig {
             MethodConfig::Ephe(c) | MethodConfig::EpheFull(c) => c.initial_mean = mean,
             MethodConfig::Pgpe(c) => c.initial_mean = mean,
             MethodConfig::Fd(c) => c.initial_mean = mean,
+            MethodConfig::Cmaes(c) => c.initial_mean = mean,
         }
         self
     }
@@ -59,6 +66,7 @@ impl MethodConfig {
             MethodConfig::EpheFull(c) => AnyOptimizer::EpheFull(c.build_full()?),
             MethodConfig::Pgpe(c) => AnyOptimizer::Pgpe(c.build()?),
             MethodConfig::Fd(c) => AnyOptimizer::Fd(c.build()?),
+            MethodConfig::Cmaes(c) => AnyOptimizer::Cmaes(c.build()?),
         })
     }
 }
@@ -76,6 +84,8 @@ pub enum AnyOptimizer {
     Pgpe(Pgpe),
     /// Finite differences.
     Fd(FiniteDifference),
+    /// CMA-ES.
+    Cmaes(Cmaes),
 }
 
 macro_rules! dispatch {
@@ -85,6 +95,7 @@ macro_rules! dispatch {
             AnyOptimizer::EpheFull($o) => $body,
             AnyOptimizer::Pgpe($o) => $body,
             AnyOptimizer::Fd($o) => $body,
+            AnyOptimizer::Cmaes($o) => $body,
         }
     };
 }
@@ -102,6 +113,7 @@ impl AnyOptimizer {
             AnyOptimizer::EpheFull(_) => "ephe_full",
             AnyOptimizer::Pgpe(_) => "pgpe",
             AnyOptimizer::Fd(_) => "fd",
+            AnyOptimizer::Cmaes(_) => "cmaes",
         }
     }
 }

@@ -90,6 +90,15 @@ pub enum Details {
         /// Euclidean norm of the gradient estimate.
         gradient_norm: f64,
     },
+    /// CMA-ES.
+    Cmaes {
+        /// The mu-th best return: the smallest that entered the update.
+        elite_threshold: f64,
+        /// The global step size after the update.
+        sigma: f64,
+        /// ||p_sigma|| / E||N(0, I)||: above 1 sigma grows, below it shrinks.
+        path_ratio: f64,
+    },
 }
 
 /// What one `tell` did.

@@ -22,7 +22,7 @@
 
 use anyhow::{Context, Result, bail};
 use ephe::seed::{self, Stream};
-use ephe::{EpheConfig, FdConfig, MethodConfig, PerParam, PgpeConfig, Weights};
+use ephe::{CmaesConfig, EpheConfig, FdConfig, MethodConfig, PerParam, PgpeConfig, Weights};
 use ephe_envs::Task;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -74,6 +74,8 @@ pub enum MethodName {
     Pgpe,
     /// Finite differences.
     Fd,
+    /// CMA-ES, for comparison.
+    Cmaes,
 }
 
 /// A per-parameter setting as written in an experiment file.
@@ -116,7 +118,7 @@ pub enum MeanSetting {
 pub struct MethodSpec {
     /// Name in plots, CSV files and claims; unique within the experiment.
     pub label: String,
-    /// ephe, ephe_full, pgpe or fd.
+    /// ephe, ephe_full, pgpe, fd or cmaes.
     pub method: MethodName,
     /// N (default 20).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -422,6 +424,11 @@ impl ExperimentSpec {
                 c.population = spec.population.unwrap_or(c.population);
                 MethodConfig::Fd(c)
             }
+            MethodName::Cmaes => {
+                let mut c = CmaesConfig::new(mean, resolve("initial_std", &spec.initial_std)?);
+                c.population = spec.population;
+                MethodConfig::Cmaes(c)
+            }
         }
         .with_seed(run_seed);
         // Build once to run every check of the library (K <= N, sigma > 0, lengths...).
@@ -529,6 +536,9 @@ impl MethodSpec {
                 let d = FdConfig::new(Vec::new(), 1.0, 1.0);
                 self.population.get_or_insert(d.population);
             }
+            // CMA-ES's default population depends on the dimension: left to the library
+            // (4 + floor(3 ln n)) when not given.
+            MethodName::Cmaes => {}
         }
     }
 
@@ -556,6 +566,7 @@ impl MethodSpec {
                 "symmetric",
             ],
             MethodName::Fd => &["perturbation"],
+            MethodName::Cmaes => &["initial_std"],
         };
         let fd_rate = self.learning_rate.is_some() && self.method != MethodName::Fd;
         for (key, present) in given.into_iter().chain([("learning_rate", fd_rate)]) {
@@ -569,6 +580,7 @@ impl MethodSpec {
                         MethodName::Pgpe =>
                             "initial_std, learning_rate_mean, learning_rate_std, symmetric, std_floor",
                         MethodName::Fd => "perturbation, learning_rate",
+                        MethodName::Cmaes => "initial_std",
                     }
                 );
             }
@@ -593,6 +605,7 @@ fn method_str(m: MethodName) -> &'static str {
         MethodName::EpheFull => "ephe_full",
         MethodName::Pgpe => "pgpe",
         MethodName::Fd => "fd",
+        MethodName::Cmaes => "cmaes",
     }
 }
 
@@ -601,6 +614,7 @@ fn config_dim(c: &MethodConfig) -> usize {
         MethodConfig::Ephe(c) | MethodConfig::EpheFull(c) => c.initial_mean.len(),
         MethodConfig::Pgpe(c) => c.initial_mean.len(),
         MethodConfig::Fd(c) => c.initial_mean.len(),
+        MethodConfig::Cmaes(c) => c.initial_mean.len(),
     }
 }
 

@@ -1,0 +1,424 @@
+//! CMA-ES (Hansen and Ostermeier 2001; as in Hansen, "The CMA Evolution Strategy: A
+//! Tutorial", arXiv:1604.00772, 2016), ask/tell: the method the paper likens EPHE to and
+//! names for comparison (section 5).
+//!
+//! Like EPHE it averages the best of N samples with rank weights; unlike EPHE it adapts a
+//! global step size sigma by cumulative step-size adaptation (the evolution path p_sigma) and
+//! the covariance by a rank-one (p_c) and a rank-mu update, which keeps it from collapsing
+//! before it arrives. Returns are maximised. Defaults are the tutorial's (its Table 1):
+//! lambda = 4 + floor(3 ln n), mu = floor(lambda / 2), w_i proportional to
+//! ln((lambda + 1) / 2) - ln i. The eigendecomposition of C (nalgebra's symmetric eigen
+//! solver) is recomputed after every update; at n = 256 that costs milliseconds.
+//!
+//! ```
+//! use ephe::{CmaesConfig, Optimizer};
+//! // A narrow valley along theta_0 = theta_1, the optimum at (1, 1).
+//! let f = |t: &[f64]| (-(50.0 * (t[0] - t[1]).powi(2) + (t[0] + t[1] - 2.0).powi(2))).exp();
+//! let mut opt = CmaesConfig::new(vec![0.0, 0.0], 1.0).seed(3).build()?;
+//! for _ in 0..150 {
+//!     let r: Vec<f64> = opt.ask().iter().map(f).collect();
+//!     opt.tell(&r)?;
+//! }
+//! assert!((opt.mean()[0] - 1.0).abs() < 1e-3 && (opt.mean()[1] - 1.0).abs() < 1e-3);
+//! # Ok::<(), ephe::Error>(())
+//! ```
+
+use crate::error::{Error, Result};
+use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_state, check_tell, ranking};
+use crate::param::{Candidates, PerParam, check_mean};
+use crate::seed::{self, Stream};
+use nalgebra::{DMatrix, DVector};
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// The settings of CMA-ES; [`build`](CmaesConfig::build) validates them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CmaesConfig {
+    /// lambda, candidates per generation (>= 2; default 4 + floor(3 ln n)).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub population: Option<usize>,
+    /// m_0, the initial mean.
+    pub initial_mean: Vec<f64>,
+    /// The initial standard deviation per parameter: sigma_0 = its mean, and
+    /// C_0 = diag((std_i / sigma_0)^2), so that the first samples have these stds.
+    pub initial_std: PerParam,
+    /// Seed of the candidate sampling streams.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+impl CmaesConfig {
+    /// The tutorial's defaults around `initial_mean` with `initial_std`.
+    pub fn new(initial_mean: Vec<f64>, initial_std: impl Into<PerParam>) -> Self {
+        CmaesConfig {
+            population: None,
+            initial_mean,
+            initial_std: initial_std.into(),
+            seed: 0,
+        }
+    }
+
+    /// Sets lambda.
+    pub fn population(mut self, n: usize) -> Self {
+        self.population = Some(n);
+        self
+    }
+
+    /// Sets the seed.
+    pub fn seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// lambda: the configured population or the tutorial's default.
+    pub fn lambda(&self) -> usize {
+        let n = self.initial_mean.len().max(1) as f64;
+        self.population
+            .unwrap_or(4 + (3.0 * n.ln()).floor() as usize)
+    }
+
+    /// Checks every setting and builds the optimizer.
+    pub fn build(self) -> Result<Cmaes> {
+        let lambda = self.lambda();
+        if lambda < 2 {
+            return Err(Error::EliteOutOfRange {
+                elite: lambda / 2,
+                population: lambda,
+                hint: "CMA-ES needs a population of at least 2; raise N",
+            });
+        }
+        check_mean("initial_mean", &self.initial_mean)?;
+        let n = self.initial_mean.len();
+        let std = self.initial_std.positive("initial_std", n)?;
+        let sigma = std.iter().sum::<f64>() / n as f64;
+        let mut c = DMatrix::zeros(n, n);
+        for i in 0..n {
+            c[(i, i)] = (std[i] / sigma).powi(2);
+        }
+        let p = Parameters::new(n, lambda);
+        let mut opt = Cmaes {
+            mean: self.initial_mean.clone(),
+            sigma,
+            covariance: c.as_slice().to_vec(),
+            path_sigma: vec![0.0; n],
+            path_c: vec![0.0; n],
+            basis: Vec::new(),
+            scales: Vec::new(),
+            std: Vec::new(),
+            generation: 0,
+            pending: None,
+            params: p,
+            config: self,
+        };
+        opt.decompose()?;
+        Ok(opt)
+    }
+}
+
+/// The strategy parameters of the tutorial's Table 1 for dimension n and population lambda.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Parameters {
+    /// mu, the number of parents.
+    pub mu: usize,
+    /// The recombination weights w_1..w_mu (sum 1, decreasing).
+    pub weights: Vec<f64>,
+    /// mu_eff = 1 / sum w_i^2.
+    pub mu_eff: f64,
+    /// c_sigma.
+    pub c_sigma: f64,
+    /// d_sigma.
+    pub d_sigma: f64,
+    /// c_c.
+    pub c_c: f64,
+    /// c_1.
+    pub c_1: f64,
+    /// c_mu.
+    pub c_mu: f64,
+    /// E||N(0, I)|| ~ sqrt(n) (1 - 1/(4n) + 1/(21 n^2)).
+    pub chi_n: f64,
+}
+
+impl Parameters {
+    /// The defaults for dimension `n` and population `lambda`.
+    pub fn new(n: usize, lambda: usize) -> Self {
+        let nf = n as f64;
+        let mu = lambda / 2;
+        let raw: Vec<f64> = (1..=mu)
+            .map(|i| ((lambda as f64 + 1.0) / 2.0).ln() - (i as f64).ln())
+            .collect();
+        let total: f64 = raw.iter().sum();
+        let weights: Vec<f64> = raw.iter().map(|w| w / total).collect();
+        let mu_eff = 1.0 / weights.iter().map(|w| w * w).sum::<f64>();
+        let c_sigma = (mu_eff + 2.0) / (nf + mu_eff + 5.0);
+        let d_sigma = 1.0 + 2.0 * (((mu_eff - 1.0) / (nf + 1.0)).sqrt() - 1.0).max(0.0) + c_sigma;
+        let c_c = (4.0 + mu_eff / nf) / (nf + 4.0 + 2.0 * mu_eff / nf);
+        let c_1 = 2.0 / ((nf + 1.3).powi(2) + mu_eff);
+        let c_mu =
+            (1.0 - c_1).min(2.0 * (mu_eff - 2.0 + 1.0 / mu_eff) / ((nf + 2.0).powi(2) + mu_eff));
+        let chi_n = nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf));
+        Parameters {
+            mu,
+            weights,
+            mu_eff,
+            c_sigma,
+            d_sigma,
+            c_c,
+            c_1,
+            c_mu,
+            chi_n,
+        }
+    }
+}
+
+/// CMA-ES; build it from a [`CmaesConfig`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Cmaes {
+    config: CmaesConfig,
+    params: Parameters,
+    mean: Vec<f64>,
+    sigma: f64,
+    /// C, column-major n x n (nalgebra's layout; C is symmetric).
+    covariance: Vec<f64>,
+    path_sigma: Vec<f64>,
+    path_c: Vec<f64>,
+    /// B (eigenvectors of C, column-major) and D (square roots of its eigenvalues).
+    basis: Vec<f64>,
+    scales: Vec<f64>,
+    /// sigma sqrt(C_ii), for reports.
+    std: Vec<f64>,
+    generation: u64,
+    pending: Option<Candidates>,
+}
+
+impl Cmaes {
+    /// The configuration it was built from.
+    pub fn config(&self) -> &CmaesConfig {
+        &self.config
+    }
+
+    /// The strategy parameters in use.
+    pub fn parameters(&self) -> &Parameters {
+        &self.params
+    }
+
+    /// The global step size sigma.
+    pub fn sigma(&self) -> f64 {
+        self.sigma
+    }
+
+    /// The covariance matrix C (column-major; sigma^2 C is the sampling covariance).
+    pub fn covariance(&self) -> &[f64] {
+        &self.covariance
+    }
+
+    /// Checks a deserialised state (a checkpoint) for consistency.
+    pub fn validate(&self) -> Result<()> {
+        let rebuilt = self.config.clone().build()?;
+        let n = self.mean.len();
+        check_state(
+            rebuilt.mean.len(),
+            self.config.lambda(),
+            &self.mean,
+            Some(&self.std),
+            self.pending.as_ref(),
+        )?;
+        let lens = [
+            (self.covariance.len(), n * n),
+            (self.basis.len(), n * n),
+            (self.scales.len(), n),
+            (self.path_sigma.len(), n),
+            (self.path_c.len(), n),
+        ];
+        if lens.iter().any(|(a, b)| a != b) || !(self.sigma.is_finite() && self.sigma > 0.0) {
+            return Err(Error::InvalidState(
+                "CMA-ES state has inconsistent sizes or sigma".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// B and D from C = B D^2 B', and the reported stds; fails when C is not finite.
+    fn decompose(&mut self) -> Result<()> {
+        let n = self.mean.len();
+        if let Some(index) = self.covariance.iter().position(|v| !v.is_finite()) {
+            return Err(Error::Diverged {
+                method: "cmaes",
+                index: index % n.max(1),
+                hint: "the covariance overflowed; rescale the parameters or the returns",
+            });
+        }
+        let c = DMatrix::from_column_slice(n, n, &self.covariance);
+        let eig = c.clone().symmetric_eigen();
+        self.basis = eig.eigenvectors.as_slice().to_vec();
+        // Rounding can make a tiny eigenvalue negative: clamp it at 0.
+        self.scales = eig.eigenvalues.iter().map(|&v| v.max(0.0).sqrt()).collect();
+        self.std = (0..n)
+            .map(|i| self.sigma * c[(i, i)].max(0.0).sqrt())
+            .collect();
+        Ok(())
+    }
+}
+
+impl Optimizer for Cmaes {
+    fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
+    fn population(&self) -> usize {
+        self.config.lambda()
+    }
+
+    fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    fn mean(&self) -> &[f64] {
+        &self.mean
+    }
+
+    fn std(&self) -> Option<&[f64]> {
+        Some(&self.std)
+    }
+
+    /// x_k = m + sigma B D z_k, z_k ~ N(0, I) from the stream (seed, generation, k)
+    /// (the tutorial's Eqs. 38-40).
+    fn ask(&mut self) -> &Candidates {
+        let (seed, generation, n, lambda) = (
+            self.config.seed,
+            self.generation,
+            self.mean.len(),
+            self.config.lambda(),
+        );
+        let (mean, sigma, b, d) = (&self.mean, self.sigma, &self.basis, &self.scales);
+        self.pending.get_or_insert_with(|| {
+            let mut c = Candidates::zeros(lambda, n);
+            let mut dz = vec![0.0; n];
+            for (k, row) in c.iter_mut().enumerate() {
+                let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, k as u64]);
+                for (j, v) in dz.iter_mut().enumerate() {
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    *v = d[j] * z;
+                }
+                for (i, x) in row.iter_mut().enumerate() {
+                    let y: f64 = (0..n).map(|j| b[j * n + i] * dz[j]).sum();
+                    *x = mean[i] + sigma * y;
+                }
+            }
+            c
+        })
+    }
+
+    fn pending(&self) -> Option<&Candidates> {
+        self.pending.as_ref()
+    }
+
+    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
+        let n = self.mean.len();
+        let p = self.params.clone();
+        let order = ranking(returns);
+        let sigma = self.sigma;
+        // y_i = (x_i:lambda - m) / sigma for the mu best; y_w = sum w_i y_i (Eq. 41).
+        let ys: Vec<DVector<f64>> = order[..p.mu]
+            .iter()
+            .map(|&k| {
+                DVector::from_iterator(
+                    n,
+                    candidates
+                        .get(k)
+                        .iter()
+                        .zip(&self.mean)
+                        .map(|(x, m)| (x - m) / sigma),
+                )
+            })
+            .collect();
+        let mut y_w = DVector::zeros(n);
+        for (y, &w) in ys.iter().zip(&p.weights) {
+            y_w += y * w;
+        }
+        // m' = m + sigma y_w (Eq. 42, c_m = 1).
+        let mean: Vec<f64> = self
+            .mean
+            .iter()
+            .zip(y_w.iter())
+            .map(|(m, y)| m + sigma * y)
+            .collect();
+        // C^(-1/2) y_w = B D^-1 B' y_w.
+        let b = DMatrix::from_column_slice(n, n, &self.basis);
+        let bt_y = b.transpose() * &y_w;
+        let scaled = DVector::from_iterator(
+            n,
+            bt_y.iter()
+                .zip(&self.scales)
+                .map(|(v, d)| if *d > 0.0 { v / d } else { 0.0 }),
+        );
+        let c_inv_sqrt_y = &b * scaled;
+        // p_sigma (Eq. 43) and sigma (Eq. 44).
+        let ps_coef = (p.c_sigma * (2.0 - p.c_sigma) * p.mu_eff).sqrt();
+        let path_sigma: Vec<f64> = self
+            .path_sigma
+            .iter()
+            .zip(c_inv_sqrt_y.iter())
+            .map(|(ps, v)| (1.0 - p.c_sigma) * ps + ps_coef * v)
+            .collect();
+        let ps_norm = path_sigma.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let new_sigma = sigma * ((p.c_sigma / p.d_sigma) * (ps_norm / p.chi_n - 1.0)).exp();
+        // h_sigma (the stall of p_c when ||p_sigma|| is large) and p_c (Eq. 45).
+        let g = (self.generation + 1) as f64;
+        let h_sigma = ps_norm / (1.0 - (1.0 - p.c_sigma).powf(2.0 * g)).sqrt()
+            < (1.4 + 2.0 / (n as f64 + 1.0)) * p.chi_n;
+        let h = if h_sigma { 1.0 } else { 0.0 };
+        let pc_coef = h * (p.c_c * (2.0 - p.c_c) * p.mu_eff).sqrt();
+        let path_c: Vec<f64> = self
+            .path_c
+            .iter()
+            .zip(y_w.iter())
+            .map(|(pc, y)| (1.0 - p.c_c) * pc + pc_coef * y)
+            .collect();
+        // C' = (1 + c_1 delta(h) - c_1 - c_mu) C + c_1 p_c p_c' + c_mu sum w_i y_i y_i'
+        // (Eq. 47 with positive weights summing to 1; delta(h) = (1 - h) c_c (2 - c_c)).
+        let delta = (1.0 - h) * p.c_c * (2.0 - p.c_c);
+        let c_old = DMatrix::from_column_slice(n, n, &self.covariance);
+        let pc = DVector::from_column_slice(&path_c);
+        let mut c = c_old * (1.0 + p.c_1 * delta - p.c_1 - p.c_mu) + (&pc * pc.transpose()) * p.c_1;
+        for (y, &w) in ys.iter().zip(&p.weights) {
+            c += (y * y.transpose()) * (p.c_mu * w);
+        }
+        // Keep C exactly symmetric against rounding.
+        let c = (&c + c.transpose()) * 0.5;
+        let report_std: Vec<f64> = (0..n)
+            .map(|i| new_sigma * c[(i, i)].max(0.0).sqrt())
+            .collect();
+        let mut next = self.clone();
+        next.mean = mean;
+        next.sigma = new_sigma;
+        next.covariance = c.as_slice().to_vec();
+        next.path_sigma = path_sigma;
+        next.path_c = path_c;
+        next.pending = None;
+        next.generation += 1;
+        next.decompose()?;
+        if !new_sigma.is_finite() || next.mean.iter().any(|m| !m.is_finite()) {
+            return Err(Error::Diverged {
+                method: "cmaes",
+                index: next.mean.iter().position(|m| !m.is_finite()).unwrap_or(0),
+                hint: "sigma or the mean overflowed; rescale the parameters",
+            });
+        }
+        let report = Report {
+            generation: self.generation,
+            returns: ReturnStats::of(returns),
+            best_candidate: candidates.get(order[0]).to_vec(),
+            mean: next.mean.clone(),
+            std: Some(report_std),
+            details: Details::Cmaes {
+                elite_threshold: returns[order[p.mu - 1]],
+                sigma: new_sigma,
+                path_ratio: ps_norm / p.chi_n,
+            },
+        };
+        *self = next;
+        Ok(report)
+    }
+}
