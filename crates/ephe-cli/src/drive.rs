@@ -31,6 +31,8 @@ pub struct DriveOptions {
     pub workers: usize,
     /// Generations to run in this call.
     pub generations: u64,
+    /// Stop after the first generation whose best return reaches this.
+    pub target: Option<f64>,
     /// Longest wait for one reply.
     pub timeout: Duration,
     /// Re-evaluations of a candidate reported invalid before giving up.
@@ -160,6 +162,13 @@ pub fn drive(state_path: &Path, options: &DriveOptions) -> Result<()> {
                 "mean_std": report.std.as_ref().map(|_| report.mean_std()),
             })
         );
+        if options.target.is_some_and(|t| report.returns.max >= t) {
+            eprintln!(
+                "generation {}: best return {} reached the target",
+                report.generation, report.returns.max
+            );
+            break;
+        }
     }
     Ok(())
 }

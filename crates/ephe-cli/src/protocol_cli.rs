@@ -169,6 +169,9 @@ pub struct DriveFlags {
     /// Generations to run.
     #[arg(long, default_value_t = 30)]
     pub generations: u64,
+    /// Stop early, after the first generation whose best return reaches this value.
+    #[arg(long)]
+    pub target: Option<f64>,
     /// Evaluator processes at once.
     #[arg(long, default_value_t = 1)]
     pub workers: usize,
@@ -190,6 +193,9 @@ pub struct DriveFlags {
 
 /// `ephe drive`.
 pub fn drive_command(flags: &DriveFlags) -> Result<()> {
+    if flags.target.is_some_and(|t| !t.is_finite()) {
+        bail!("--target must be a finite number");
+    }
     if !(flags.timeout.is_finite() && flags.timeout > 0.0) {
         bail!(
             "--timeout {}: give a positive number of seconds",
@@ -211,6 +217,7 @@ pub fn drive_command(flags: &DriveFlags) -> Result<()> {
             command: flags.command.clone(),
             workers: flags.workers,
             generations: flags.generations,
+            target: flags.target,
             timeout: Duration::from_secs_f64(flags.timeout),
             max_invalid: flags.max_invalid,
             max_restarts: flags.max_restarts,

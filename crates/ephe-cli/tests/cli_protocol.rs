@@ -303,6 +303,13 @@ fn drive_learns_the_cartpole_through_the_python_evaluator() {
     // Every evaluation is in the journal.
     let journal = std::fs::read_to_string(tmp.path().join("w1.json.journal.jsonl")).unwrap();
     assert_eq!(journal.lines().count(), 30 * 20);
+    // With a target, it stops at the first generation whose best return reaches it: the
+    // same generations as before, fewer of them.
+    let early = drive(tmp.path(), "t.json", "30", &["--target", "900"], &[]);
+    let short = mean_returns(&early);
+    assert!(short.len() < 30 && !short.is_empty(), "{short:?}");
+    assert_eq!(short[..], curve[..short.len()]);
+    assert!(stderr(&early).contains("reached the target"));
 }
 
 #[test]
