@@ -121,7 +121,7 @@ impl Task {
                     );
                     out.extend(
                         res.into_iter()
-                            .map(|(r, st, term, ok)| episode(r, st, term, ok && !term)),
+                            .map(|(r, st, term, ok)| episode(r, st, term, ok)),
                     );
                 }
                 Task::Cartpole(c) => {

@@ -21,7 +21,6 @@ pub mod lanes;
 pub mod pendulum;
 pub mod robot;
 
-use crate::task::EndReason;
 /// Lanes of the pendulum's chunks: 16, two AVX-512 registers per value, so that two
 /// independent dependency chains hide the latency of the polynomial kernels.
 pub const PENDULUM_LANES: usize = 16;
@@ -94,12 +93,9 @@ impl<const L: usize> Book<L> {
         }
     }
 
-    /// Lane `l`'s end reason and whether its success window held (false when terminated).
-    pub fn end(&self, l: usize) -> (EndReason, bool) {
-        if self.terminated[l] {
-            (EndReason::Terminated, false)
-        } else {
-            (EndReason::Truncated, self.window_ok[l])
-        }
+    /// Whether lane `l` ran to the end with its success predicate holding over the window
+    /// (false when it terminated).
+    pub fn window_held(&self, l: usize) -> bool {
+        !self.terminated[l] && self.window_ok[l]
     }
 }

@@ -43,12 +43,11 @@ pub(crate) fn run_chunk(
     chunk_loop(c, &theta, &mut phi, &mut phidot, &mut book, angle);
     (0..active)
         .map(|l| {
-            let (end, ok) = book.end(l);
             (
                 book.ret[l],
                 book.steps[l],
-                end == crate::task::EndReason::Terminated,
-                ok,
+                book.terminated[l],
+                book.window_held(l),
             )
         })
         .collect()

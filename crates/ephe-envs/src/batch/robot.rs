@@ -67,7 +67,7 @@ pub(crate) fn run_chunk(
     let mut book = Book::new(active, c.max_steps, window);
     chunk_loop(c, &model, &ctl, &mut x, &mut book, &mut rngs, limit);
     (0..active)
-        .map(|l| (book.ret[l], book.steps[l], book.window_ok[l]))
+        .map(|l| (book.ret[l], book.steps[l], book.window_held(l)))
         .collect()
 }
 
@@ -165,11 +165,8 @@ fn chunk_loop(
             xc[l] = ctl.cos[l] * cx + ctl.sin[l] * cy + b * ctl.input_x[l];
             yc[l] = -ctl.sin[l] * cx + ctl.cos[l] * cy - b * ctl.input_y[l];
             let a = raw.clamp(-c.max_torque, c.max_torque);
-            u[l] = if a.is_nan() {
-                0.0
-            } else {
-                a.clamp(-c.max_torque, c.max_torque)
-            };
+            // Robot::step clamps again, a no-op on a clamped value; NaN applies no torque.
+            u[l] = if a.is_nan() { 0.0 } else { a };
             let q = &c.q;
             let (p, pd, th, thd) = (x[0][l], x[1][l], x[2][l], x[3][l]);
             let s = -0.0 + q[0] * p * p + q[1] * pd * pd + q[2] * th * th + q[3] * thd * thd;
