@@ -132,11 +132,6 @@ impl State {
     /// Tells the returns, in candidate order; updates the best-so-far.
     pub fn tell(&mut self, returns: &[f64]) -> Result<Report> {
         let generation = self.optimizer.generation();
-        let params = self
-            .optimizer
-            .pending()
-            .map(|c| c.to_vecs())
-            .unwrap_or_default();
         let report = self.optimizer.tell(returns)?;
         if let Some((id, &ret)) = returns
             .iter()
@@ -148,7 +143,9 @@ impl State {
                 ret,
                 generation,
                 id,
-                params: params[id].clone(),
+                // The report's best candidate is this one: the highest return, ties to the
+                // lowest id (the optimizers' ranking).
+                params: report.best_candidate.clone(),
             });
         }
         self.last_report = Some(report.clone());
