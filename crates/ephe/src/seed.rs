@@ -71,17 +71,133 @@ mod tests {
     use super::*;
     use rand::Rng;
 
+    /// SplitMix64's finaliser written out again from its published constants, so that the
+    /// formula check below does not rely on `mix` itself.
+    fn splitmix_finaliser(z: u64) -> u64 {
+        let z = (z ^ (z >> 30)).wrapping_mul(0xbf58476d1ce4e5b9);
+        let z = (z ^ (z >> 27)).wrapping_mul(0x94d049bb133111eb);
+        z ^ (z >> 31)
+    }
+
+    /// The documented formula m(m(m(m(s) + a + G) + b + G) + c + G), as a loop over the path.
+    fn derive_by_formula(seed: u64, path: &[u64]) -> u64 {
+        let golden = 0x9e3779b97f4a7c15u64;
+        let mut acc = splitmix_finaliser(seed);
+        for &p in path {
+            acc = splitmix_finaliser(acc.wrapping_add(p).wrapping_add(golden));
+        }
+        acc
+    }
+
+    // Golden values, measured once from this code and cross-checked against an independent
+    // Python implementation of SplitMix64 and xoshiro256++. A change of any of them breaks
+    // the reproducibility of every stored result (checkpoints, experiment outputs): update
+    // them only with a deliberate change of the seeding, and say so in the changelog.
+    const DERIVE_GOLDEN: [(u64, &[u64], u64); 5] = [
+        (0, &[], 0),
+        (42, &[1, 2, 3], 0x0f74_77a0_fa1d_9be3),
+        (42, &[1, 3, 2], 0x7cc7_7023_ceb8_71e5),
+        (7, &[1, 0, 0], 0x5f58_dbad_f3da_1461),
+        (u64::MAX, &[2, 5, 9, 1], 0x3e3e_fc08_f7e7_80b6),
+    ];
+
+    /// The first three `next_u64` of `rng(seed, path)` (same provenance as above).
+    const RNG_GOLDEN: [(u64, &[u64], [u64; 3]); 4] = [
+        (
+            7,
+            &[Stream::Sample as u64, 0, 0],
+            [
+                0xde00_8614_c0f4_8fa6,
+                0x552b_820f_b786_9625,
+                0x17d9_9a94_d182_6f38,
+            ],
+        ),
+        (
+            7,
+            &[Stream::Episode as u64, 0, 0],
+            [
+                0x73b9_3fe0_12c6_c196,
+                0xee1e_6074_6ee1_2129,
+                0xfd26_27d7_fea4_266e,
+            ],
+        ),
+        (
+            42,
+            &[1, 2, 3],
+            [
+                0x8af7_ad0e_b5df_7c4f,
+                0x0816_e50c_82fd_11b6,
+                0xa745_3420_9094_3be5,
+            ],
+        ),
+        (
+            0,
+            &[Stream::Run as u64, 0],
+            [
+                0xb36e_490f_b798_08df,
+                0xd076_9992_bcf4_e837,
+                0xe764_d03c_6d5d_f2ad,
+            ],
+        ),
+    ];
+
     #[test]
-    fn streams_are_stable_and_distinct() {
-        // Golden values: a change here breaks reproducibility of every stored result.
-        assert_eq!(derive(0, &[]), 0);
-        assert_eq!(derive(42, &[1, 2, 3]), derive(42, &[1, 2, 3]));
+    fn derive_matches_its_golden_bits() {
+        for (seed, path, expected) in DERIVE_GOLDEN {
+            assert_eq!(
+                derive(seed, path),
+                expected,
+                "derive({seed}, {path:?}) = {:#018x}",
+                derive(seed, path)
+            );
+        }
+    }
+
+    #[test]
+    fn streams_match_their_golden_bits() {
+        for (seed, path, expected) in RNG_GOLDEN {
+            let mut r = rng(seed, path);
+            let got = [r.next_u64(), r.next_u64(), r.next_u64()];
+            assert_eq!(got, expected, "rng({seed}, {path:?}): {got:#018x?}");
+        }
+    }
+
+    #[test]
+    fn derive_follows_its_documented_formula() {
+        let paths: [&[u64]; 6] = [
+            &[],
+            &[0],
+            &[1, 2, 3],
+            &[u64::MAX, 0, u64::MAX],
+            &[2, 5, 9, 1],
+            &[6, 123_456_789, 42, 7, 0],
+        ];
+        for seed in [0, 1, 7, 42, 0x0123_4567_89ab_cdef, u64::MAX] {
+            for path in paths {
+                assert_eq!(
+                    derive(seed, path),
+                    derive_by_formula(seed, path),
+                    "{seed} {path:?}"
+                );
+            }
+        }
+        // Spelled out for a path of three, exactly as in the doc comment.
+        let (m, g) = (splitmix_finaliser, 0x9e3779b97f4a7c15u64);
+        let (s, a, b, c) = (42u64, 1u64, 2u64, 3u64);
+        let by_hand = m(m(m(m(s).wrapping_add(a).wrapping_add(g))
+            .wrapping_add(b)
+            .wrapping_add(g))
+        .wrapping_add(c)
+        .wrapping_add(g));
+        assert_eq!(derive(s, &[a, b, c]), by_hand);
+    }
+
+    #[test]
+    fn nearby_paths_and_seeds_give_distinct_streams() {
         assert_ne!(derive(42, &[1, 2, 3]), derive(42, &[1, 3, 2]));
         assert_ne!(derive(42, &[1, 2]), derive(43, &[1, 2]));
         assert_ne!(derive(42, &[1, 2]), derive(42, &[1, 2, 0]));
         let mut a = rng(7, &[Stream::Sample as u64, 0, 0]);
-        let mut b = rng(7, &[Stream::Sample as u64, 0, 0]);
-        assert_eq!(a.next_u64(), b.next_u64());
         let mut c = rng(7, &[Stream::Episode as u64, 0, 0]);
         assert_ne!(a.next_u64(), c.next_u64());
     }
