@@ -1,5 +1,7 @@
 //! CMA-ES against the tutorial's formulas and on problems where step-size control matters.
 
+mod common;
+use common::assert_close;
 use ephe::{AnyOptimizer, CmaesConfig, Error, MethodConfig, Optimizer};
 
 #[test]
@@ -82,6 +84,180 @@ fn one_update_by_hand() {
                 "C[{i}][{j}]"
             );
         }
+    }
+}
+
+/// 2x2 matrix product.
+fn mul2(a: [[f64; 2]; 2], b: [[f64; 2]; 2]) -> [[f64; 2]; 2] {
+    let mut c = [[0.0; 2]; 2];
+    for i in 0..2 {
+        for j in 0..2 {
+            c[i][j] = a[i][0] * b[0][j] + a[i][1] * b[1][j];
+        }
+    }
+    c
+}
+
+/// R diag(d) R' for the rotation R by `angle`.
+fn rotated(angle: f64, d: [f64; 2]) -> [[f64; 2]; 2] {
+    let (s, c) = angle.sin_cos();
+    let r = [[c, -s], [s, c]];
+    let rt = [[c, s], [-s, c]];
+    mul2(mul2(r, [[d[0], 0.0], [0.0, d[1]]]), rt)
+}
+
+/// One update from a state whose C is not diagonal: C = R diag(4, 1/4) R', R a rotation by
+/// 30 degrees, with non-zero evolution paths and generation 3, checked against the
+/// tutorial's equations written out below (Hansen 2016, arXiv:1604.00772; equation numbers
+/// are the tutorial's). With C = I, C^(-1/2) y_w = y_w and the old C, p_sigma and p_c
+/// drop out of the update, so only a state like this one checks them. Two starting paths:
+/// a short p_sigma (h_sigma = 1) and a long one (h_sigma = 0, the p_c stall and the
+/// delta(h) correction of C).
+#[test]
+fn one_update_by_hand_with_a_rotated_covariance() {
+    let n = 2;
+    let nf = n as f64;
+    let angle = 30f64.to_radians();
+    let (c0, c0_inv_sqrt) = (rotated(angle, [4.0, 0.25]), rotated(angle, [0.5, 2.0]));
+    let (cos, sin) = (angle.cos(), angle.sin());
+    let (m0, sigma0, g0) = ([0.3, -0.2], 0.7, 3u64);
+    // Six candidates (lambda = 4 + floor(3 ln 2) = 6) and their returns; the best three
+    // are candidates 1, 3, 4.
+    let y_given = [
+        [1.2, -0.4],
+        [0.7, 1.1],
+        [-1.5, 0.3],
+        [0.2, -0.9],
+        [1.8, 1.6],
+        [-0.6, -1.2],
+    ];
+    let x: Vec<Vec<f64>> = y_given
+        .iter()
+        .map(|y| (0..n).map(|i| m0[i] + sigma0 * y[i]).collect())
+        .collect();
+    let returns = [0.3, 2.0, -1.0, 1.5, 0.7, 0.1];
+    let order = [1, 3, 4];
+
+    // Table 1 for n = 2, lambda = 6: mu = 3, w_i = w'_i / sum w'_j with
+    // w'_i = ln((lambda + 1) / 2) - ln i.
+    let lambda = 6.0f64;
+    let raw: Vec<f64> = (1..=3)
+        .map(|i| ((lambda + 1.0) / 2.0).ln() - (i as f64).ln())
+        .collect();
+    let w: Vec<f64> = raw.iter().map(|v| v / raw.iter().sum::<f64>()).collect();
+    let mu_eff = 1.0 / w.iter().map(|v| v * v).sum::<f64>();
+    let c_sigma = (mu_eff + 2.0) / (nf + mu_eff + 5.0);
+    let d_sigma = 1.0 + 2.0 * (((mu_eff - 1.0) / (nf + 1.0)).sqrt() - 1.0).max(0.0) + c_sigma;
+    let c_c = (4.0 + mu_eff / nf) / (nf + 4.0 + 2.0 * mu_eff / nf);
+    let c_1 = 2.0 / ((nf + 1.3).powi(2) + mu_eff);
+    let c_mu = (1.0 - c_1).min(2.0 * (mu_eff - 2.0 + 1.0 / mu_eff) / ((nf + 2.0).powi(2) + mu_eff));
+    let chi_n = nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf));
+
+    for (ps0, pc0, h_expected) in [
+        ([0.1, -0.2], [0.05, 0.3], 1.0),
+        ([4.0, -3.0], [0.5, -0.4], 0.0),
+    ] {
+        let built = CmaesConfig::new(m0.to_vec(), sigma0)
+            .seed(1)
+            .build()
+            .unwrap();
+        let p = built.parameters().clone();
+        assert_eq!((built.population(), p.mu), (6, 3));
+        for (a, b) in [
+            (p.mu_eff, mu_eff),
+            (p.c_sigma, c_sigma),
+            (p.d_sigma, d_sigma),
+            (p.c_c, c_c),
+            (p.c_1, c_1),
+            (p.c_mu, c_mu),
+            (p.chi_n, chi_n),
+        ] {
+            assert!((a - b).abs() < 1e-14, "{a} vs {b}");
+        }
+        // The state, edited in its serde form (the checkpoint format): C and its
+        // eigendecomposition B = R, D = diag(2, 1/2) (where the format stores them), the
+        // paths, the generation and the pending candidates.
+        let mut v = serde_json::to_value(&built).unwrap();
+        let column_major = |a: [[f64; 2]; 2]| vec![a[0][0], a[1][0], a[0][1], a[1][1]];
+        v["covariance"] = serde_json::json!(column_major(c0));
+        if v.get("basis").is_some() {
+            v["basis"] = serde_json::json!([cos, sin, -sin, cos]);
+        }
+        if v.get("scales").is_some() {
+            v["scales"] = serde_json::json!([2.0, 0.5]);
+        }
+        if v.get("std").is_some() {
+            v["std"] = serde_json::json!([sigma0 * c0[0][0].sqrt(), sigma0 * c0[1][1].sqrt()]);
+        }
+        v["path_sigma"] = serde_json::json!(ps0);
+        v["path_c"] = serde_json::json!(pc0);
+        v["generation"] = serde_json::json!(g0);
+        v["pending"] = serde_json::json!({"dim": 2, "data": x.concat()});
+        let mut opt: ephe::Cmaes = serde_json::from_value(v).unwrap();
+        opt.validate().unwrap();
+        assert_eq!(opt.pending().unwrap().to_vecs(), x);
+        opt.tell(&returns).unwrap();
+
+        // y_i = (x_i:lambda - m) / sigma, y_w = sum_i w_i y_i (Eq. 41); m' = m + sigma y_w
+        // (Eq. 42 with c_m = 1).
+        let y: Vec<[f64; 2]> = order
+            .iter()
+            .map(|&k| [(x[k][0] - m0[0]) / sigma0, (x[k][1] - m0[1]) / sigma0])
+            .collect();
+        let yw: [f64; 2] = std::array::from_fn(|i| (0..3).map(|k| w[k] * y[k][i]).sum());
+        let m1: [f64; 2] = std::array::from_fn(|i| m0[i] + sigma0 * yw[i]);
+        // p_sigma' = (1 - c_sigma) p_sigma + sqrt(c_sigma (2 - c_sigma) mu_eff) C^(-1/2) y_w
+        // (Eq. 43), C^(-1/2) = R diag(1/2, 2) R'.
+        let ps1: [f64; 2] = std::array::from_fn(|i| {
+            let c_y = c0_inv_sqrt[i][0] * yw[0] + c0_inv_sqrt[i][1] * yw[1];
+            (1.0 - c_sigma) * ps0[i] + (c_sigma * (2.0 - c_sigma) * mu_eff).sqrt() * c_y
+        });
+        let ps1_norm = (ps1[0] * ps1[0] + ps1[1] * ps1[1]).sqrt();
+        // sigma' = sigma exp((c_sigma / d_sigma) (||p_sigma'|| / E||N(0, I)|| - 1)) (Eq. 44).
+        let sigma1 = sigma0 * ((c_sigma / d_sigma) * (ps1_norm / chi_n - 1.0)).exp();
+        // h_sigma = 1 iff ||p_sigma'|| / sqrt(1 - (1 - c_sigma)^(2 (g + 1)))
+        // < (1.4 + 2 / (n + 1)) E||N(0, I)||, g the generation being told.
+        let h = if ps1_norm / (1.0 - (1.0 - c_sigma).powi(2 * (g0 as i32 + 1))).sqrt()
+            < (1.4 + 2.0 / (nf + 1.0)) * chi_n
+        {
+            1.0
+        } else {
+            0.0
+        };
+        assert_eq!(
+            h, h_expected,
+            "this case is meant to have h_sigma = {h_expected}"
+        );
+        // p_c' = (1 - c_c) p_c + h_sigma sqrt(c_c (2 - c_c) mu_eff) y_w (Eq. 45).
+        let pc1: [f64; 2] = std::array::from_fn(|i| {
+            (1.0 - c_c) * pc0[i] + h * (c_c * (2.0 - c_c) * mu_eff).sqrt() * yw[i]
+        });
+        // C' = (1 + c_1 delta(h) - c_1 - c_mu sum w_j) C + c_1 p_c' p_c'^T
+        //      + c_mu sum_i w_i y_i y_i^T (Eq. 47, positive weights, sum w_j = 1),
+        // delta(h) = (1 - h) c_c (2 - c_c).
+        let delta = (1.0 - h) * c_c * (2.0 - c_c);
+        let sum_w: f64 = w.iter().sum();
+        let c1: [[f64; 2]; 2] = std::array::from_fn(|i| {
+            std::array::from_fn(|j| {
+                let rank_mu: f64 = (0..3).map(|k| w[k] * y[k][i] * y[k][j]).sum();
+                (1.0 + c_1 * delta - c_1 - c_mu * sum_w) * c0[i][j]
+                    + c_1 * pc1[i] * pc1[j]
+                    + c_mu * rank_mu
+            })
+        });
+
+        let state = serde_json::to_value(&opt).unwrap();
+        let read = |key: &str| -> Vec<f64> { serde_json::from_value(state[key].clone()).unwrap() };
+        assert_close(opt.mean(), &m1, 1e-12);
+        assert!(
+            (opt.sigma() - sigma1).abs() < 1e-12,
+            "{} vs {sigma1}",
+            opt.sigma()
+        );
+        assert_close(&read("path_sigma"), &ps1, 1e-12);
+        assert_close(&read("path_c"), &pc1, 1e-12);
+        assert_close(opt.covariance(), &column_major(c1), 1e-12);
+        assert_eq!(opt.generation(), g0 + 1);
     }
 }
 

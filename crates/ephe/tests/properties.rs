@@ -2,7 +2,8 @@
 //! `run` at any thread count.
 mod common;
 use common::{assert_close, with_pending};
-use ephe::{EpheConfig, FdConfig, Optimizer, PgpeConfig, RunOptions, run};
+use ephe::fd::regress_gradient;
+use ephe::{Details, EpheConfig, FdConfig, Optimizer, PerParam, PgpeConfig, RunOptions, run};
 use proptest::prelude::*;
 
 /// N candidates of dimension D with distinct positive returns.
@@ -16,6 +17,22 @@ fn batch(n: usize, d: usize) -> impl Strategy<Value = (Vec<Vec<f64>>, Vec<f64>, 
 
 fn permuted<T: Clone>(v: &[T], perm: &[usize]) -> Vec<T> {
     perm.iter().map(|&i| v[i].clone()).collect()
+}
+
+/// A batch of D = 1..5 dimensions with N = D + 1..D + 8 rows: enough for a unique fit.
+fn fd_batch() -> impl Strategy<Value = (Vec<Vec<f64>>, Vec<f64>, Vec<usize>)> {
+    (1usize..=5).prop_flat_map(|d| (d + 1..=d + 8).prop_flat_map(move |n| batch(n, d)))
+}
+
+/// A slope g, step sizes alpha and half-widths b of one dimension D = 1..6.
+fn fd_settings() -> impl Strategy<Value = (Vec<f64>, Vec<f64>, Vec<f64>)> {
+    (1usize..=6).prop_flat_map(|d| {
+        (
+            prop::collection::vec(-10.0f64..10.0, d),
+            prop::collection::vec(0.01f64..2.0, d),
+            prop::collection::vec(0.05f64..4.0, d),
+        )
+    })
 }
 
 proptest! {
@@ -67,14 +84,77 @@ proptest! {
     }
 
     #[test]
-    fn fd_gradient_is_permutation_invariant(seed in any::<u64>()) {
-        // FD draws its own perturbations; permuting the returns of a linear objective must
-        // not matter beyond rounding, and the regression recovers the slope exactly.
-        let mut opt = FdConfig::new(vec![0.5, -0.5], 0.3, 1.0).population(5).seed(seed).build().unwrap();
-        let theta = opt.mean().to_vec();
-        let r: Vec<f64> = opt.ask().iter().map(|c| 2.0 + 3.0 * (c[0] - theta[0]) - (c[1] - theta[1])).collect();
-        opt.tell(&r).unwrap();
-        assert_close(opt.mean(), &[3.5, -1.5], 1e-9);
+    fn fd_gradient_is_permutation_invariant((deltas, returns, perm) in fd_batch()) {
+        // FD regenerates its perturbations from the streams (seed, generation, n), so return
+        // n belongs to perturbation n and relabelling the candidates of a pending generation
+        // is not a symmetry of `FiniteDifference::tell`. What must not depend on the order is
+        // the least-squares fit itself: shuffling the (perturbation, return) pairs changes
+        // the rows of A and J together, and min ||A x - J|| has the same minimiser (SVD
+        // rounding aside; the random A here are well conditioned).
+        let rows: Vec<&[f64]> = deltas.iter().map(Vec::as_slice).collect();
+        let (g, c) = regress_gradient(&rows, &returns);
+        let prows = permuted(&rows, &perm);
+        let (pg, pc) = regress_gradient(&prows, &permuted(&returns, &perm));
+        let scale = 1.0 + g.iter().map(|v| v.abs()).fold(c.abs(), f64::max);
+        assert_close(&pg, &g, 1e-9 * scale);
+        prop_assert!((pc - c).abs() <= 1e-9 * scale, "{} vs {}", pc, c);
+        // A real fit, not a constant: the residual of the fit is orthogonal to every column
+        // of A (the normal equations A'(A x - J) = 0), which a wrong solution violates.
+        let residual: Vec<f64> = rows
+            .iter()
+            .zip(&returns)
+            .map(|(d, r)| d.iter().zip(&g).map(|(a, b)| a * b).sum::<f64>() + c - r)
+            .collect();
+        for col in 0..=rows[0].len() {
+            let dot: f64 = rows
+                .iter()
+                .zip(&residual)
+                .map(|(d, e)| if col < d.len() { d[col] * e } else { *e })
+                .sum();
+            let tol = 1e-9 * scale * rows.len() as f64;
+            prop_assert!(dot.abs() <= tol, "column {}: {}", col, dot);
+        }
+    }
+
+    #[test]
+    fn fd_recovers_the_slope_of_a_linear_objective(
+        seed in any::<u64>(),
+        (slope, rate, half_width) in fd_settings(),
+        intercept in -100.0f64..100.0,
+        extra in 1usize..=10,
+    ) {
+        // Returns R_n = g . (x_n - theta) + c of a linear objective: least squares on
+        // [dtheta, 1] fits them exactly, so theta' = theta + alpha g and the report's
+        // intercept is c, for any g, c, step sizes and seed (N >= dim + 1 makes the fit
+        // unique). The returns come from the candidates `ask` hands out, as an episode's
+        // would, so a mismatch between them and the perturbations `tell` regresses on fails.
+        let d = slope.len();
+        let theta0: Vec<f64> = (0..d).map(|i| 0.5 - 0.25 * i as f64).collect();
+        let mut opt = FdConfig::new(
+            theta0.clone(),
+            PerParam::from(half_width.clone()),
+            PerParam::from(rate.clone()),
+        )
+        .population(d + extra)
+        .seed(seed)
+        .build()
+        .unwrap();
+        let mut r = Vec::new();
+        for x in opt.ask().iter() {
+            let delta: Vec<f64> = x.iter().zip(&theta0).map(|(a, t)| a - t).collect();
+            // Perturbations are U(-b_i, b_i) per coordinate.
+            prop_assert!(delta.iter().zip(&half_width).all(|(v, b)| v.abs() <= *b + 1e-12));
+            r.push(delta.iter().zip(&slope).map(|(a, g)| a * g).sum::<f64>() + intercept);
+        }
+        let report = opt.tell(&r).unwrap();
+        let expected: Vec<f64> = (0..d).map(|i| theta0[i] + rate[i] * slope[i]).collect();
+        assert_close(opt.mean(), &expected, 1e-9);
+        let Details::Fd { intercept: c, gradient_norm } = report.details else {
+            panic!("not an FD report: {:?}", report.details);
+        };
+        prop_assert!((c - intercept).abs() <= 1e-9, "{} vs {}", c, intercept);
+        let norm = slope.iter().map(|v| v * v).sum::<f64>().sqrt();
+        prop_assert!((gradient_norm - norm).abs() <= 1e-9, "{} vs {}", gradient_norm, norm);
     }
 }
 
