@@ -7,8 +7,12 @@
 //! the covariance by a rank-one (p_c) and a rank-mu update, which keeps it from collapsing
 //! before it arrives. Returns are maximised. Defaults are the tutorial's (its Table 1):
 //! lambda = 4 + floor(3 ln n), mu = floor(lambda / 2), w_i proportional to
-//! ln((lambda + 1) / 2) - ln i. The eigendecomposition of C (nalgebra's symmetric eigen
-//! solver) is recomputed after every update; at n = 256 that costs milliseconds.
+//! ln((lambda + 1) / 2) - ln i, positive weights only (the tutorial's active, negative
+//! weights are not used). The eigendecomposition of C (nalgebra's symmetric eigen
+//! solver) is computed when it is needed: once per generation, when sampling or updating
+//! from a C it has not decomposed yet. A checkpoint stores only what cannot be derived
+//! (C, the paths, sigma, the mean): B, D, the strategy parameters and the reported stds are
+//! derived again when it is loaded.
 //!
 //! ```
 //! use ephe::{CmaesConfig, Optimizer};
@@ -80,15 +84,7 @@ impl CmaesConfig {
 
     /// Checks every setting and builds the optimizer.
     pub fn build(self) -> Result<Cmaes> {
-        let lambda = self.lambda();
-        if lambda < 2 {
-            return Err(Error::EliteOutOfRange {
-                elite: lambda / 2,
-                population: lambda,
-                hint: "CMA-ES needs a population of at least 2; raise N",
-            });
-        }
-        check_mean("initial_mean", &self.initial_mean)?;
+        self.check()?;
         let n = self.initial_mean.len();
         let std = self.initial_std.positive("initial_std", n)?;
         let sigma = std.iter().sum::<f64>() / n as f64;
@@ -96,23 +92,35 @@ impl CmaesConfig {
         for i in 0..n {
             c[(i, i)] = (std[i] / sigma).powi(2);
         }
-        let p = Parameters::new(n, lambda);
-        let mut opt = Cmaes {
+        Cmaes::from_parts(CmaesState {
             mean: self.initial_mean.clone(),
             sigma,
             covariance: c.as_slice().to_vec(),
             path_sigma: vec![0.0; n],
             path_c: vec![0.0; n],
-            basis: Vec::new(),
-            scales: Vec::new(),
-            std: Vec::new(),
             generation: 0,
             pending: None,
-            params: p,
             config: self,
-        };
-        opt.decompose()?;
-        Ok(opt)
+        })
+    }
+
+    /// Checks every setting but the stds; returns lambda.
+    fn check(&self) -> Result<usize> {
+        check_mean("initial_mean", &self.initial_mean)?;
+        let n = self.initial_mean.len();
+        let default = CmaesConfig::new(self.initial_mean.clone(), 1.0).lambda();
+        if let Some(population) = self.population {
+            if population < 2 {
+                return Err(Error::PopulationTooSmall {
+                    population,
+                    default,
+                });
+            }
+            crate::param::check_sizes(population, n, true)?;
+        } else {
+            crate::param::check_sizes(default, n, true)?;
+        }
+        Ok(self.lambda())
     }
 }
 
@@ -172,29 +180,75 @@ impl Parameters {
 }
 
 /// CMA-ES; build it from a [`CmaesConfig`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+///
+/// Its serde form is [`CmaesState`]'s: loading one checks it as strictly as
+/// [`CmaesConfig::build`] checks a config, and derives the rest.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(try_from = "CmaesState", into = "CmaesState")]
 pub struct Cmaes {
-    config: CmaesConfig,
+    state: CmaesState,
+    /// Derived from the config.
     params: Parameters,
-    mean: Vec<f64>,
-    sigma: f64,
-    /// C, column-major n x n (nalgebra's layout; C is symmetric).
-    covariance: Vec<f64>,
-    path_sigma: Vec<f64>,
-    path_c: Vec<f64>,
-    /// B (eigenvectors of C, column-major) and D (square roots of its eigenvalues).
-    basis: Vec<f64>,
-    scales: Vec<f64>,
-    /// sigma sqrt(C_ii), for reports.
+    /// sigma sqrt(C_ii), for reports; derived.
     std: Vec<f64>,
-    generation: u64,
-    pending: Option<Candidates>,
+    /// B and D of the current C, once computed.
+    eigen: Option<Eigen>,
+}
+
+/// What a CMA-ES checkpoint holds: everything that cannot be derived.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CmaesState {
+    /// The config it was built from.
+    pub config: CmaesConfig,
+    /// m.
+    pub mean: Vec<f64>,
+    /// sigma.
+    pub sigma: f64,
+    /// C, column-major n x n (nalgebra's layout; C is symmetric).
+    pub covariance: Vec<f64>,
+    /// p_sigma.
+    pub path_sigma: Vec<f64>,
+    /// p_c.
+    pub path_c: Vec<f64>,
+    /// The generation counter.
+    pub generation: u64,
+    /// The candidates handed out and not yet told.
+    pub pending: Option<Candidates>,
+}
+
+/// C = B D^2 B'.
+#[derive(Debug, Clone)]
+struct Eigen {
+    /// Eigenvectors of C, column-major.
+    basis: Vec<f64>,
+    /// Square roots of its eigenvalues.
+    scales: Vec<f64>,
+}
+
+impl PartialEq for Cmaes {
+    /// Two optimizers are equal when their checkpoints are (the derived caches aside).
+    fn eq(&self, other: &Self) -> bool {
+        self.state == other.state
+    }
+}
+
+impl TryFrom<CmaesState> for Cmaes {
+    type Error = Error;
+    fn try_from(state: CmaesState) -> Result<Cmaes> {
+        Cmaes::from_parts(state)
+    }
+}
+
+impl From<Cmaes> for CmaesState {
+    fn from(c: Cmaes) -> CmaesState {
+        c.state
+    }
 }
 
 impl Cmaes {
     /// The configuration it was built from.
     pub fn config(&self) -> &CmaesConfig {
-        &self.config
+        &self.state.config
     }
 
     /// The strategy parameters in use.
@@ -204,77 +258,107 @@ impl Cmaes {
 
     /// The global step size sigma.
     pub fn sigma(&self) -> f64 {
-        self.sigma
+        self.state.sigma
     }
 
     /// The covariance matrix C (column-major; sigma^2 C is the sampling covariance).
     pub fn covariance(&self) -> &[f64] {
-        &self.covariance
+        &self.state.covariance
     }
 
-    /// Checks a deserialised state (a checkpoint) for consistency.
-    pub fn validate(&self) -> Result<()> {
-        let rebuilt = self.config.clone().build()?;
-        let n = self.mean.len();
-        check_state(
-            rebuilt.mean.len(),
-            self.config.lambda(),
-            &self.mean,
-            Some(&self.std),
-            self.pending.as_ref(),
-        )?;
+    /// Checks a state (the config, sizes, finite and symmetric C with a positive diagonal,
+    /// positive sigma, paths, a sampling range within f64, pending candidates) and derives
+    /// the strategy parameters and stds. No eigendecomposition is run here.
+    fn from_parts(state: CmaesState) -> Result<Cmaes> {
+        let lambda = state.config.check()?;
+        let n = state.config.initial_mean.len();
+        state.config.initial_std.positive("initial_std", n)?;
+        let bad = |what: &str| Err(Error::InvalidState(format!("CMA-ES state: {what}")));
         let lens = [
-            (self.covariance.len(), n * n),
-            (self.basis.len(), n * n),
-            (self.scales.len(), n),
-            (self.path_sigma.len(), n),
-            (self.path_c.len(), n),
+            (state.covariance.len(), n * n),
+            (state.path_sigma.len(), n),
+            (state.path_c.len(), n),
         ];
-        if lens.iter().any(|(a, b)| a != b) || !(self.sigma.is_finite() && self.sigma > 0.0) {
-            return Err(Error::InvalidState(
-                "CMA-ES state has inconsistent sizes or sigma".into(),
+        if lens.iter().any(|(a, b)| a != b) {
+            return bad("the covariance or a path has the wrong size");
+        }
+        if !(state.sigma.is_finite() && state.sigma > 0.0) {
+            return bad("sigma must be finite and > 0");
+        }
+        let c = &state.covariance;
+        if c.iter()
+            .chain(&state.path_sigma)
+            .chain(&state.path_c)
+            .any(|v| !v.is_finite())
+        {
+            return bad("the covariance and the paths must be finite");
+        }
+        if (0..n).any(|i| (0..i).any(|j| c[i * n + j] != c[j * n + i])) {
+            return bad("the covariance must be symmetric");
+        }
+        if (0..n).any(|i| c[i * n + i] <= 0.0) {
+            return bad("the covariance's diagonal must be > 0");
+        }
+        let std: Vec<f64> = (0..n).map(|i| state.sigma * c[i * n + i].sqrt()).collect();
+        // |(B D z)_i| <= sqrt(n C_ii) |z|_max, so this bounds every coordinate's draw.
+        let spread = std.iter().map(|s| s * (n as f64).sqrt());
+        check_state(
+            n,
+            lambda,
+            state.generation,
+            &state.mean,
+            Some(&std),
+            state.pending.as_ref(),
+        )?;
+        if let Some(i) = crate::optimizer::unsampleable(&state.mean, spread) {
+            return bad(&format!(
+                "mean[{i}] would be sampled beyond the range of f64"
             ));
         }
+        Ok(Cmaes {
+            params: Parameters::new(n, lambda),
+            std,
+            eigen: None,
+            state,
+        })
+    }
+
+    /// Checks a deserialised state (a checkpoint) for consistency. Deserialisation
+    /// already checks everything, so this succeeds for every `Cmaes` that exists.
+    pub fn validate(&self) -> Result<()> {
         Ok(())
     }
 
-    /// B and D from C = B D^2 B', and the reported stds; fails when C is not finite.
-    fn decompose(&mut self) -> Result<()> {
-        let n = self.mean.len();
-        if let Some(index) = self.covariance.iter().position(|v| !v.is_finite()) {
-            return Err(Error::Diverged {
-                method: "cmaes",
-                index: index % n.max(1),
-                hint: "the covariance overflowed; rescale the parameters or the returns",
-            });
-        }
-        let c = DMatrix::from_column_slice(n, n, &self.covariance);
-        let eig = c.clone().symmetric_eigen();
-        self.basis = eig.eigenvectors.as_slice().to_vec();
-        // Rounding can make a tiny eigenvalue negative: clamp it at 0.
-        self.scales = eig.eigenvalues.iter().map(|&v| v.max(0.0).sqrt()).collect();
-        self.std = (0..n)
-            .map(|i| self.sigma * c[(i, i)].max(0.0).sqrt())
-            .collect();
-        Ok(())
+    /// B and D from C = B D^2 B', computed once per C.
+    fn eigen(&mut self) -> &Eigen {
+        let n = self.state.mean.len();
+        let c = &self.state.covariance;
+        self.eigen.get_or_insert_with(|| {
+            let eig = DMatrix::from_column_slice(n, n, c).symmetric_eigen();
+            Eigen {
+                basis: eig.eigenvectors.as_slice().to_vec(),
+                // Rounding can make a tiny eigenvalue negative: clamp it at 0.
+                scales: eig.eigenvalues.iter().map(|&v| v.max(0.0).sqrt()).collect(),
+            }
+        })
     }
 }
 
 impl Optimizer for Cmaes {
     fn dim(&self) -> usize {
-        self.mean.len()
+        self.state.mean.len()
     }
 
     fn population(&self) -> usize {
-        self.config.lambda()
+        self.state.config.lambda()
     }
 
     fn generation(&self) -> u64 {
-        self.generation
+        self.state.generation
     }
 
     fn mean(&self) -> &[f64] {
-        &self.mean
+        &self.state.mean
     }
 
     fn std(&self) -> Option<&[f64]> {
@@ -284,14 +368,12 @@ impl Optimizer for Cmaes {
     /// x_k = m + sigma B D z_k, z_k ~ N(0, I) from the stream (seed, generation, k)
     /// (the tutorial's Eqs. 38-40).
     fn ask(&mut self) -> &Candidates {
-        let (seed, generation, n, lambda) = (
-            self.config.seed,
-            self.generation,
-            self.mean.len(),
-            self.config.lambda(),
-        );
-        let (mean, sigma, b, d) = (&self.mean, self.sigma, &self.basis, &self.scales);
-        self.pending.get_or_insert_with(|| {
+        if self.state.pending.is_none() {
+            let (n, lambda) = (self.state.mean.len(), self.state.config.lambda());
+            let (seed, generation) = (self.state.config.seed, self.state.generation);
+            let eigen = self.eigen().clone();
+            let (b, d) = (&eigen.basis, &eigen.scales);
+            let (mean, sigma) = (&self.state.mean, self.state.sigma);
             let mut c = Candidates::zeros(lambda, n);
             let mut dz = vec![0.0; n];
             for (k, row) in c.iter_mut().enumerate() {
@@ -305,20 +387,27 @@ impl Optimizer for Cmaes {
                     *x = mean[i] + sigma * y;
                 }
             }
-            c
-        })
+            self.state.pending = Some(c);
+        }
+        self.state
+            .pending
+            .as_ref()
+            .expect("pending was just filled")
     }
 
     fn pending(&self) -> Option<&Candidates> {
-        self.pending.as_ref()
+        self.state.pending.as_ref()
     }
 
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
-        let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
-        let n = self.mean.len();
-        let p = self.params.clone();
+        check_tell(self.state.generation, self.state.pending.as_ref(), returns)?;
+        let eigen = self.eigen().clone();
+        let st = &self.state;
+        let candidates = st.pending.as_ref().expect("checked by check_tell");
+        let n = st.mean.len();
+        let p = &self.params;
         let order = ranking(returns);
-        let sigma = self.sigma;
+        let sigma = st.sigma;
         // y_i = (x_i:lambda - m) / sigma for the mu best; y_w = sum w_i y_i (Eq. 41).
         let ys: Vec<DVector<f64>> = order[..p.mu]
             .iter()
@@ -328,7 +417,7 @@ impl Optimizer for Cmaes {
                     candidates
                         .get(k)
                         .iter()
-                        .zip(&self.mean)
+                        .zip(&st.mean)
                         .map(|(x, m)| (x - m) / sigma),
                 )
             })
@@ -338,25 +427,25 @@ impl Optimizer for Cmaes {
             y_w += y * w;
         }
         // m' = m + sigma y_w (Eq. 42, c_m = 1).
-        let mean: Vec<f64> = self
+        let mean: Vec<f64> = st
             .mean
             .iter()
             .zip(y_w.iter())
             .map(|(m, y)| m + sigma * y)
             .collect();
         // C^(-1/2) y_w = B D^-1 B' y_w.
-        let b = DMatrix::from_column_slice(n, n, &self.basis);
+        let b = DMatrix::from_column_slice(n, n, &eigen.basis);
         let bt_y = b.transpose() * &y_w;
         let scaled = DVector::from_iterator(
             n,
             bt_y.iter()
-                .zip(&self.scales)
+                .zip(&eigen.scales)
                 .map(|(v, d)| if *d > 0.0 { v / d } else { 0.0 }),
         );
         let c_inv_sqrt_y = &b * scaled;
         // p_sigma (Eq. 43) and sigma (Eq. 44).
         let ps_coef = (p.c_sigma * (2.0 - p.c_sigma) * p.mu_eff).sqrt();
-        let path_sigma: Vec<f64> = self
+        let path_sigma: Vec<f64> = st
             .path_sigma
             .iter()
             .zip(c_inv_sqrt_y.iter())
@@ -365,12 +454,12 @@ impl Optimizer for Cmaes {
         let ps_norm = path_sigma.iter().map(|v| v * v).sum::<f64>().sqrt();
         let new_sigma = sigma * ((p.c_sigma / p.d_sigma) * (ps_norm / p.chi_n - 1.0)).exp();
         // h_sigma (the stall of p_c when ||p_sigma|| is large) and p_c (Eq. 45).
-        let g = (self.generation + 1) as f64;
+        let g = (st.generation + 1) as f64;
         let h_sigma = ps_norm / (1.0 - (1.0 - p.c_sigma).powf(2.0 * g)).sqrt()
             < (1.4 + 2.0 / (n as f64 + 1.0)) * p.chi_n;
         let h = if h_sigma { 1.0 } else { 0.0 };
         let pc_coef = h * (p.c_c * (2.0 - p.c_c) * p.mu_eff).sqrt();
-        let path_c: Vec<f64> = self
+        let path_c: Vec<f64> = st
             .path_c
             .iter()
             .zip(y_w.iter())
@@ -379,7 +468,7 @@ impl Optimizer for Cmaes {
         // C' = (1 + c_1 delta(h) - c_1 - c_mu) C + c_1 p_c p_c' + c_mu sum w_i y_i y_i'
         // (Eq. 47 with positive weights summing to 1; delta(h) = (1 - h) c_c (2 - c_c)).
         let delta = (1.0 - h) * p.c_c * (2.0 - p.c_c);
-        let c_old = DMatrix::from_column_slice(n, n, &self.covariance);
+        let c_old = DMatrix::from_column_slice(n, n, &st.covariance);
         let pc = DVector::from_column_slice(&path_c);
         let mut c = c_old * (1.0 + p.c_1 * delta - p.c_1 - p.c_mu) + (&pc * pc.transpose()) * p.c_1;
         for (y, &w) in ys.iter().zip(&p.weights) {
@@ -387,37 +476,36 @@ impl Optimizer for Cmaes {
         }
         // Keep C exactly symmetric against rounding.
         let c = (&c + c.transpose()) * 0.5;
-        let report_std: Vec<f64> = (0..n)
-            .map(|i| new_sigma * c[(i, i)].max(0.0).sqrt())
-            .collect();
-        let mut next = self.clone();
-        next.mean = mean;
-        next.sigma = new_sigma;
-        next.covariance = c.as_slice().to_vec();
-        next.path_sigma = path_sigma;
-        next.path_c = path_c;
-        next.pending = None;
-        next.generation += 1;
-        next.decompose()?;
-        if !new_sigma.is_finite() || next.mean.iter().any(|m| !m.is_finite()) {
-            return Err(Error::Diverged {
-                method: "cmaes",
-                index: next.mean.iter().position(|m| !m.is_finite()).unwrap_or(0),
-                hint: "sigma or the mean overflowed; rescale the parameters",
-            });
-        }
+        // The next state is checked as strictly as a loaded one: an overflowed C, sigma or
+        // mean is an error and leaves this optimizer unchanged.
+        let next = Cmaes::from_parts(CmaesState {
+            config: st.config.clone(),
+            mean,
+            sigma: new_sigma,
+            covariance: c.as_slice().to_vec(),
+            path_sigma,
+            path_c,
+            generation: st.generation + 1,
+            pending: None,
+        })
+        .map_err(|_| Error::Diverged {
+            method: "cmaes",
+            index: 0,
+            hint: "sigma, the mean or the covariance overflowed; rescale the parameters",
+        })?;
         let report = Report {
-            generation: self.generation,
+            generation: st.generation,
             returns: ReturnStats::of(returns),
             best_candidate: candidates.get(order[0]).to_vec(),
-            mean: next.mean.clone(),
-            std: Some(report_std),
+            mean: next.state.mean.clone(),
+            std: Some(next.std.clone()),
             details: Details::Cmaes {
                 elite_threshold: returns[order[p.mu - 1]],
                 sigma: new_sigma,
                 path_ratio: ps_norm / p.chi_n,
             },
-        };
+        }
+        .check_finite("cmaes")?;
         *self = next;
         Ok(report)
     }

@@ -61,8 +61,9 @@ pub struct EpheConfig {
     /// How returns become weights (default: raw, as in the paper).
     #[serde(default)]
     pub weights: Weights,
-    /// Lower bound on each sigma after an update (>= 0; default 1e-12). It only guards
-    /// against a collapse to exactly 0 (K = 1, or identical elites); the paper has none.
+    /// Lower bound on each sigma after an update (finite and > 0; default 1e-12). It only
+    /// guards against a collapse to exactly 0 (K = 1, or identical elites), which would make
+    /// the state invalid; the paper has none.
     #[serde(default = "default_std_floor")]
     pub std_floor: f64,
     /// Seed of the candidate sampling streams.
@@ -138,13 +139,8 @@ impl EpheConfig {
         let std = self
             .initial_std
             .positive("initial_std", self.initial_mean.len())?;
-        if !(self.std_floor.is_finite() && self.std_floor >= 0.0) {
-            return Err(Error::NotFinite {
-                name: "std_floor (must be finite and >= 0)",
-                index: 0,
-                value: self.std_floor,
-            });
-        }
+        crate::param::check_positive("std_floor", self.std_floor)?;
+        crate::param::check_sizes(self.population, self.initial_mean.len(), false)?;
         Ok(Ephe {
             mean: self.initial_mean.clone(),
             std,
@@ -177,6 +173,7 @@ impl Ephe {
         crate::optimizer::check_state(
             rebuilt.mean.len(),
             rebuilt.config.population,
+            self.generation,
             &self.mean,
             Some(&self.std),
             self.pending.as_ref(),
@@ -258,6 +255,7 @@ impl Optimizer for Ephe {
         let floor = self.config.std_floor;
         std.iter_mut()
             .for_each(|v| *v = (*v / weight_sum).sqrt().max(floor));
+        check_update("ephe", &mean, &std)?;
         let report = Report {
             generation: self.generation,
             returns: ReturnStats::of(returns),
@@ -266,9 +264,10 @@ impl Optimizer for Ephe {
             std: Some(std.clone()),
             details: Details::Ephe {
                 elite_threshold: returns[order[k - 1]],
-                weight_sum,
+                weight_sum: relative_weight_sum(&weights, weight_sum),
             },
-        };
+        }
+        .check_finite("ephe")?;
         self.mean = mean;
         self.std = std;
         self.generation += 1;
@@ -296,7 +295,40 @@ pub(crate) fn weighted_mean(
     mean
 }
 
-/// The weights of the elite `order[..k]`, in that order.
+/// The sum of the weights divided by the largest one, in [1, K]: how many candidates
+/// effectively carry the update (independent of the weights' common scale).
+pub(crate) fn relative_weight_sum(weights: &[f64], weight_sum: f64) -> f64 {
+    weight_sum / weights.iter().fold(0.0f64, |m, &w| m.max(w))
+}
+
+/// Rejects an EPHE update whose mean or std is not finite, or from which the next
+/// generation's sampling could overflow: a distribution that has genuinely diverged.
+pub(crate) fn check_update(method: &'static str, mean: &[f64], std: &[f64]) -> Result<()> {
+    let hint = "the candidates are too far apart for f64 arithmetic; rescale the parameters or restart from a smaller initial_std";
+    if let Some(index) = mean.iter().position(|m| !m.is_finite()) {
+        return Err(Error::Diverged {
+            method,
+            index,
+            hint,
+        });
+    }
+    match crate::optimizer::unsampleable(mean, std.iter().copied()) {
+        None => Ok(()),
+        Some(index) => Err(Error::Diverged {
+            method,
+            index,
+            hint,
+        }),
+    }
+}
+
+/// The weights of the elite `order[..k]`, in that order, each multiplied by the same power
+/// of two (see [`pow2_scale`](crate::optimizer::pow2_scale)) so that the largest lies in
+/// [0.5, 1).
+///
+/// Eq. (9) divides by the sum of the weights, so a common factor cancels: the update is
+/// bit for bit the one from unscaled weights wherever those do not overflow, and finite
+/// returns can no longer overflow the sums.
 pub(crate) fn elite_weights(
     mode: Weights,
     returns: &[f64],
@@ -304,6 +336,12 @@ pub(crate) fn elite_weights(
     k: usize,
 ) -> Result<Vec<f64>> {
     let elite = &order[..k];
+    let base = returns[order[k.min(order.len() - 1)]];
+    let involved = elite.iter().map(|&n| returns[n]);
+    let s = match mode {
+        Weights::Raw => crate::optimizer::pow2_scale(involved),
+        Weights::Shifted => crate::optimizer::pow2_scale(involved.chain([base])),
+    };
     match mode {
         Weights::Raw => {
             if let Some(&index) = elite.iter().find(|&&n| returns[n] <= 0.0) {
@@ -312,11 +350,12 @@ pub(crate) fn elite_weights(
                     value: returns[index],
                 });
             }
-            Ok(elite.iter().map(|&n| returns[n]).collect())
+            Ok(elite.iter().map(|&n| returns[n] * s).collect())
         }
         Weights::Shifted => {
-            let base = returns[order[k.min(order.len() - 1)]];
-            let w: Vec<f64> = elite.iter().map(|&n| returns[n] - base).collect();
+            // Scaled before the subtraction, so R_k - R_(K+1) cannot overflow either.
+            let base = base * s;
+            let w: Vec<f64> = elite.iter().map(|&n| returns[n] * s - base).collect();
             if w.iter().all(|&x| x == 0.0) {
                 Ok(vec![1.0; k])
             } else {

@@ -11,7 +11,11 @@
 //! the number of parameters C' is singular, so a ridge rho I is added before the Cholesky
 //! factorisation used for sampling: rho = std_floor^2, multiplied by 10 until the
 //! factorisation succeeds [our choice; it only matters once the elite spans fewer dimensions
-//! than there are parameters]. The settings are those of [`EpheConfig`]; build with
+//! than there are parameters]. Beware what that means when the number of parameters is K or
+//! more: C' has rank at most K - 1, so after the first update the candidates lie within
+//! about std_floor (1e-12 by default) of a (K - 1)-dimensional affine subspace, and the
+//! other directions are never explored again. Use K above the number of parameters, a
+//! larger std_floor, or diagonal EPHE there. The settings are those of [`EpheConfig`]; build with
 //! [`EpheConfig::build_full`]. The first generation is bit for bit that of diagonal EPHE.
 //!
 //! What it buys, measured on a narrow valley along theta_0 = theta_1 (the tests): after 5
@@ -35,7 +39,7 @@
 //! # Ok::<(), ephe::Error>(())
 //! ```
 
-use crate::ephe::{EpheConfig, elite_weights, weighted_mean};
+use crate::ephe::{EpheConfig, elite_weights, relative_weight_sum, weighted_mean};
 use crate::error::{Error, Result};
 use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_state, check_tell, ranking};
 use crate::param::Candidates;
@@ -64,6 +68,7 @@ impl EpheConfig {
     /// covariance matrix, starting from C = diag(sigma_0^2).
     pub fn build_full(self) -> Result<EpheFull> {
         let diagonal = self.clone().build()?;
+        crate::param::check_sizes(self.population, self.initial_mean.len(), true)?;
         let std = diagonal.std().map(<[f64]>::to_vec).unwrap_or_default();
         let dim = std.len();
         let mut covariance = vec![0.0; dim * dim];
@@ -97,11 +102,12 @@ impl EpheFull {
 
     /// Checks a deserialised state (a checkpoint) for consistency.
     pub fn validate(&self) -> Result<()> {
-        self.config.clone().build()?;
+        self.config.clone().build_full()?;
         let dim = self.config.initial_mean.len();
         check_state(
             dim,
             self.config.population,
+            self.generation,
             &self.mean,
             Some(&self.std),
             self.pending.as_ref(),
@@ -120,16 +126,42 @@ impl EpheFull {
                 return Err(Error::InvalidState(format!("{name} holds {v}")));
             }
         }
+        if self
+            .cholesky
+            .iter()
+            .enumerate()
+            .any(|(i, &v)| i % dim > i / dim && v != 0.0)
+        {
+            return Err(Error::InvalidState(
+                "the Cholesky factor is not lower triangular".into(),
+            ));
+        }
+        if let Some(i) = crate::optimizer::unsampleable(&self.mean, self.row_bounds()) {
+            return Err(Error::InvalidState(format!(
+                "mean[{i}] = {} with Cholesky row {i} would sample beyond the range of f64",
+                self.mean[i]
+            )));
+        }
         Ok(())
+    }
+
+    /// Per coordinate, sum_j |L_ij|: the most |theta_i - eta_i| can move per unit of |z|.
+    fn row_bounds(&self) -> impl Iterator<Item = f64> + '_ {
+        let dim = self.mean.len();
+        self.cholesky
+            .chunks_exact(dim.max(1))
+            .map(|row| row.iter().map(|v| v.abs()).sum())
     }
 }
 
 /// The lower Cholesky factor of `c + rho I` (row-major), with rho = floor^2 multiplied by
-/// 10 until the factorisation succeeds; returns the factor and the regularised matrix.
-fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> (Vec<f64>, Vec<f64>) {
-    // A floor of 0 still needs some ridge for a rank-deficient C.
-    let mut rho = if floor > 0.0 { floor * floor } else { 1e-300 };
-    loop {
+/// 10 until the factorisation succeeds; returns the factor and the regularised matrix, or
+/// None when no finite ridge makes `c` factorisable (a diverged covariance).
+fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> Option<(Vec<f64>, Vec<f64>)> {
+    // floor > 0 (checked by the config), and floor^2 is at least the smallest subnormal,
+    // so the ridge grows by x10 steps until the factorisation succeeds or rho overflows.
+    let mut rho = (floor * floor).max(f64::from_bits(1));
+    while rho.is_finite() {
         let mut m = c.to_vec();
         for i in 0..dim {
             m[i * dim + i] += rho;
@@ -143,10 +175,11 @@ fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> (Vec<f64>, Vec<f64
                     out[i * dim + j] = l[(i, j)];
                 }
             }
-            return (out, m);
+            return Some((out, m));
         }
         rho *= 10.0;
     }
+    None
 }
 
 impl Optimizer for EpheFull {
@@ -233,25 +266,41 @@ impl Optimizer for EpheFull {
                 hint: "the returns' scale overflowed the covariance; rescale the returns",
             });
         }
-        let (cholesky, covariance) = regularised_cholesky(&c, dim, self.config.std_floor);
+        let diverged = |index| Error::Diverged {
+            method: "ephe_full",
+            index,
+            hint: "the candidates are too far apart for f64 arithmetic; rescale the parameters or the initial_std",
+        };
+        let Some((cholesky, covariance)) = regularised_cholesky(&c, dim, self.config.std_floor)
+        else {
+            return Err(diverged(0));
+        };
         let std: Vec<f64> = (0..dim).map(|i| covariance[i * dim + i].sqrt()).collect();
+        let next = EpheFull {
+            config: self.config.clone(),
+            mean,
+            covariance,
+            cholesky,
+            std,
+            generation: self.generation + 1,
+            pending: None,
+        };
+        if let Some(index) = crate::optimizer::unsampleable(&next.mean, next.row_bounds()) {
+            return Err(diverged(index));
+        }
         let report = Report {
             generation: self.generation,
             returns: ReturnStats::of(returns),
             best_candidate: candidates.get(order[0]).to_vec(),
-            mean: mean.clone(),
-            std: Some(std.clone()),
+            mean: next.mean.clone(),
+            std: Some(next.std.clone()),
             details: Details::Ephe {
                 elite_threshold: returns[order[k - 1]],
-                weight_sum,
+                weight_sum: relative_weight_sum(&weights, weight_sum),
             },
-        };
-        self.mean = mean;
-        self.covariance = covariance;
-        self.cholesky = cholesky;
-        self.std = std;
-        self.generation += 1;
-        self.pending = None;
+        }
+        .check_finite("ephe_full")?;
+        *self = next;
         Ok(report)
     }
 }

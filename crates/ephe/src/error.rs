@@ -108,6 +108,40 @@ pub enum Error {
         /// What to change.
         hint: &'static str,
     },
+    /// An update overflowed f64 arithmetic; the optimizer was left unchanged.
+    #[error(
+        "{method} update overflowed: {quantity} is not finite; the optimizer is unchanged; {hint}"
+    )]
+    Overflow {
+        /// Method name.
+        method: &'static str,
+        /// What overflowed.
+        quantity: &'static str,
+        /// What to change.
+        hint: &'static str,
+    },
+    /// A size is beyond what the library will allocate.
+    #[error("{name} = {value} is too large: it must be at most {max}; {hint}")]
+    TooLarge {
+        /// The setting (or product of settings) as the user writes it.
+        name: &'static str,
+        /// The value given.
+        value: u128,
+        /// The largest value accepted.
+        max: u128,
+        /// What to change.
+        hint: &'static str,
+    },
+    /// CMA-ES needs at least two candidates per generation.
+    #[error(
+        "CMA-ES population lambda={population} is too small: it must be at least 2 (the default for this dimension is {default}); raise population or leave it unset"
+    )]
+    PopulationTooSmall {
+        /// lambda as given.
+        population: usize,
+        /// The tutorial's default lambda for the dimension.
+        default: usize,
+    },
     /// A stored state is inconsistent.
     #[error("invalid optimizer state: {0}")]
     InvalidState(String),

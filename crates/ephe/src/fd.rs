@@ -23,7 +23,10 @@
 //! section 3.1 (the EPHE paper's ref. \[3\]).
 
 use crate::error::{Error, Result};
-use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm};
+use crate::optimizer::{
+    Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm, pow2_scale,
+    unsampleable,
+};
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
 use nalgebra::{DMatrix, DVector};
@@ -90,6 +93,7 @@ impl FdConfig {
         let dim = self.initial_mean.len();
         let half_width = self.perturbation.positive("perturbation", dim)?;
         let learning_rate = self.learning_rate.positive("learning_rate", dim)?;
+        crate::param::check_sizes(self.population, dim, false)?;
         Ok(FiniteDifference {
             theta: self.initial_mean.clone(),
             half_width,
@@ -129,10 +133,18 @@ impl FiniteDifference {
         crate::optimizer::check_state(
             rebuilt.theta.len(),
             rebuilt.config.population,
+            self.generation,
             &self.theta,
             None,
             self.pending.as_ref(),
-        )
+        )?;
+        match unsampleable(&self.theta, self.half_width.iter().copied()) {
+            None => Ok(()),
+            Some(i) => Err(Error::InvalidState(format!(
+                "theta[{i}] = {} is too large to be perturbed within the range of f64",
+                self.theta[i]
+            ))),
+        }
     }
 }
 
@@ -225,7 +237,14 @@ impl Optimizer for FiniteDifference {
         // would round).
         let deltas = self.perturbations();
         let rows: Vec<&[f64]> = deltas.iter().collect();
-        let (gradient, intercept) = regress_gradient(&rows, returns);
+        // The fit is linear in the returns: fit returns scaled by a power of two (exact, so
+        // the same bits where nothing overflows) and undo the scale, so that finite returns
+        // cannot overflow the solver's sums.
+        let s = pow2_scale(returns.iter().copied());
+        let scaled: Vec<f64> = returns.iter().map(|r| r * s).collect();
+        let (gradient, intercept) = regress_gradient(&rows, &scaled);
+        let (gradient, intercept): (Vec<f64>, f64) =
+            (gradient.iter().map(|g| g / s).collect(), intercept / s);
         // theta += alpha * gradient, per coordinate.
         let theta: Vec<f64> = self
             .theta
@@ -235,6 +254,13 @@ impl Optimizer for FiniteDifference {
             .map(|((t, a), g)| t + a * g)
             .collect();
         check_diverged("fd", &theta, "lower learning_rate")?;
+        if let Some(index) = unsampleable(&theta, self.half_width.iter().copied()) {
+            return Err(Error::Diverged {
+                method: "fd",
+                index,
+                hint: "lower learning_rate",
+            });
+        }
         let stats = ReturnStats::of(returns);
         let report = Report {
             generation: self.generation,
@@ -246,7 +272,8 @@ impl Optimizer for FiniteDifference {
                 intercept,
                 gradient_norm: norm(&gradient),
             },
-        };
+        }
+        .check_finite("fd")?;
         self.theta = theta;
         self.generation += 1;
         self.pending = None;

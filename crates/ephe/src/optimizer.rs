@@ -43,7 +43,9 @@ pub struct ReturnStats {
 }
 
 impl ReturnStats {
-    /// Statistics of a non-empty slice of finite returns.
+    /// Statistics of a non-empty slice of finite returns. The mean is summed at a
+    /// power-of-two scale (see [`pow2_scale`]), so finite returns give a finite mean, with
+    /// the bits of the plain sum wherever that sum does not overflow.
     pub fn of(returns: &[f64]) -> Self {
         let mut best = 0;
         let mut min = f64::INFINITY;
@@ -54,7 +56,7 @@ impl ReturnStats {
             min = min.min(r);
         }
         ReturnStats {
-            mean: returns.iter().sum::<f64>() / returns.len() as f64,
+            mean: scaled_mean(returns.iter().copied()),
             max: returns[best],
             min,
             best,
@@ -71,7 +73,9 @@ pub enum Details {
     Ephe {
         /// The K-th best return: the smallest return that entered the update.
         elite_threshold: f64,
-        /// Sum of the weights of the elite.
+        /// Sum of the elite's weights divided by the largest of them: from 1 (one candidate
+        /// carries the update) to K (all weigh the same). Only the weights' ratios enter
+        /// Eq. 9, so this is scale-free and always finite.
         weight_sum: f64,
     },
     /// PGPE.
@@ -127,6 +131,83 @@ impl Report {
     }
 }
 
+impl Report {
+    /// Rejects a report holding a number that is not finite, so that no state or file is
+    /// ever written with one (JSON would turn it into `null`).
+    pub(crate) fn check_finite(self, method: &'static str) -> Result<Report> {
+        let d = match self.details {
+            Details::Ephe {
+                elite_threshold,
+                weight_sum,
+            } => [elite_threshold, weight_sum, 0.0],
+            Details::Pgpe {
+                baseline,
+                mean_gradient_norm,
+                std_gradient_norm,
+            } => [baseline, mean_gradient_norm, std_gradient_norm],
+            Details::Fd {
+                intercept,
+                gradient_norm,
+            } => [intercept, gradient_norm, 0.0],
+            Details::Cmaes {
+                elite_threshold,
+                sigma,
+                path_ratio,
+            } => [elite_threshold, sigma, path_ratio],
+        };
+        let r = &self.returns;
+        let figures = [r.mean, r.max, r.min].into_iter().chain(d);
+        let vectors = self
+            .mean
+            .iter()
+            .chain(self.std.iter().flatten())
+            .chain(&self.best_candidate);
+        if figures.chain(vectors.copied()).all(f64::is_finite) {
+            Ok(self)
+        } else {
+            Err(Error::Overflow {
+                method,
+                quantity: "a figure of the generation's report",
+                hint: "the returns or parameters are too large for f64 arithmetic; rescale them",
+            })
+        }
+    }
+}
+
+/// The power of two 2^-e that brings the largest magnitude among `values` into [0.5, 1)
+/// (1 when every value is 0 or subnormal).
+///
+/// Multiplying by a power of two is exact, and it commutes with the rounding of sums,
+/// products and quotients, so a weighted average computed from scaled weights carries the
+/// same bits as the plain one wherever the plain one does not overflow, and cannot overflow
+/// where the plain one would (values 2^1022 times smaller than the largest lose precision).
+pub(crate) fn pow2_scale(values: impl IntoIterator<Item = f64>) -> f64 {
+    let largest = values.into_iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let biased = ((largest.to_bits() >> 52) & 0x7ff) as i32;
+    if biased == 0 || biased == 0x7ff {
+        return 1.0;
+    }
+    // largest lies in [2^(biased - 1023), 2^(biased - 1022)); scale by 2^-(biased - 1022).
+    pow2(1022 - biased)
+}
+
+/// 2^k for k in -1074..=1023, exactly (subnormal below -1022).
+fn pow2(k: i32) -> f64 {
+    if k >= -1022 {
+        f64::from_bits(((k + 1023) as u64) << 52)
+    } else {
+        f64::from_bits(1u64 << (k + 1074))
+    }
+}
+
+/// The mean of finite values, summed in order at a power-of-two scale: finite for finite
+/// inputs, and bit for bit `sum / len` wherever the plain sum does not overflow.
+pub(crate) fn scaled_mean(values: impl Iterator<Item = f64> + Clone) -> f64 {
+    let s = pow2_scale(values.clone());
+    let (sum, count) = values.fold((0.0, 0usize), |(a, c), v| (a + v * s, c + 1));
+    (sum / count as f64) / s
+}
+
 /// Checks a `tell` against the pending candidates: there must be some, the returns must
 /// match them in number and all be finite.
 pub(crate) fn check_tell<'a>(
@@ -156,35 +237,68 @@ pub(crate) fn ranking(returns: &[f64]) -> Vec<usize> {
     order
 }
 
-/// Euclidean norm.
+/// Euclidean norm; taken at a power-of-two scale when the plain sum of squares
+/// overflows, so it is finite whenever the true norm is.
 pub(crate) fn norm(v: &[f64]) -> f64 {
-    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+    let plain = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if plain.is_finite() {
+        return plain;
+    }
+    let s = pow2_scale(v.iter().copied());
+    v.iter().map(|x| (x * s) * (x * s)).sum::<f64>().sqrt() / s
 }
 
-/// Checks a deserialised optimizer state: vectors of the right length, a finite mean,
-/// positive finite stds, pending candidates of the right shape.
+/// The largest |z| a standard-normal draw can take, with a wide margin: rand_distr's
+/// ziggurat gives |z| < 14 for every 53-bit uniform.
+pub(crate) const Z_BOUND: f64 = 64.0;
+
+/// The first coordinate i at which |mean_i| + Z_BOUND * spread_i is not finite: a
+/// distribution from which sampling could overflow (`spread_i` bounds |theta_i - mean_i|
+/// per unit of z).
+pub(crate) fn unsampleable(mean: &[f64], spread: impl Iterator<Item = f64>) -> Option<usize> {
+    mean.iter()
+        .zip(spread)
+        .position(|(m, s)| !(m.abs() + Z_BOUND * s).is_finite())
+}
+
+/// Checks a deserialised optimizer state: a generation counter that can advance, vectors
+/// of the right length, a finite mean, positive finite stds from which sampling cannot
+/// overflow, finite pending candidates of the right shape.
 pub(crate) fn check_state(
     dim: usize,
     population: usize,
+    generation: u64,
     mean: &[f64],
     std: Option<&[f64]>,
     pending: Option<&Candidates>,
 ) -> Result<()> {
     let bad = |what: String| Err(Error::InvalidState(what));
+    if generation == u64::MAX {
+        return bad("the generation counter is at its maximum".into());
+    }
     if mean.len() != dim || mean.iter().any(|m| !m.is_finite()) {
         return bad(format!("the mean must hold {dim} finite numbers"));
     }
-    if let Some(s) = std
-        && (s.len() != dim || s.iter().any(|v| !(v.is_finite() && *v > 0.0)))
-    {
-        return bad(format!("the std must hold {dim} finite numbers > 0"));
+    if let Some(s) = std {
+        if s.len() != dim || s.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            return bad(format!("the std must hold {dim} finite numbers > 0"));
+        }
+        if let Some(i) = unsampleable(mean, s.iter().copied()) {
+            return bad(format!(
+                "mean[{i}] = {} with std {} would sample beyond the range of f64",
+                mean[i], s[i]
+            ));
+        }
     }
-    if let Some(c) = pending
-        && (c.len() != population || c.dim() != dim)
-    {
-        return bad(format!(
-            "pending candidates must be {population} vectors of {dim} numbers"
-        ));
+    if let Some(c) = pending {
+        if c.len() != population || c.dim() != dim || !c.is_well_formed() {
+            return bad(format!(
+                "pending candidates must be {population} vectors of {dim} numbers"
+            ));
+        }
+        if c.iter().flatten().any(|v| !v.is_finite()) {
+            return bad("a pending candidate holds a number that is not finite".into());
+        }
     }
     Ok(())
 }

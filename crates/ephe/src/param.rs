@@ -69,6 +69,46 @@ pub(crate) fn check_mean(name: &'static str, mean: &[f64]) -> Result<()> {
     Ok(())
 }
 
+/// The largest population accepted (candidates per generation).
+pub const MAX_POPULATION: usize = 1 << 20;
+
+/// The largest number of f64 values a generation's candidates (population x dim), or a
+/// covariance matrix (dim x dim), may hold: 2^27 values, 1 GiB.
+pub const MAX_VALUES: usize = 1 << 27;
+
+/// Checks population and dimension against [`MAX_POPULATION`] and [`MAX_VALUES`], so that
+/// no setting makes the library attempt an allocation it cannot make. `square` adds the
+/// check of a dim x dim matrix (full covariance, CMA-ES).
+pub(crate) fn check_sizes(population: usize, dim: usize, square: bool) -> Result<()> {
+    if population > MAX_POPULATION {
+        return Err(Error::TooLarge {
+            name: "population",
+            value: population as u128,
+            max: MAX_POPULATION as u128,
+            hint: "lower the population N",
+        });
+    }
+    let values = population as u128 * dim as u128;
+    if values > MAX_VALUES as u128 {
+        return Err(Error::TooLarge {
+            name: "population x number of parameters",
+            value: values,
+            max: MAX_VALUES as u128,
+            hint: "lower the population or the number of parameters",
+        });
+    }
+    let square_values = dim as u128 * dim as u128;
+    if square && square_values > MAX_VALUES as u128 {
+        return Err(Error::TooLarge {
+            name: "number of parameters squared (the covariance matrix)",
+            value: square_values,
+            max: MAX_VALUES as u128,
+            hint: "use a diagonal method (ephe, pgpe) for this many parameters",
+        });
+    }
+    Ok(())
+}
+
 /// Checks that a scalar is finite and strictly positive.
 pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<f64> {
     if value.is_finite() && value > 0.0 {
@@ -96,6 +136,12 @@ impl Candidates {
             dim,
             data: vec![0.0; count * dim],
         }
+    }
+
+    /// True when the stored values form whole rows of a positive length (always so for
+    /// candidates made by the library; checked for deserialised ones).
+    pub fn is_well_formed(&self) -> bool {
+        self.dim > 0 && self.data.len().is_multiple_of(self.dim)
     }
 
     /// Number of candidates.

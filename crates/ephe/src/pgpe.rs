@@ -23,7 +23,8 @@
 use crate::ephe::sample_gaussian;
 use crate::error::{Error, Result};
 use crate::optimizer::{
-    Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm, ranking,
+    Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm, pow2_scale, ranking,
+    unsampleable,
 };
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
@@ -119,6 +120,7 @@ impl PgpeConfig {
             .positive("learning_rate_mean", dim)?;
         let lr_std = self.learning_rate_std.positive("learning_rate_std", dim)?;
         crate::param::check_positive("std_floor", self.std_floor)?;
+        crate::param::check_sizes(self.population, dim, false)?;
         Ok(Pgpe {
             mean: self.initial_mean.clone(),
             std,
@@ -160,6 +162,7 @@ impl Pgpe {
         crate::optimizer::check_state(
             rebuilt.mean.len(),
             rebuilt.config.population,
+            self.generation,
             &self.mean,
             Some(&self.std),
             self.pending.as_ref(),
@@ -287,34 +290,55 @@ impl Optimizer for Pgpe {
         let stats = ReturnStats::of(returns);
         // Sums run in rank order, so relabelling the candidates changes no bit.
         let order = ranking(returns);
+        // The gradients are linear in the returns: estimate them from returns scaled by a
+        // power of two (exact, so the same bits where nothing overflows) and undo the scale
+        // at the end, so that finite returns cannot overflow the sums R_n - b.
+        let s = pow2_scale(returns.iter().copied());
+        let scaled: Vec<f64> = returns.iter().map(|r| r * s).collect();
         // Baseline b: the batch's mean return [TASKS.md section 4].
-        let b = order.iter().map(|&n| returns[n]).sum::<f64>() / returns.len() as f64;
-        let (g_mean, g_std) = self.gradients(candidates, returns, &order, b);
+        let b = order.iter().map(|&n| scaled[n]).sum::<f64>() / returns.len() as f64;
+        let (g_mean, g_std) = self.gradients(candidates, &scaled, &order, b);
+        let (g_mean, g_std): (Vec<f64>, Vec<f64>) = (
+            g_mean.iter().map(|g| g / s).collect(),
+            g_std.iter().map(|g| g / s).collect(),
+        );
         let best_candidate = candidates.get(stats.best).to_vec();
         // Gradient ascent: eta += alpha_eta grad_eta; sigma += alpha_sigma grad_sigma,
-        // sigma floored.
+        // sigma floored (after the divergence check, which a NaN must not slip past).
         let mean: Vec<f64> = (0..self.mean.len())
             .map(|i| self.mean[i] + self.lr_mean[i] * g_mean[i])
             .collect();
         let std: Vec<f64> = (0..self.mean.len())
-            .map(|i| (self.std[i] + self.lr_std[i] * g_std[i]).max(self.config.std_floor))
+            .map(|i| self.std[i] + self.lr_std[i] * g_std[i])
             .collect();
         check_diverged("pgpe", &mean, "lower learning_rate_mean")?;
         check_diverged("pgpe", &std, "lower learning_rate_std")?;
-        self.mean = mean;
-        self.std = std;
+        let std: Vec<f64> = std
+            .into_iter()
+            .map(|v| v.max(self.config.std_floor))
+            .collect();
+        if let Some(index) = unsampleable(&mean, std.iter().copied()) {
+            return Err(Error::Diverged {
+                method: "pgpe",
+                index,
+                hint: "lower learning_rate_std",
+            });
+        }
         let report = Report {
             generation: self.generation,
             returns: stats,
             best_candidate,
-            mean: self.mean.clone(),
-            std: Some(self.std.clone()),
+            mean: mean.clone(),
+            std: Some(std.clone()),
             details: Details::Pgpe {
-                baseline: b,
+                baseline: b / s,
                 mean_gradient_norm: norm(&g_mean),
                 std_gradient_norm: norm(&g_std),
             },
-        };
+        }
+        .check_finite("pgpe")?;
+        self.mean = mean;
+        self.std = std;
         self.generation += 1;
         self.pending = None;
         Ok(report)

@@ -37,7 +37,8 @@ fn ephe_raw_weights_match_eq9_by_hand() {
             weight_sum,
         } => {
             assert_eq!(elite_threshold, 2.0);
-            assert_close(&[weight_sum], &[5.0], TOL);
+            // Reported relative to the largest weight: (3 + 2) / 3.
+            assert_close(&[weight_sum], &[5.0 / 3.0], TOL);
         }
         other => panic!("wrong details {other:?}"),
     }
