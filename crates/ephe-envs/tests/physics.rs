@@ -22,6 +22,166 @@ fn pendulum_conserves_energy_without_friction_or_torque() {
     assert!(drift < 1e-6, "relative energy drift {drift:e}");
 }
 
+/// E = 1/2 m l^2 phidot^2 + m g l cos(phi) (phi = 0 upright, zero potential at the pivot),
+/// written out here rather than taken from `Pendulum::energy`.
+fn pendulum_energy(c: &PendulumConfig, [phi, phidot]: [f64; 2]) -> f64 {
+    0.5 * c.mass * c.length.powi(2) * phidot.powi(2) + c.mass * c.gravity * c.length * phi.cos()
+}
+
+/// A pendulum of mass 0.7 kg and length 1.3 m (so that m l^2, m g l and g / l all differ
+/// from m = l = 1's), no speed limit.
+fn odd_pendulum(friction: f64) -> PendulumConfig {
+    PendulumConfig {
+        mass: 0.7,
+        length: 1.3,
+        friction,
+        max_speed: f64::INFINITY,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn pendulum_conserves_energy_with_other_mass_and_length() {
+    // dE/dt = m l^2 phidot phi'' - m g l sin(phi) phidot = 0 only if phi'' = (g / l) sin(phi):
+    // a mass or length in the wrong place shows up as a drift.
+    let config = odd_pendulum(0.0);
+    let mut env = Pendulum::new(config.clone());
+    env.reset_to([2.0, 1.0], 0);
+    let e0 = pendulum_energy(&config, env.state());
+    assert!(
+        (env.energy() - e0).abs() < 1e-14,
+        "{} vs {e0}",
+        env.energy()
+    );
+    let mut max_drift: f64 = 0.0;
+    for _ in 0..1000 {
+        env.step(0.0);
+        let e = pendulum_energy(&config, env.state());
+        max_drift = max_drift.max(((e - e0) / e0).abs());
+    }
+    // RK4 at 5 ms drifts by about 6e-10 over these 20 s.
+    assert!(max_drift < 1e-8, "relative energy drift {max_drift:e}");
+}
+
+#[test]
+fn pendulum_torque_does_its_work() {
+    // With friction off, dE/dt = u phidot, so under a constant torque the energy changes by
+    // u (phi(t) - phi(0)); above the limit the torque is clipped to u_max = 5 N m.
+    for (action, applied) in [(1.5, 1.5), (-0.8, -0.8), (8.0, 5.0), (-20.0, -5.0)] {
+        let config = odd_pendulum(0.0);
+        let mut env = Pendulum::new(config.clone());
+        let start = [2.0, 1.0];
+        env.reset_to(start, 0);
+        let e0 = pendulum_energy(&config, start);
+        for step in 0..50 {
+            env.step(action);
+            let s = env.state();
+            let work = applied * (s[0] - start[0]);
+            let change = pendulum_energy(&config, s) - e0;
+            assert!(
+                (change - work).abs() < 1e-8 * (1.0 + work.abs()),
+                "u = {action}, step {step}: energy change {change} vs work {work}"
+            );
+        }
+        // The torque did measurable work (the check is not 0 = 0).
+        let work = applied * (env.state()[0] - start[0]);
+        assert!(work.abs() > 0.5, "u = {action}: work {work}");
+    }
+}
+
+#[test]
+fn pendulum_friction_dissipates_mu_phidot_squared() {
+    // With u = 0, dE/dt = -mu phidot^2 <= 0: the energy falls at every step, and by
+    // mu * integral(phidot^2 dt) in total (Simpson's rule over finely sampled phidot).
+    let mu = 0.05;
+    let config = PendulumConfig {
+        dt: 0.002,
+        substeps: 1,
+        ..odd_pendulum(mu)
+    };
+    let mut env = Pendulum::new(config.clone());
+    env.reset_to([2.0, 1.0], 0);
+    let e0 = pendulum_energy(&config, env.state());
+    let mut speeds = vec![env.state()[1]];
+    let mut e_prev = e0;
+    for step in 0..1000 {
+        env.step(0.0);
+        let e = pendulum_energy(&config, env.state());
+        assert!(e < e_prev, "step {step}: energy rose from {e_prev} to {e}");
+        e_prev = e;
+        speeds.push(env.state()[1]);
+    }
+    // Simpson over 1000 intervals of h = 2 ms.
+    let h = config.dt;
+    let sq: Vec<f64> = speeds.iter().map(|w| w * w).collect();
+    let k = sq.len() - 1;
+    let inner: f64 = (1..k)
+        .map(|i| if i % 2 == 1 { 4.0 * sq[i] } else { 2.0 * sq[i] })
+        .sum();
+    let integral = h / 3.0 * (sq[0] + inner + sq[k]);
+    let dissipated = mu * integral;
+    let lost = e0 - e_prev;
+    assert!(dissipated > 0.1, "{dissipated}");
+    assert!(
+        ((lost - dissipated) / dissipated).abs() < 1e-8,
+        "energy lost {lost} vs mu * integral(phidot^2) {dissipated}"
+    );
+}
+
+#[test]
+fn pendulum_step_is_rk4_of_the_stated_ode() {
+    // One control period (4 RK4 substeps of 5 ms, zero-order hold) of
+    // m l^2 phi'' = -mu phi' + m g l sin(phi) + u, integrated here independently, with every
+    // term on and m, l != 1.
+    let config = odd_pendulum(0.3);
+    let (m, l, g, mu) = (config.mass, config.length, config.gravity, config.friction);
+    let u = 2.0;
+    let f = |x: [f64; 2]| {
+        [
+            x[1],
+            (-mu * x[1] + m * g * l * x[0].sin() + u) / (m * l * l),
+        ]
+    };
+    let mut x = [1.0, 0.5];
+    let h = config.dt / config.substeps as f64;
+    for _ in 0..config.substeps {
+        let k1 = f(x);
+        let k2 = f([x[0] + 0.5 * h * k1[0], x[1] + 0.5 * h * k1[1]]);
+        let k3 = f([x[0] + 0.5 * h * k2[0], x[1] + 0.5 * h * k2[1]]);
+        let k4 = f([x[0] + h * k3[0], x[1] + h * k3[1]]);
+        x = std::array::from_fn(|i| x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
+    }
+    let mut env = Pendulum::new(config);
+    env.reset_to([1.0, 0.5], 0);
+    let s = env.step(u).observation;
+    for i in 0..2 {
+        assert!((s[i] - x[i]).abs() < 1e-13, "{s:?} vs {x:?}");
+    }
+    // Independently of RK4: over a short step h = 0.1 ms the state follows the Taylor
+    // expansion of the ODE, phi(h) = phi + h phidot + h^2/2 a and
+    // phidot(h) = phidot + h a + h^2/2 a', a = phi'' from the right-hand side and
+    // a' = (-mu a + m g l cos(phi) phidot) / (m l^2); the remainder is O(h^3) ~ 1e-12.
+    let short = PendulumConfig {
+        dt: 1e-4,
+        substeps: 1,
+        ..odd_pendulum(0.3)
+    };
+    let (phi, phidot) = (1.0f64, 0.5);
+    let a = f([phi, phidot])[1];
+    let a_dot = (-mu * a + m * g * l * phi.cos() * phidot) / (m * l * l);
+    let h = short.dt;
+    let mut env = Pendulum::new(short);
+    env.reset_to([phi, phidot], 0);
+    let s = env.step(u).observation;
+    let taylor = [
+        phi + h * phidot + 0.5 * h * h * a,
+        phidot + h * a + 0.5 * h * h * a_dot,
+    ];
+    for i in 0..2 {
+        assert!((s[i] - taylor[i]).abs() < 1e-10, "{s:?} vs {taylor:?}");
+    }
+}
+
 #[test]
 fn pendulum_hanging_at_rest_stays_at_rest() {
     let mut env = Pendulum::new(PendulumConfig::default());
@@ -159,7 +319,12 @@ fn cartpole_lqr_balances_every_evaluation_start() {
     let task = Task::cartpole();
     let ev = task.evaluate(&LQR).unwrap();
     assert_eq!(ev.successes, 10, "{ev:?}");
-    assert!(ev.mean > 950.0, "{ev:?}");
+    // TASKS.md says "about 989" for these (rounded) gains. This code gives 991.16895935837,
+    // and so does an independent Python implementation of TASKS.md section 2 (Gymnasium's
+    // equations, Euler in its order, the 10 evaluation starts): 991.1689593583682. Pinned to
+    // 1e-6, far below what any change of the dynamics, reward, starts or termination would
+    // move it by, far above rounding.
+    assert!((ev.mean - 991.168_959_358_37).abs() < 1e-6, "{ev:?}");
     // And with the dynamics noise on, from random starts: it always balances; the noise
     // (0.01 m/s on xdot each step) sometimes leaves the cart just outside the 5 cm target.
     let mut hits = 0;
