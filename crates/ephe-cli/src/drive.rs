@@ -8,11 +8,16 @@
 //! `max_invalid` times; it never enters the update. A crashed or hung (timeout) evaluator is
 //! restarted and loses only its in-flight episode, which is retried with the same seed; a
 //! reply that is not of this form stops the run with an error. Every evaluation is
-//! journaled; the state file is replaced only after a whole generation is told. Because
-//! seeds depend only on (generation, id, attempt), results do not depend on the number of
-//! workers.
+//! journaled as it happens; the state file is replaced only after a whole generation is
+//! told, and a `told` record follows it in the journal. Because seeds depend only on
+//! (generation, id, attempt), results do not depend on the number of workers.
+//!
+//! Shutdown: when the run ends (or fails), every evaluator's stdin is closed, so that it
+//! can see end of file and exit on its own (running its `finally` and `atexit` handlers);
+//! one still running after the grace period gets SIGTERM, and after another grace period
+//! SIGKILL. A hung evaluator that is being replaced gets SIGTERM, then SIGKILL.
 
-use crate::protocol::{Journal, State};
+use crate::protocol::{Journal, State, told_record};
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
 use std::collections::VecDeque;
@@ -35,10 +40,32 @@ pub struct DriveOptions {
     pub target: Option<f64>,
     /// Longest wait for one reply.
     pub timeout: Duration,
+    /// How long an evaluator has to exit after its stdin is closed, and after SIGTERM.
+    pub grace: Duration,
     /// Re-evaluations of a candidate reported invalid before giving up.
     pub max_invalid: u32,
     /// Restarts of crashed or hung evaluators, in total, before giving up.
     pub max_restarts: u32,
+}
+
+/// The most evaluator processes `drive` runs at once.
+pub const MAX_WORKERS: usize = 1024;
+
+impl DriveOptions {
+    /// Checks the options that need no state: an evaluator command, 1..=MAX_WORKERS
+    /// workers.
+    pub fn check(&self) -> Result<()> {
+        if self.command.is_empty() {
+            bail!("no evaluator command; give it after `--`, e.g. `-- python3 evaluator.py`");
+        }
+        if !(1..=MAX_WORKERS).contains(&self.workers) {
+            bail!(
+                "--workers {}: give 1..={MAX_WORKERS} evaluator processes",
+                self.workers
+            );
+        }
+        Ok(())
+    }
 }
 
 /// A line from a worker's stdout (None at end of file), tagged with the worker and the
@@ -47,16 +74,92 @@ type Event = (usize, u64, Option<String>);
 
 struct Worker {
     child: Child,
-    stdin: ChildStdin,
+    /// None once closed (at shutdown).
+    stdin: Option<ChildStdin>,
     epoch: u64,
     /// (candidate id, attempt, when sent).
     busy: Option<(usize, u32, Instant)>,
 }
 
-impl Drop for Worker {
+impl Worker {
+    /// Sends one request line.
+    fn send(&mut self, line: &str) -> std::io::Result<()> {
+        let stdin = self
+            .stdin
+            .as_mut()
+            .ok_or_else(|| std::io::Error::other("stdin closed"))?;
+        writeln!(stdin, "{line}").and_then(|()| stdin.flush())
+    }
+}
+
+/// Asks a process to terminate (SIGTERM on Unix; elsewhere there is no such request, and
+/// the kill that follows the grace period ends it).
+fn terminate(child: &Child) {
+    #[cfg(unix)]
+    if let Ok(pid) = i32::try_from(child.id()) {
+        let _ = nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(pid),
+            nix::sys::signal::Signal::SIGTERM,
+        );
+    }
+    #[cfg(not(unix))]
+    let _ = child;
+}
+
+/// Waits until every child has exited or `deadline` passes; true when all have exited.
+fn wait_all(children: &mut [&mut Child], deadline: Instant) -> bool {
+    loop {
+        let mut running = 0;
+        for c in children.iter_mut() {
+            if matches!(c.try_wait(), Ok(None)) {
+                running += 1;
+            }
+        }
+        if running == 0 {
+            return true;
+        }
+        if Instant::now() >= deadline {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Ends evaluators politely: close their stdin (end of file), wait `grace`; SIGTERM the
+/// ones still running, wait `grace`; SIGKILL the rest. Reaps every one.
+fn shut_down(workers: &mut [Worker], grace: Duration, close_stdin: bool) {
+    if close_stdin {
+        workers.iter_mut().for_each(|w| drop(w.stdin.take()));
+        let mut children: Vec<&mut Child> = workers.iter_mut().map(|w| &mut w.child).collect();
+        if wait_all(&mut children, Instant::now() + grace) {
+            return;
+        }
+    }
+    for w in workers.iter_mut() {
+        if matches!(w.child.try_wait(), Ok(None)) {
+            terminate(&w.child);
+        }
+    }
+    let mut children: Vec<&mut Child> = workers.iter_mut().map(|w| &mut w.child).collect();
+    if !wait_all(&mut children, Instant::now() + grace) {
+        for c in children.iter_mut() {
+            let _ = c.kill();
+        }
+    }
+    for w in workers.iter_mut() {
+        let _ = w.child.wait();
+    }
+}
+
+/// The evaluators of one `drive`, shut down politely however the run ends.
+struct Pool {
+    workers: Vec<Worker>,
+    grace: Duration,
+}
+
+impl Drop for Pool {
     fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        shut_down(&mut self.workers, self.grace, true);
     }
 }
 
@@ -86,7 +189,7 @@ fn spawn(command: &[String], index: usize, epoch: u64, events: &Sender<Event>) -
     });
     Ok(Worker {
         child,
-        stdin,
+        stdin: Some(stdin),
         epoch,
         busy: None,
     })
@@ -127,41 +230,49 @@ fn parse_reply(line: &str, id: usize) -> Result<Reply> {
 /// Runs `options.generations` generations on the state file, evaluating with the
 /// evaluator; the state is saved after each generation.
 pub fn drive(state_path: &Path, options: &DriveOptions) -> Result<()> {
-    if options.command.is_empty() {
-        bail!("no evaluator command; give it after `--`, e.g. `-- python3 evaluator.py`");
-    }
-    if options.workers == 0 {
-        bail!("--workers 0: give at least 1");
-    }
+    options.check()?;
     let mut state = State::load(state_path)?;
     let mut journal = Journal::open(state_path)?;
     let (tx, rx) = channel::<Event>();
-    let mut workers: Vec<Worker> = (0..options.workers)
-        .map(|i| spawn(&options.command, i, 0, &tx))
-        .collect::<Result<_>>()?;
+    let mut pool = Pool {
+        workers: Vec::with_capacity(options.workers),
+        grace: options.grace,
+    };
+    for i in 0..options.workers {
+        pool.workers.push(spawn(&options.command, i, 0, &tx)?);
+    }
     let mut restarts = 0u32;
     for _ in 0..options.generations {
         let returns = evaluate_generation(
             &mut state,
             options,
-            &mut workers,
+            &mut pool.workers,
             &tx,
             &rx,
             &mut journal,
             &mut restarts,
         )?;
         let report = state.tell(&returns)?;
-        state.save(state_path)?;
-        println!(
-            "{}",
-            json!({
+        // Printed before the state is written, so a closed stdout stops the run before it
+        // commits a generation that nobody saw.
+        crate::io::print_line(
+            &json!({
                 "generation": report.generation,
                 "mean_return": report.returns.mean,
                 "max_return": report.returns.max,
                 "min_return": report.returns.min,
                 "mean_std": report.std.as_ref().map(|_| report.mean_std()),
             })
-        );
+            .to_string(),
+        )?;
+        state.save(state_path)?;
+        journal.append(&told_record(&report)).with_context(|| {
+            format!(
+                "generation {} was told and saved in {}, but its told record could not be journaled",
+                report.generation,
+                state_path.display()
+            )
+        })?;
         if options.target.is_some_and(|t| report.returns.max >= t) {
             eprintln!(
                 "generation {}: best return {} reached the target",
@@ -198,6 +309,8 @@ fn evaluate_generation(
         }
         eprintln!("warning: {why}; restarting it");
         let epoch = workers[w].epoch + 1;
+        // A crashed or hung evaluator: no request will reach it, so skip closing stdin.
+        shut_down(std::slice::from_mut(&mut workers[w]), options.grace, false);
         workers[w] = spawn(&options.command, w, epoch, tx)?;
         Ok(())
     };
@@ -217,9 +330,7 @@ fn evaluate_generation(
                 "seed": state.episode_seed(generation, id, attempt),
                 "params": params[id],
             });
-            let sent =
-                writeln!(workers[w].stdin, "{request}").and_then(|()| workers[w].stdin.flush());
-            match sent {
+            match workers[w].send(&request.to_string()) {
                 Ok(()) => workers[w].busy = Some((id, attempt, Instant::now())),
                 Err(e) => {
                     queue.push_front((id, attempt));

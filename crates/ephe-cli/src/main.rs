@@ -4,6 +4,7 @@
 mod drive;
 mod experiment;
 mod io;
+mod lock;
 mod plot;
 mod protocol;
 mod protocol_cli;
@@ -14,6 +15,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 use ephe::{EpheConfig, Optimizer, RunOptions};
 use ephe_envs::TaskKind;
+use std::io::Write;
 use std::path::PathBuf;
 
 /// Black-box policy search on robot controllers: EPHE, PGPE and finite differences.
@@ -76,10 +78,10 @@ enum Command {
     },
     /// Create a state file for ask/tell from the command line (see docs/protocol.md).
     Init {
-        /// The state file to create.
-        #[arg(long)]
-        state: PathBuf,
-        /// Replace an existing state file.
+        #[command(flatten)]
+        state: protocol_cli::StateFlags,
+        /// Start a new run over an existing state file; the old state and journal are kept
+        /// as `<state>.replaced-<k>` and `<state>.replaced-<k>.journal.jsonl`.
         #[arg(long)]
         force: bool,
         #[command(flatten)]
@@ -87,24 +89,21 @@ enum Command {
     },
     /// Print the current generation's candidates as JSON (the same ones until told).
     Ask {
-        /// The state file.
-        #[arg(long)]
-        state: PathBuf,
+        #[command(flatten)]
+        state: protocol_cli::StateFlags,
     },
     /// Tell the returns of the asked candidates (a file, or - for stdin); print the report.
     Tell {
-        /// The state file.
-        #[arg(long)]
-        state: PathBuf,
+        #[command(flatten)]
+        state: protocol_cli::StateFlags,
         /// The returns: an array in candidate order, or {"generation", "returns"} by id.
         #[arg(long)]
         returns: PathBuf,
     },
     /// Print the distribution, the generation and the best return so far.
     Status {
-        /// The state file.
-        #[arg(long)]
-        state: PathBuf,
+        #[command(flatten)]
+        state: protocol_cli::StateFlags,
     },
     /// Run an evaluator program (JSON lines on stdin/stdout) for a number of generations.
     Drive(protocol_cli::DriveFlags),
@@ -136,10 +135,17 @@ struct RunFlags {
     threads: Option<usize>,
 }
 
+/// The most worker threads `--threads` accepts: far more than any machine's cores, far
+/// fewer than would take the job's time to start.
+const MAX_THREADS: usize = 512;
+
 fn set_threads(threads: Option<usize>) -> Result<()> {
     if let Some(n) = threads {
-        if n == 0 {
-            anyhow::bail!("--threads 0: give at least 1");
+        if !(1..=MAX_THREADS).contains(&n) {
+            anyhow::bail!(
+                "--threads {n}: give 1..={MAX_THREADS} (this machine has {} cores)",
+                std::thread::available_parallelism().map_or(1, |c| c.get())
+            );
         }
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)
@@ -155,7 +161,8 @@ fn parse_task(s: &str) -> Result<TaskKind, String> {
 fn main() {
     plot::register_font();
     if let Err(e) = dispatch(Cli::parse()) {
-        eprintln!("error: {e:#}");
+        // A closed stderr must not turn the error into a panic.
+        let _ = writeln!(std::io::stderr(), "error: {e:#}");
         std::process::exit(1);
     }
 }
@@ -184,7 +191,7 @@ fn dispatch(cli: Cli) -> Result<()> {
             match experiment::run_spec(&spec, &args)? {
                 Some(done) => {
                     eprintln!("{}: done in {:.1} s", spec.name, done.seconds);
-                    println!("{}", done.dir.join("summary.md").display());
+                    io::print_line(&done.dir.join("summary.md").display().to_string())?;
                 }
                 None => eprintln!(
                     "{}: stopped after {} iterations per job; continue with --resume",
@@ -244,10 +251,16 @@ fn reproduce(quick: bool, experiments: &std::path::Path, out: Option<PathBuf>) -
         done.push(finished);
     }
     let seconds = start.elapsed().as_secs_f64();
-    let index = experiment::index_markdown(&done, seconds, rayon::current_num_threads());
-    io::atomic_write(&out.join("README.md"), index.as_bytes())?;
+    io::atomic_write(
+        &out.join("README.md"),
+        experiment::index_markdown(&done).as_bytes(),
+    )?;
+    io::atomic_write(
+        &out.join("timing.json"),
+        experiment::timing_json(seconds).as_bytes(),
+    )?;
     eprintln!("all {} experiments done in {seconds:.1} s", done.len());
-    println!("{}", out.join("README.md").display());
+    io::print_line(&out.join("README.md").display().to_string())?;
     Ok(())
 }
 

@@ -1,12 +1,14 @@
 //! Stateful ask/tell over a JSON state file (`ephe init | ask | tell | status`), so that
 //! an evaluator in any language, or a person at a robot, can drive the optimizer.
 //!
-//! Every command reads the state, checks everything, and only then replaces the file
-//! atomically: a rejected command leaves it byte for byte as it was. Every told return is
-//! appended to the journal beside the state (`<state>.journal.jsonl`), one flushed line each.
-//! See `docs/protocol.md`.
+//! Every command takes the state's lock (see [`crate::lock`]), reads the state, checks
+//! everything, prints its output, and only then replaces the file atomically: a rejected
+//! command, or one whose output cannot be written, leaves it byte for byte as it was.
+//! Every told generation is appended to the journal beside the state
+//! (`<state>.journal.jsonl`) after the state that includes it is written. See
+//! `docs/protocol.md`.
 
-use crate::io::atomic_write;
+use crate::io::{MAX_STATE_BYTES, atomic_write, atomic_write_fast, read_file_bounded};
 use anyhow::{Context, Result, bail};
 use ephe::seed::{self, Stream};
 use ephe::{AnyOptimizer, MethodConfig, Optimizer, Report};
@@ -66,11 +68,11 @@ impl State {
 
     /// Reads and checks a state file.
     pub fn load(path: &Path) -> Result<State> {
-        let bytes = std::fs::read(path)
+        let text = read_file_bounded(path, MAX_STATE_BYTES)
             .with_context(|| format!("reading the state file {}", path.display()))?;
-        let state: State = serde_json::from_slice(&bytes).with_context(|| {
+        let state: State = serde_json::from_str(&text).with_context(|| {
             format!(
-                "{} is not an ephe state file (create one with `ephe init`)",
+                "{} is not a valid ephe state file (create one with `ephe init`)",
                 path.display()
             )
         })?;
@@ -82,17 +84,66 @@ impl State {
             );
         }
         state
-            .optimizer
             .validate()
             .with_context(|| format!("the state in {} is inconsistent", path.display()))?;
         Ok(state)
     }
 
-    /// Writes the state atomically.
-    pub fn save(&self, path: &Path) -> Result<()> {
-        let mut text = serde_json::to_string_pretty(self)?;
+    /// Checks what deserialisation cannot: the optimizer's own invariants, a config that
+    /// matches it, and a best-so-far and last report that belong to this run.
+    pub fn validate(&self) -> Result<()> {
+        self.optimizer.validate()?;
+        if self.config.name() != self.optimizer.name() {
+            bail!(
+                "the config is for {} but the optimizer is {}",
+                self.config.name(),
+                self.optimizer.name()
+            );
+        }
+        let (generation, dim) = (self.optimizer.generation(), self.optimizer.dim());
+        if let Some(b) = &self.best
+            && (b.generation >= generation
+                || b.id >= self.optimizer.population()
+                || b.params.len() != dim)
+        {
+            bail!(
+                "the best episode (generation {}, id {}, {} parameters) does not belong to a told generation of this run",
+                b.generation,
+                b.id,
+                b.params.len()
+            );
+        }
+        match &self.last_report {
+            Some(r) if r.generation + 1 != generation || r.mean.len() != dim => bail!(
+                "the last report is of generation {} with {} parameters, but the optimizer is at generation {generation} with {dim}",
+                r.generation,
+                r.mean.len()
+            ),
+            None if generation > 0 => {
+                bail!("the optimizer is at generation {generation} but there is no last report")
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// The state as the file holds it: compact JSON (`ephe status` is the readable view)
+    /// and a newline.
+    pub fn to_text(&self) -> Result<String> {
+        let mut text = serde_json::to_string(self)?;
         text.push('\n');
-        atomic_write(path, text.as_bytes())
+        Ok(text)
+    }
+
+    /// Writes the state atomically and durably (synced before the rename).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        atomic_write(path, self.to_text()?.as_bytes())
+    }
+
+    /// Writes the state atomically without the sync, for a change that can be lost
+    /// without harm: drawing the pending candidates, which a later ask draws again, bit
+    /// for bit, from the previous state.
+    pub fn save_redrawable(&self, path: &Path) -> Result<()> {
+        atomic_write_fast(path, self.to_text()?.as_bytes())
     }
 
     /// The episode seed of candidate `id` of `generation`, attempt `attempt` (0 first; an
@@ -261,7 +312,8 @@ pub fn journal_path(state: &Path) -> PathBuf {
     state.with_file_name(name)
 }
 
-/// Appends JSON lines to the journal, flushing each, so nothing evaluated is lost.
+/// Appends JSON lines to the journal; each call is one write, flushed, so that a record
+/// is never interleaved with another process's (appends are atomic for one write).
 pub struct Journal {
     file: std::fs::File,
 }
@@ -280,16 +332,68 @@ impl Journal {
 
     /// Appends one record and flushes it.
     pub fn append(&mut self, record: &Value) -> Result<()> {
-        let mut line = serde_json::to_string(record)?;
-        line.push('\n');
+        self.append_all(std::slice::from_ref(record))
+    }
+
+    /// Appends records in one write and flushes them.
+    pub fn append_all(&mut self, records: &[Value]) -> Result<()> {
+        let mut text = String::new();
+        for r in records {
+            text.push_str(&serde_json::to_string(r)?);
+            text.push('\n');
+        }
         self.file
-            .write_all(line.as_bytes())
+            .write_all(text.as_bytes())
             .and_then(|()| self.file.flush())
             .context("appending to the journal")
     }
 }
 
-/// `ephe tell`: reads the returns, updates the state, journals, prints the report.
+/// The journal record that marks generation `report.generation` as told: written after
+/// the state that includes it.
+pub fn told_record(report: &Report) -> Value {
+    serde_json::json!({
+        "generation": report.generation,
+        "told": true,
+        "mean_return": report.returns.mean,
+        "max_return": report.returns.max,
+    })
+}
+
+/// Moves a state file and its journal out of the way under the first free name
+/// `<state>.replaced-<k>` (and `<state>.replaced-<k>.journal.jsonl`), so that
+/// `init --force` starts a fresh run without deleting the old one. Returns the new name of
+/// the state, if there was one.
+pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
+    let journal = journal_path(state);
+    if !state.exists() && !journal.exists() {
+        return Ok(None);
+    }
+    let name = state.file_name().unwrap_or_default().to_string_lossy();
+    let target = (1u32..)
+        .map(|k| state.with_file_name(format!("{name}.replaced-{k}")))
+        .find(|p| !p.exists() && !journal_path(p).exists())
+        .context("no free name to keep the old state under")?;
+    if journal.exists() {
+        std::fs::rename(&journal, journal_path(&target)).with_context(|| {
+            format!(
+                "keeping the old journal as {}",
+                journal_path(&target).display()
+            )
+        })?;
+    }
+    if state.exists() {
+        std::fs::rename(state, &target)
+            .with_context(|| format!("keeping the old state as {}", target.display()))?;
+    }
+    Ok(Some(target))
+}
+
+/// `ephe tell` (the caller holds the state's lock): reads the returns, updates the state in
+/// memory, prints the report (a closed stdout fails here, before anything is written),
+/// writes the state, then journals the generation's returns and its told record in one
+/// append. A retried tell after a failure before the state was written journals once; a
+/// tell after the state was written is rejected (the generation is no longer pending).
 pub fn tell_command(state_path: &Path, returns_text: &str) -> Result<Report> {
     let mut state = State::load(state_path)?;
     let generation = state.optimizer.generation();
@@ -302,17 +406,31 @@ pub fn tell_command(state_path: &Path, returns_text: &str) -> Result<Report> {
     let params = pending.to_vecs();
     let returns = parse_returns(returns_text, generation, params.len())?;
     let report = state.tell(&returns)?;
-    let mut journal = Journal::open(state_path)?;
-    for (id, (ret, p)) in returns.iter().zip(&params).enumerate() {
-        journal.append(&serde_json::json!({
-            "generation": generation,
-            "id": id,
-            "seed": state.episode_seed(generation, id, 0),
-            "params": p,
-            "return": ret,
-        }))?;
-    }
+    let mut records: Vec<Value> = returns
+        .iter()
+        .zip(&params)
+        .enumerate()
+        .map(|(id, (ret, p))| {
+            serde_json::json!({
+                "generation": generation,
+                "id": id,
+                "seed": state.episode_seed(generation, id, 0),
+                "params": p,
+                "return": ret,
+            })
+        })
+        .collect();
+    records.push(told_record(&report));
+    crate::io::print_line(&serde_json::to_string_pretty(&report)?)?;
     state.save(state_path)?;
+    Journal::open(state_path)
+        .and_then(|mut j| j.append_all(&records))
+        .with_context(|| {
+            format!(
+                "generation {generation} was told and saved in {}, but its journal records could not be written",
+                state_path.display()
+            )
+        })?;
     Ok(report)
 }
 

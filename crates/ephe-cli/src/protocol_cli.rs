@@ -1,14 +1,48 @@
 //! The flags of `ephe init | ask | tell | status | drive` and their commands.
 
 use crate::drive::{DriveOptions, drive};
-use crate::protocol::{State, status, tell_command};
+use crate::io::{MAX_INPUT_BYTES, print_line, read_bounded, read_file_bounded};
+use crate::lock::StateLock;
+use crate::protocol::{State, set_aside, status, tell_command};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use ephe::MethodConfig;
 use serde_json::{Map, Value};
-use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+
+/// The state file a command works on, and what to do when another command holds it.
+#[derive(Args, Debug, Clone)]
+pub struct StateFlags {
+    /// The state file.
+    #[arg(long)]
+    pub state: PathBuf,
+    /// When another ephe command is using the state, wait for it instead of failing.
+    #[arg(long)]
+    pub wait: bool,
+}
+
+impl StateFlags {
+    /// Takes the state's lock for the rest of the command.
+    fn lock(&self) -> Result<StateLock> {
+        StateLock::acquire(&self.state, self.wait)
+    }
+}
+
+/// The longest `--timeout` or `--grace` accepted, in seconds (about 116 days).
+pub const MAX_SECONDS: f64 = 1e7;
+
+/// Parses a number of seconds in (0, MAX_SECONDS] (`zero_ok` admits 0) for `flag`.
+fn seconds(flag: &str, value: f64, zero_ok: bool) -> Result<Duration> {
+    let low_ok = if zero_ok { value >= 0.0 } else { value > 0.0 };
+    if !(low_ok && value <= MAX_SECONDS) {
+        bail!(
+            "--{flag} {value}: give a number of seconds {} 0 and at most {MAX_SECONDS:e}",
+            if zero_ok { "of at least" } else { "above" }
+        );
+    }
+    Ok(Duration::from_secs_f64(value))
+}
 
 /// How to build the optimizer: a TOML file or flags.
 #[derive(Args, Debug, Clone, Default)]
@@ -61,8 +95,7 @@ impl MethodFlags {
     /// The config the flags or the file describe, checked by building it.
     pub fn config(&self) -> Result<MethodConfig> {
         let config: MethodConfig = if let Some(path) = &self.config {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
+            let text = read_file_bounded(path, MAX_INPUT_BYTES)?;
             toml::from_str(&text).with_context(|| format!("in {}", path.display()))?
         } else {
             let Some(method) = &self.method else {
@@ -110,54 +143,64 @@ impl MethodFlags {
     }
 }
 
-/// `ephe init`: writes a new state file; refuses to overwrite one.
-pub fn init(state: &Path, flags: &MethodFlags, force: bool) -> Result<()> {
+/// `ephe init`: writes a new state file. It refuses to replace one unless `force`, and
+/// then keeps the old state and journal under new names (see [`set_aside`]).
+pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()> {
+    let state = &flags.state;
+    // Everything that does not need the state is checked before its lock is taken.
+    let config = method.config()?;
+    let _lock = flags.lock()?;
     if state.exists() && !force {
         bail!(
-            "{} exists; it holds a run in progress. Choose another path, or pass --force to replace it",
+            "{} exists; it holds a run in progress. Choose another path, or pass --force to start a new run there (the old state and journal are kept under new names)",
             state.display()
         );
     }
-    let s = State::new(flags.config()?, flags.episode_seed)?;
-    s.save(state)?;
-    println!("{}", serde_json::to_string_pretty(&status(&s))?);
-    Ok(())
+    let s = State::new(config, method.episode_seed)?;
+    print_line(&serde_json::to_string_pretty(&status(&s))?)?;
+    if let Some(old) = set_aside(state)? {
+        eprintln!(
+            "the previous run is kept as {} (and its journal beside it)",
+            old.display()
+        );
+    }
+    s.save(state)
 }
 
 /// `ephe ask`: prints the pending candidates (drawing them first if needed).
-pub fn ask(state: &Path) -> Result<()> {
-    let mut s = State::load(state)?;
+pub fn ask(flags: &StateFlags) -> Result<()> {
+    let _lock = flags.lock()?;
+    let mut s = State::load(&flags.state)?;
     let had_pending = ephe::Optimizer::pending(&s.optimizer).is_some();
     let out = s.ask();
+    print_line(&serde_json::to_string_pretty(&out)?)?;
     if !had_pending {
-        s.save(state)?;
+        s.save_redrawable(&flags.state)?;
     }
-    println!("{}", serde_json::to_string_pretty(&out)?);
     Ok(())
 }
 
 /// `ephe tell`: reads returns from a file or `-` (stdin).
-pub fn tell(state: &Path, returns: &Path) -> Result<()> {
+pub fn tell(flags: &StateFlags, returns: &Path) -> Result<()> {
     let text = if returns == Path::new("-") {
-        let mut t = String::new();
-        std::io::stdin()
-            .read_to_string(&mut t)
-            .context("reading the returns from stdin")?;
-        t
+        read_bounded(
+            std::io::stdin().lock(),
+            MAX_INPUT_BYTES,
+            "the returns on stdin",
+        )?
     } else {
-        std::fs::read_to_string(returns)
+        read_file_bounded(returns, MAX_INPUT_BYTES)
             .with_context(|| format!("reading the returns from {}", returns.display()))?
     };
-    let report = tell_command(state, &text)?;
-    println!("{}", serde_json::to_string_pretty(&report)?);
-    Ok(())
+    let _lock = flags.lock()?;
+    tell_command(&flags.state, &text).map(drop)
 }
 
 /// `ephe status`.
-pub fn show_status(state: &Path) -> Result<()> {
-    let s = State::load(state)?;
-    println!("{}", serde_json::to_string_pretty(&status(&s))?);
-    Ok(())
+pub fn show_status(flags: &StateFlags) -> Result<()> {
+    let _lock = StateLock::acquire_for_reading(&flags.state, flags.wait)?;
+    let s = State::load(&flags.state)?;
+    print_line(&serde_json::to_string_pretty(&status(&s))?)
 }
 
 /// Flags of `ephe drive`.
@@ -166,6 +209,9 @@ pub struct DriveFlags {
     /// The state file; created from the method flags when it does not exist.
     #[arg(long)]
     pub state: PathBuf,
+    /// When another ephe command is using the state, wait for it instead of failing.
+    #[arg(long)]
+    pub wait: bool,
     /// Generations to run.
     #[arg(long, default_value_t = 30)]
     pub generations: u64,
@@ -178,6 +224,10 @@ pub struct DriveFlags {
     /// Seconds to wait for one reply before restarting the evaluator.
     #[arg(long, default_value_t = 600.0)]
     pub timeout: f64,
+    /// Seconds an evaluator has to exit after its stdin is closed (and again after
+    /// SIGTERM) before it is killed.
+    #[arg(long, default_value_t = 5.0)]
+    pub grace: f64,
     /// Re-evaluations of a candidate reported invalid before stopping.
     #[arg(long, default_value_t = 3)]
     pub max_invalid: u32,
@@ -196,31 +246,37 @@ pub fn drive_command(flags: &DriveFlags) -> Result<()> {
     if flags.target.is_some_and(|t| !t.is_finite()) {
         bail!("--target must be a finite number");
     }
-    if !(flags.timeout.is_finite() && flags.timeout > 0.0) {
-        bail!(
-            "--timeout {}: give a positive number of seconds",
-            flags.timeout
-        );
-    }
+    let options = DriveOptions {
+        command: flags.command.clone(),
+        workers: flags.workers,
+        generations: flags.generations,
+        target: flags.target,
+        timeout: seconds("timeout", flags.timeout, false)?,
+        grace: seconds("grace", flags.grace, true)?,
+        max_invalid: flags.max_invalid,
+        max_restarts: flags.max_restarts,
+    };
+    options.check()?;
+    let has_method = flags.method.config.is_some() || flags.method.method.is_some();
+    let config = if has_method {
+        Some(flags.method.config()?)
+    } else {
+        None
+    };
+    let _lock = StateLock::acquire(&flags.state, flags.wait)?;
     if !flags.state.exists() {
-        let s = State::new(flags.method.config()?, flags.method.episode_seed)?;
-        s.save(&flags.state)?;
-    } else if flags.method.config.is_some() || flags.method.method.is_some() {
+        let Some(config) = config else {
+            bail!(
+                "{} does not exist; give the method flags (--method ... or --config) to start a run there",
+                flags.state.display()
+            );
+        };
+        State::new(config, flags.method.episode_seed)?.save(&flags.state)?;
+    } else if has_method {
         bail!(
             "{} exists, so its method is already set; drop the method flags to continue it, or choose a new --state",
             flags.state.display()
         );
     }
-    drive(
-        &flags.state,
-        &DriveOptions {
-            command: flags.command.clone(),
-            workers: flags.workers,
-            generations: flags.generations,
-            target: flags.target,
-            timeout: Duration::from_secs_f64(flags.timeout),
-            max_invalid: flags.max_invalid,
-            max_restarts: flags.max_restarts,
-        },
-    )
+    drive(&flags.state, &options)
 }

@@ -2,7 +2,7 @@
 
 use crate::io::{atomic_write, read_params};
 use crate::plot::{LineChart, Panels, Series, save};
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use ephe_envs::{Task, TaskKind, Trajectory};
 use serde::Serialize;
 use std::path::Path;
@@ -32,6 +32,12 @@ pub fn evaluate(kind: TaskKind, params: &Path) -> Result<()> {
     let task = Task::of_kind(kind);
     let p = load(&task, params)?;
     let ev = task.evaluate(&p)?;
+    if let Some((k, r)) = ev.returns.iter().enumerate().find(|(_, r)| !r.is_finite()) {
+        bail!(
+            "episode {k} of the evaluation returned {r}: these parameters drive the {} beyond f64 arithmetic; give smaller values",
+            task.name()
+        );
+    }
     let out = EvaluateOutput {
         task: task.name(),
         protocol: match kind {
@@ -45,7 +51,7 @@ pub fn evaluate(kind: TaskKind, params: &Path) -> Result<()> {
         successes: ev.successes,
         success: ev.success,
     };
-    println!("{}", serde_json::to_string_pretty(&out)?);
+    crate::io::print_line(&serde_json::to_string_pretty(&out)?)?;
     Ok(())
 }
 
@@ -55,6 +61,14 @@ pub fn simulate(kind: TaskKind, params: &Path, seed: u64, out: &Path) -> Result<
     let p = load(&task, params)?;
     let ep = task.episode_recorded(&p, seed)?;
     let tr = ep.trajectory.as_ref().expect("recorded");
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if !ep.ret.is_finite() || !finite(&tr.actions) || !tr.states.iter().all(|s| finite(s)) {
+        bail!(
+            "the episode left f64 arithmetic (return {}): these parameters are too large for the {}; give smaller values",
+            ep.ret,
+            task.name()
+        );
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     atomic_write(
         &out.join("trajectory.csv"),
@@ -84,12 +98,11 @@ pub fn simulate(kind: TaskKind, params: &Path, seed: u64, out: &Path) -> Result<
         ep.success
     );
     save(&Panels { title, panels }, out, "trajectory", "")?;
-    println!(
-        "{}",
-        serde_json::json!({"return": ep.ret, "steps": ep.steps, "end": ep.end, "success": ep.success,
+    crate::io::print_line(
+        &serde_json::json!({"return": ep.ret, "steps": ep.steps, "end": ep.end, "success": ep.success,
             "files": ["trajectory.csv", "trajectory.svg", "trajectory.png"]})
-    );
-    Ok(())
+        .to_string(),
+    )
 }
 
 /// A one-series panel.

@@ -256,7 +256,22 @@ fn results_do_not_depend_on_the_thread_count() {
             &["--threads", threads],
         );
         assert!(o.status.success(), "{}", stderr(&o));
-        curves.push(std::fs::read(out.join("tiny/curves.csv")).unwrap());
+        // Every result file but timing.json (wall time and threads) is compared.
+        let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(out.join("tiny"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.file_name().unwrap() != "timing.json")
+            .map(|p| {
+                let bytes = std::fs::read(&p).unwrap();
+                (p.file_name().unwrap().to_string_lossy().into_owned(), bytes)
+            })
+            .collect();
+        files.sort();
+        assert!(files.iter().any(|(n, _)| n == "summary.md"), "{files:?}");
+        let timing: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("tiny/timing.json")).unwrap()).unwrap();
+        assert_eq!(timing["threads"].as_u64().unwrap().to_string(), threads);
+        curves.push(files);
     }
     assert_eq!(curves[0], curves[1]);
 }

@@ -137,14 +137,16 @@ fn init_ask_tell_status_round_trip_with_the_hand_computed_update() {
     }
     assert_eq!(status["best"]["return"], 3.0);
     assert_eq!(vecf(&status["best"]["params"]), theta[2]);
-    // The journal holds one line per told candidate.
+    // The journal holds one line per told candidate, then the generation's told record.
     let journal = std::fs::read_to_string(tmp.path().join("run.json.journal.jsonl")).unwrap();
     let lines: Vec<Value> = journal
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    assert_eq!(lines.len(), 3);
+    assert_eq!(lines.len(), 4);
     assert_eq!(lines[2]["return"], 3.0);
+    assert_eq!(lines[3]["told"], true);
+    assert_eq!(lines[3]["generation"], 0);
     // The next ask is a new generation.
     let a3 = json(&ephe(&["ask", "--state", st]));
     assert_eq!(a3["generation"], 1);
@@ -226,7 +228,7 @@ fn bad_tells_leave_the_state_byte_identical() {
     std::fs::write(tmp.path().join("junk.json"), "{\"format\": 3}").unwrap();
     let o = ephe(&["ask", "--state", s(&tmp.path().join("junk.json"))]);
     assert!(
-        !o.status.success() && stderr(&o).contains("not an ephe state file"),
+        !o.status.success() && stderr(&o).contains("not a valid ephe state file"),
         "{}",
         stderr(&o)
     );
@@ -300,9 +302,23 @@ fn drive_learns_the_cartpole_through_the_python_evaluator() {
         v["optimizer"].clone()
     };
     assert_eq!(state("w1.json"), state("w2.json"));
-    // Every evaluation is in the journal.
+    // Every evaluation is in the journal, and each generation's told record after its
+    // evaluations.
     let journal = std::fs::read_to_string(tmp.path().join("w1.json.journal.jsonl")).unwrap();
-    assert_eq!(journal.lines().count(), 30 * 20);
+    let records: Vec<Value> = journal
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(records.len(), 30 * 21);
+    for (g, chunk) in records.chunks(21).enumerate() {
+        assert!(
+            chunk[..20]
+                .iter()
+                .all(|r| r["generation"] == g && r["return"].is_f64())
+        );
+        assert_eq!(chunk[20]["told"], true);
+        assert_eq!(chunk[20]["generation"], g);
+    }
     // With a target, it stops at the first generation whose best return reaches it: the
     // same generations as before, fewer of them.
     let early = drive(tmp.path(), "t.json", "30", &["--target", "900"], &[]);

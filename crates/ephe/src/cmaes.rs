@@ -183,8 +183,8 @@ impl Parameters {
 ///
 /// Its serde form is [`CmaesState`]'s: loading one checks it as strictly as
 /// [`CmaesConfig::build`] checks a config, and derives the rest.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(try_from = "CmaesState", into = "CmaesState")]
+#[derive(Debug, Clone, Deserialize)]
+#[serde(try_from = "CmaesState")]
 pub struct Cmaes {
     state: CmaesState,
     /// Derived from the config.
@@ -204,7 +204,8 @@ pub struct CmaesState {
     pub mean: Vec<f64>,
     /// sigma.
     pub sigma: f64,
-    /// C, column-major n x n (nalgebra's layout; C is symmetric).
+    /// C, n x n (symmetric, so row- and column-major alike); stored packed.
+    #[serde(with = "crate::packed")]
     pub covariance: Vec<f64>,
     /// p_sigma.
     pub path_sigma: Vec<f64>,
@@ -239,9 +240,10 @@ impl TryFrom<CmaesState> for Cmaes {
     }
 }
 
-impl From<Cmaes> for CmaesState {
-    fn from(c: Cmaes) -> CmaesState {
-        c.state
+impl Serialize for Cmaes {
+    /// As its [`CmaesState`].
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        self.state.serialize(s)
     }
 }
 

@@ -49,18 +49,55 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 /// EPHE with a full covariance matrix; build it with [`EpheConfig::build_full`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+///
+/// Its serde form is [`EpheFullState`]'s: loading one checks it as strictly as
+/// [`EpheConfig::build_full`] checks a config, and derives the Cholesky factor and the
+/// stds again (the same bits: the factorisation is deterministic).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(try_from = "EpheFullState")]
 pub struct EpheFull {
-    config: EpheConfig,
-    mean: Vec<f64>,
-    /// C, row-major, dim x dim (with its ridge: the matrix that is sampled).
-    covariance: Vec<f64>,
-    /// The lower Cholesky factor L of C, row-major.
+    state: EpheFullState,
+    /// The lower Cholesky factor L of C, row-major; derived.
     cholesky: Vec<f64>,
-    /// sqrt(C_ii), for reports.
+    /// sqrt(C_ii), for reports; derived.
     std: Vec<f64>,
-    generation: u64,
-    pending: Option<Candidates>,
+}
+
+/// What a full-covariance EPHE checkpoint holds: everything that cannot be derived.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpheFullState {
+    /// The config it was built from.
+    pub config: EpheConfig,
+    /// eta.
+    pub mean: Vec<f64>,
+    /// C, dim x dim, symmetric (with its ridge: the matrix that is sampled); stored packed.
+    #[serde(with = "crate::packed")]
+    pub covariance: Vec<f64>,
+    /// The generation counter.
+    pub generation: u64,
+    /// The candidates handed out and not yet told.
+    pub pending: Option<Candidates>,
+}
+
+impl PartialEq for EpheFull {
+    /// Two optimizers are equal when their checkpoints are.
+    fn eq(&self, other: &Self) -> bool {
+        self.state == other.state
+    }
+}
+
+impl TryFrom<EpheFullState> for EpheFull {
+    type Error = Error;
+    fn try_from(state: EpheFullState) -> Result<EpheFull> {
+        EpheFull::from_parts(state)
+    }
+}
+
+impl Serialize for EpheFull {
+    /// As its [`EpheFullState`].
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        self.state.serialize(s)
+    }
 }
 
 impl EpheConfig {
@@ -72,17 +109,13 @@ impl EpheConfig {
         let std = diagonal.std().map(<[f64]>::to_vec).unwrap_or_default();
         let dim = std.len();
         let mut covariance = vec![0.0; dim * dim];
-        let mut cholesky = vec![0.0; dim * dim];
         for i in 0..dim {
             covariance[i * dim + i] = std[i] * std[i];
-            cholesky[i * dim + i] = std[i];
         }
-        Ok(EpheFull {
+        EpheFull::from_parts(EpheFullState {
             mean: self.initial_mean.clone(),
             config: self,
             covariance,
-            cholesky,
-            std,
             generation: 0,
             pending: None,
         })
@@ -92,71 +125,92 @@ impl EpheConfig {
 impl EpheFull {
     /// The configuration it was built from.
     pub fn config(&self) -> &EpheConfig {
-        &self.config
+        &self.state.config
     }
 
     /// The covariance C that the next candidates are drawn from, row-major.
     pub fn covariance(&self) -> &[f64] {
-        &self.covariance
+        &self.state.covariance
     }
 
-    /// Checks a deserialised state (a checkpoint) for consistency.
-    pub fn validate(&self) -> Result<()> {
-        self.config.clone().build_full()?;
-        let dim = self.config.initial_mean.len();
-        check_state(
-            dim,
-            self.config.population,
-            self.generation,
-            &self.mean,
-            Some(&self.std),
-            self.pending.as_ref(),
-        )?;
-        for (name, m) in [
-            ("covariance", &self.covariance),
-            ("cholesky", &self.cholesky),
-        ] {
-            if m.len() != dim * dim {
-                return Err(Error::InvalidState(format!(
-                    "{name} has {} entries, expected {dim} x {dim}",
-                    m.len()
-                )));
-            }
-            if let Some(v) = m.iter().find(|v| !v.is_finite()) {
-                return Err(Error::InvalidState(format!("{name} holds {v}")));
-            }
-        }
-        if self
-            .cholesky
-            .iter()
-            .enumerate()
-            .any(|(i, &v)| i % dim > i / dim && v != 0.0)
-        {
-            return Err(Error::InvalidState(
-                "the Cholesky factor is not lower triangular".into(),
+    /// Checks a state (the config, a finite symmetric positive-definite C of the right size
+    /// from which sampling stays within f64, the mean, pending candidates) and derives the
+    /// Cholesky factor and the stds.
+    fn from_parts(state: EpheFullState) -> Result<EpheFull> {
+        state.config.clone().build()?;
+        let dim = state.config.initial_mean.len();
+        crate::param::check_sizes(state.config.population, dim, true)?;
+        let c = &state.covariance;
+        let bad = |what: String| Err(Error::InvalidState(format!("ephe_full state: {what}")));
+        if c.len() != dim * dim {
+            return bad(format!(
+                "the covariance has {} entries, expected {dim} x {dim}",
+                c.len()
             ));
         }
-        if let Some(i) = crate::optimizer::unsampleable(&self.mean, self.row_bounds()) {
-            return Err(Error::InvalidState(format!(
-                "mean[{i}] = {} with Cholesky row {i} would sample beyond the range of f64",
-                self.mean[i]
-            )));
+        if let Some(v) = c.iter().find(|v| !v.is_finite()) {
+            return bad(format!("the covariance holds {v}"));
         }
+        if (0..dim).any(|i| (0..i).any(|j| c[i * dim + j] != c[j * dim + i])) {
+            return bad("the covariance must be symmetric".into());
+        }
+        let Some(cholesky) = cholesky(c, dim) else {
+            return bad("the covariance is not positive definite".into());
+        };
+        let std: Vec<f64> = (0..dim).map(|i| c[i * dim + i].sqrt()).collect();
+        check_state(
+            dim,
+            state.config.population,
+            state.generation,
+            &state.mean,
+            Some(&std),
+            state.pending.as_ref(),
+        )?;
+        let opt = EpheFull {
+            state,
+            cholesky,
+            std,
+        };
+        if let Some(i) = crate::optimizer::unsampleable(&opt.state.mean, opt.row_bounds()) {
+            return bad(format!(
+                "mean[{i}] = {} with Cholesky row {i} would sample beyond the range of f64",
+                opt.state.mean[i]
+            ));
+        }
+        Ok(opt)
+    }
+
+    /// Checks a deserialised state (a checkpoint) for consistency. Deserialisation
+    /// already checks everything, so this succeeds for every `EpheFull` that exists.
+    pub fn validate(&self) -> Result<()> {
         Ok(())
     }
 
     /// Per coordinate, sum_j |L_ij|: the most |theta_i - eta_i| can move per unit of |z|.
     fn row_bounds(&self) -> impl Iterator<Item = f64> + '_ {
-        let dim = self.mean.len();
+        let dim = self.state.mean.len();
         self.cholesky
             .chunks_exact(dim.max(1))
             .map(|row| row.iter().map(|v| v.abs()).sum())
     }
 }
 
-/// The lower Cholesky factor of `c + rho I` (row-major), with rho = floor^2 multiplied by
-/// 10 until the factorisation succeeds; returns the factor and the regularised matrix, or
-/// None when no finite ridge makes `c` factorisable (a diverged covariance).
+/// The lower Cholesky factor of the dim x dim matrix `m` (row-major), if it is positive
+/// definite.
+fn cholesky(m: &[f64], dim: usize) -> Option<Vec<f64>> {
+    let l = DMatrix::from_row_slice(dim, dim, m).cholesky()?.l();
+    let mut out = vec![0.0; dim * dim];
+    for i in 0..dim {
+        for j in 0..=i {
+            out[i * dim + j] = l[(i, j)];
+        }
+    }
+    Some(out)
+}
+
+/// The matrix `c + rho I` with rho = floor^2 multiplied by 10 until it is positive
+/// definite, and its lower Cholesky factor (row-major); None when no finite ridge makes it
+/// so (a diverged covariance).
 fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> Option<(Vec<f64>, Vec<f64>)> {
     // floor > 0 (checked by the config), and floor^2 is at least the smallest subnormal,
     // so the ridge grows by x10 steps until the factorisation succeeds or rho overflows.
@@ -166,16 +220,8 @@ fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> Option<(Vec<f64>, 
         for i in 0..dim {
             m[i * dim + i] += rho;
         }
-        let matrix = DMatrix::from_row_slice(dim, dim, &m);
-        if let Some(ch) = matrix.cholesky() {
-            let l = ch.l();
-            let mut out = vec![0.0; dim * dim];
-            for i in 0..dim {
-                for j in 0..=i {
-                    out[i * dim + j] = l[(i, j)];
-                }
-            }
-            return Some((out, m));
+        if let Some(l) = cholesky(&m, dim) {
+            return Some((l, m));
         }
         rho *= 10.0;
     }
@@ -184,19 +230,19 @@ fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> Option<(Vec<f64>, 
 
 impl Optimizer for EpheFull {
     fn dim(&self) -> usize {
-        self.mean.len()
+        self.state.mean.len()
     }
 
     fn population(&self) -> usize {
-        self.config.population
+        self.state.config.population
     }
 
     fn generation(&self) -> u64 {
-        self.generation
+        self.state.generation
     }
 
     fn mean(&self) -> &[f64] {
-        &self.mean
+        &self.state.mean
     }
 
     fn std(&self) -> Option<&[f64]> {
@@ -205,10 +251,11 @@ impl Optimizer for EpheFull {
 
     /// theta_n = eta + L z_n, z_n ~ N(0, I) from the stream (seed, generation, n), L L' = C.
     fn ask(&mut self) -> &Candidates {
-        let (seed, generation, dim) = (self.config.seed, self.generation, self.mean.len());
-        let (mean, l) = (&self.mean, &self.cholesky);
-        self.pending.get_or_insert_with(|| {
-            let mut c = Candidates::zeros(self.config.population, dim);
+        let st = &mut self.state;
+        let (seed, generation, dim) = (st.config.seed, st.generation, st.mean.len());
+        let (mean, l, population) = (&st.mean, &self.cholesky, st.config.population);
+        st.pending.get_or_insert_with(|| {
+            let mut c = Candidates::zeros(population, dim);
             let mut z = vec![0.0; dim];
             for (n, row) in c.iter_mut().enumerate() {
                 let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, n as u64]);
@@ -225,17 +272,17 @@ impl Optimizer for EpheFull {
     }
 
     fn pending(&self) -> Option<&Candidates> {
-        self.pending.as_ref()
+        self.state.pending.as_ref()
     }
 
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
-        let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
-        let k = self.config.elite;
+        let candidates = check_tell(self.state.generation, self.state.pending.as_ref(), returns)?;
+        let k = self.state.config.elite;
         let order = ranking(returns);
         let elite = &order[..k];
-        let weights = elite_weights(self.config.weights, returns, &order, k)?;
+        let weights = elite_weights(self.state.config.weights, returns, &order, k)?;
         let weight_sum: f64 = weights.iter().sum();
-        let dim = self.mean.len();
+        let dim = self.state.mean.len();
         // Eq. (9), first line, as in diagonal EPHE.
         let mean = weighted_mean(candidates, elite, &weights, weight_sum);
         // Eq. (9)'s second line generalised to the full matrix, around the new mean:
@@ -271,28 +318,31 @@ impl Optimizer for EpheFull {
             index,
             hint: "the candidates are too far apart for f64 arithmetic; rescale the parameters or the initial_std",
         };
-        let Some((cholesky, covariance)) = regularised_cholesky(&c, dim, self.config.std_floor)
+        let Some((cholesky, covariance)) =
+            regularised_cholesky(&c, dim, self.state.config.std_floor)
         else {
             return Err(diverged(0));
         };
         let std: Vec<f64> = (0..dim).map(|i| covariance[i * dim + i].sqrt()).collect();
         let next = EpheFull {
-            config: self.config.clone(),
-            mean,
-            covariance,
+            state: EpheFullState {
+                config: self.state.config.clone(),
+                mean,
+                covariance,
+                generation: self.state.generation + 1,
+                pending: None,
+            },
             cholesky,
             std,
-            generation: self.generation + 1,
-            pending: None,
         };
-        if let Some(index) = crate::optimizer::unsampleable(&next.mean, next.row_bounds()) {
+        if let Some(index) = crate::optimizer::unsampleable(&next.state.mean, next.row_bounds()) {
             return Err(diverged(index));
         }
         let report = Report {
-            generation: self.generation,
+            generation: self.state.generation,
             returns: ReturnStats::of(returns),
             best_candidate: candidates.get(order[0]).to_vec(),
-            mean: next.mean.clone(),
+            mean: next.state.mean.clone(),
             std: Some(next.std.clone()),
             details: Details::Ephe {
                 elite_threshold: returns[order[k - 1]],

@@ -44,6 +44,7 @@ pub mod error;
 pub mod fd;
 pub mod method;
 pub mod optimizer;
+pub mod packed;
 pub mod param;
 pub mod pgpe;
 pub mod runner;

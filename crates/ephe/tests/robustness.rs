@@ -235,16 +235,21 @@ fn edited_states_are_rejected_on_load() {
     let cmaes = state_of(MethodConfig::Cmaes(CmaesConfig::new(vec![0.0; 2], 1.0)));
     let plain = state_of(MethodConfig::Ephe(ephe));
     let edits: Vec<(serde_json::Value, &str, serde_json::Value)> = vec![
-        // The reproduction: a Cholesky factor holding 1e308 would sample inf.
+        // Not positive definite, not symmetric, not square.
         (
             full.clone(),
-            "cholesky",
-            serde_json::json!([1e308, 0.0, 1e308, 1e308]),
+            "covariance",
+            serde_json::json!([1.0, 2.0, 2.0, 1.0]),
         ),
         (
             full.clone(),
-            "cholesky",
-            serde_json::json!([1.0, 2.0, 0.0, 1.0]),
+            "covariance",
+            serde_json::json!([1.0, 0.5, 0.0, 1.0]),
+        ),
+        (
+            full.clone(),
+            "covariance",
+            serde_json::json!([1.0, 0.0, 1.0]),
         ),
         (plain.clone(), "std", serde_json::json!([1e307, 1.0])),
         (plain.clone(), "generation", serde_json::json!(u64::MAX)),
@@ -268,6 +273,27 @@ fn edited_states_are_rejected_on_load() {
         state[key] = value.clone();
         assert!(load(state).is_err(), "{key} = {value} was accepted");
     }
+}
+
+#[test]
+fn full_covariance_checkpoints_derive_their_cholesky_factor() {
+    // The reproduction was a stored factor of 1e308, which sampled inf. The factor
+    // is no longer stored: an old checkpoint that holds one loads with the factor derived
+    // from C, and samples what the uninterrupted optimizer samples.
+    let mut opt = EpheConfig::new(vec![0.0; 2], 1.0)
+        .population(4)
+        .elite(2)
+        .build_full()
+        .unwrap();
+    opt.ask();
+    opt.tell(&[1.0, 2.0, 3.0, 4.0]).unwrap();
+    let mut old = serde_json::to_value(&opt).unwrap();
+    assert!(old["covariance"]["lower_f64le_base64"].is_string(), "{old}");
+    old["cholesky"] = serde_json::json!([1e308, 0.0, 1e308, 1e308]);
+    old["std"] = serde_json::json!([1e308, 1e308]);
+    let mut back: ephe::EpheFull = serde_json::from_value(old).unwrap();
+    assert_eq!(back.ask(), opt.ask());
+    assert!(back.ask().iter().flatten().all(|v| v.is_finite()));
 }
 
 #[test]

@@ -140,10 +140,9 @@ pub fn run_spec(spec: &ExperimentSpec, args: &RunArgs) -> Result<Option<Finished
     )?;
     let summaries = output::summarise(spec, &results);
     let files = figures::write_all(spec, &results, &summaries, &hash, &dir)?;
+    atomic_write(&dir.join("timing.json"), timing_json(seconds).as_bytes())?;
     let info = summary::SummaryInfo {
         hash: &hash,
-        seconds,
-        threads: rayon::current_num_threads(),
         figures: files
             .iter()
             .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
@@ -179,20 +178,33 @@ pub fn experiment_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
+/// `timing.json`: the wall time and the thread count, the only figures of a run that
+/// depend on the machine, in a file of their own.
+pub fn timing_json(seconds: f64) -> String {
+    let mut text = serde_json::json!({
+        "seconds": (seconds * 1000.0).round() / 1000.0,
+        "threads": rayon::current_num_threads(),
+    })
+    .to_string();
+    text.push('\n');
+    text
+}
+
 /// `results/README.md`: one line per experiment with its key figures and links.
-pub fn index_markdown(done: &[Finished], total_seconds: f64, threads: usize) -> String {
+pub fn index_markdown(done: &[Finished]) -> String {
     use std::fmt::Write;
     let mut s = String::from("# Results\n\n");
     let _ = writeln!(
         s,
-        "Written by `ephe reproduce` in {total_seconds:.0} s on {threads} threads. Each directory holds \
-         `summary.md`, `config.toml`, `curves.csv`, `final.csv` and the figures (SVG and PNG).\n"
+        "Written by `ephe reproduce`. Each directory holds `summary.md`, `config.toml`, \
+         `curves.csv`, `final.csv`, the figures (SVG and PNG) and `timing.json` (wall time and \
+         threads; every other file is the same, byte for byte, on every run).\n"
     );
     let _ = writeln!(
         s,
-        "| experiment | runs x iterations | final mean return per method (mean ± s.e.) | success rates | claims agreeing | time |"
+        "| experiment | runs x iterations | final mean return per method (mean ± s.e.) | success rates | claims agreeing |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---:|");
+    let _ = writeln!(s, "|---|---|---|---|---|");
     for f in done {
         let name = &f.spec.name;
         let last = |m: &output::MethodSummary| m.train.last().copied().unwrap_or((f64::NAN, 0.0));
@@ -214,14 +226,13 @@ pub fn index_markdown(done: &[Finished], total_seconds: f64, threads: usize) -> 
         let agree = checked.iter().filter(|v| v.verdict == "agrees").count();
         let _ = writeln!(
             s,
-            "| [{}]({name}/summary.md) ([curves]({name}/curves.png)) | {} x {} | {} | {} | {agree} of {} | {:.0} s |",
+            "| [{}]({name}/summary.md) ([curves]({name}/curves.png)) | {} x {} | {} | {} | {agree} of {} |",
             f.spec.title,
             f.spec.runs,
             f.spec.iterations,
             finals.join("<br>"),
             rates.join("<br>"),
             checked.len(),
-            f.seconds
         );
     }
     s

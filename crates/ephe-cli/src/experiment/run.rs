@@ -227,8 +227,8 @@ fn fd_perturbation_std(config: &MethodConfig, dim: usize) -> Result<Option<f64>>
 }
 
 fn load_checkpoint(path: &Path, m: usize, r: usize) -> Result<JobState> {
-    let text = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let state: JobState = serde_json::from_slice(&text)
+    let text = crate::io::read_file_bounded(path, crate::io::MAX_STATE_BYTES)?;
+    let state: JobState = serde_json::from_str(&text)
         .with_context(|| format!("checkpoint {} is not valid", path.display()))?;
     state
         .optimizer

@@ -28,6 +28,12 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// The most runs per method an experiment may ask for.
+pub const MAX_RUNS: usize = 100_000;
+
+/// The most iterations an experiment may ask for (its curves hold one row per iteration).
+pub const MAX_ITERATIONS: u64 = 10_000_000;
+
 /// One experiment: a task, methods, runs, iterations, seed, figures and the paper's claims.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -283,7 +289,7 @@ impl Claim {
 
 /// Reads and validates an experiment file; every error names the file.
 pub fn load(path: &Path) -> Result<ExperimentSpec> {
-    let text = std::fs::read_to_string(path)
+    let text = crate::io::read_file_bounded(path, crate::io::MAX_INPUT_BYTES)
         .with_context(|| format!("reading experiment file {}", path.display()))?;
     parse(&text).with_context(|| format!("in experiment file {}", path.display()))
 }
@@ -312,11 +318,14 @@ impl ExperimentSpec {
                 self.name
             );
         }
-        if self.runs == 0 {
-            bail!("runs = 0: at least one run is needed");
+        if !(1..=MAX_RUNS).contains(&self.runs) {
+            bail!("runs = {}: give 1..={MAX_RUNS} runs per method", self.runs);
         }
-        if self.iterations == 0 {
-            bail!("iterations = 0: at least one iteration is needed");
+        if !(1..=MAX_ITERATIONS).contains(&self.iterations) {
+            bail!(
+                "iterations = {}: give 1..={MAX_ITERATIONS} iterations",
+                self.iterations
+            );
         }
         if self.methods.is_empty() {
             bail!("no [[methods]]: add at least one method");

@@ -26,10 +26,6 @@ fn pm(v: (f64, f64)) -> String {
 pub struct SummaryInfo<'a> {
     /// Config hash.
     pub hash: &'a str,
-    /// Wall time of the experiment, in seconds.
-    pub seconds: f64,
-    /// Worker threads.
-    pub threads: usize,
     /// The figure files, relative to the experiment directory.
     pub figures: Vec<String>,
 }
@@ -182,14 +178,13 @@ pub fn markdown(spec: &ExperimentSpec, sums: &[MethodSummary], info: &SummaryInf
     let _ = writeln!(
         s,
         "Task `{}`; {} runs of {} iterations per method; seed {}; config sha256 `{}` \
-         (`config.toml`). Run time {:.1} s on {} threads.\n",
+         (`config.toml`). The run's wall time is in `timing.json`, kept out of this file so \
+         that every result file is the same, byte for byte, at any thread count.\n",
         spec.task.name(),
         spec.runs,
         spec.iterations,
         spec.seed,
         info.hash,
-        info.seconds,
-        info.threads
     );
     let its = report_iterations(spec.iterations);
     let _ = writeln!(

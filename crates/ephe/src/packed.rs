@@ -1,0 +1,136 @@
+//! Symmetric matrices in checkpoints, packed: the lower triangle's n(n+1)/2 values, row by
+//! row, as little-endian IEEE 754 doubles in standard base64 (`{"lower_f64le_base64":
+//! "..."}`). Lossless, a quarter of the size of a JSON array of the whole matrix, and read
+//! in a fraction of the time; any language decodes it (`numpy.frombuffer(base64.b64decode(s),
+//! "<f8")`). A plain JSON array of all n x n values (the format before packing) is read too.
+//!
+//! The matrix in memory is n x n; being symmetric, it is the same row-major and
+//! column-major.
+
+use base64::Engine;
+use base64::engine::general_purpose::STANDARD;
+use serde::de::Error as _;
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Packed {
+    lower_f64le_base64: String,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum Stored {
+    Packed(Packed),
+    Full(Vec<f64>),
+}
+
+/// The side n of a square matrix of `len` values, if `len` is a square.
+fn side(len: usize) -> Option<usize> {
+    let n = (len as f64).sqrt().round() as usize;
+    (n * n == len).then_some(n)
+}
+
+/// Writes the n x n symmetric matrix `m` packed. Only the lower triangle is written:
+/// symmetry is the caller's invariant.
+pub fn serialize<S: Serializer>(m: &[f64], s: S) -> Result<S::Ok, S::Error> {
+    let n = side(m.len()).ok_or_else(|| serde::ser::Error::custom("matrix is not square"))?;
+    let mut bytes = Vec::with_capacity(n * (n + 1) / 2 * 8);
+    for i in 0..n {
+        for v in &m[i * n..=i * n + i] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    Packed {
+        lower_f64le_base64: STANDARD.encode(bytes),
+    }
+    .serialize(s)
+}
+
+/// Reads a packed matrix (or a full JSON array) back into n x n values.
+pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    let packed = match Stored::deserialize(d)? {
+        Stored::Full(values) => return Ok(values),
+        Stored::Packed(p) => p,
+    };
+    let bytes = STANDARD
+        .decode(packed.lower_f64le_base64.as_bytes())
+        .map_err(|e| D::Error::custom(format!("the packed matrix is not base64: {e}")))?;
+    if !bytes.len().is_multiple_of(8) {
+        return Err(D::Error::custom(
+            "the packed matrix is not a whole number of f64",
+        ));
+    }
+    let count = bytes.len() / 8;
+    // count = n(n+1)/2  <=>  n = (sqrt(8 count + 1) - 1) / 2.
+    let n = ((((8 * count + 1) as f64).sqrt() - 1.0) / 2.0).round() as usize;
+    if n * (n + 1) / 2 != count {
+        return Err(D::Error::custom(format!(
+            "the packed matrix holds {count} values, not a triangle n(n+1)/2"
+        )));
+    }
+    let values: Vec<f64> = bytes
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().expect("chunks of 8")))
+        .collect();
+    if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+        return Err(D::Error::custom(format!("the packed matrix holds {v}")));
+    }
+    let mut m = vec![0.0; n * n];
+    let mut k = 0;
+    for i in 0..n {
+        for j in 0..=i {
+            m[i * n + j] = values[k];
+            m[j * n + i] = values[k];
+            k += 1;
+        }
+    }
+    Ok(m)
+}
+
+#[cfg(test)]
+mod tests {
+    #[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
+    struct Holder {
+        #[serde(with = "super")]
+        m: Vec<f64>,
+    }
+
+    #[test]
+    fn round_trips_bit_for_bit_and_reads_the_full_form() {
+        let m = vec![
+            2.0,
+            0.1 + 0.2,
+            -1e-300,
+            0.1 + 0.2,
+            5e300,
+            1.0 / 3.0,
+            -1e-300,
+            1.0 / 3.0,
+            7.0,
+        ];
+        let h = Holder { m: m.clone() };
+        let text = serde_json::to_string(&h).unwrap();
+        assert!(text.contains("lower_f64le_base64"), "{text}");
+        let back: Holder = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, h);
+        let full: Holder = serde_json::from_value(serde_json::json!({ "m": m })).unwrap();
+        assert_eq!(full, h);
+    }
+
+    #[test]
+    fn bad_packings_are_errors() {
+        let nine_bytes = base64::Engine::encode(&super::STANDARD, [0u8; 9]);
+        let two_values = base64::Engine::encode(&super::STANDARD, [0u8; 16]);
+        let nan = base64::Engine::encode(&super::STANDARD, f64::NAN.to_le_bytes());
+        for s in [
+            "not base64!",
+            nine_bytes.as_str(),
+            two_values.as_str(),
+            nan.as_str(),
+        ] {
+            let v = serde_json::json!({ "m": { "lower_f64le_base64": s } });
+            assert!(serde_json::from_value::<Holder>(v).is_err(), "{s}");
+        }
+    }
+}
