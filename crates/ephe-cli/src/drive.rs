@@ -231,7 +231,7 @@ fn parse_reply(line: &str, id: usize) -> Result<Reply> {
 /// evaluator; the state is saved after each generation.
 pub fn drive(state_path: &Path, options: &DriveOptions) -> Result<()> {
     options.check()?;
-    let mut state = State::load(state_path)?;
+    let mut state = crate::protocol::load(state_path)?;
     let mut journal = Journal::open(state_path)?;
     let (tx, rx) = channel::<Event>();
     let mut pool = Pool {
@@ -265,7 +265,7 @@ pub fn drive(state_path: &Path, options: &DriveOptions) -> Result<()> {
             })
             .to_string(),
         )?;
-        state.save(state_path)?;
+        crate::protocol::save(&state, state_path)?;
         journal.append(&told_record(&report)).with_context(|| {
             format!(
                 "generation {} was told and saved in {}, but its told record could not be journaled",

@@ -164,18 +164,18 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
             old.display()
         );
     }
-    s.save(state)
+    crate::protocol::save(&s, state)
 }
 
 /// `ephe ask`: prints the pending candidates (drawing them first if needed).
 pub fn ask(flags: &StateFlags) -> Result<()> {
     let _lock = flags.lock()?;
-    let mut s = State::load(&flags.state)?;
+    let mut s = crate::protocol::load(&flags.state)?;
     let had_pending = ephe::Optimizer::pending(&s.optimizer).is_some();
     let out = s.ask();
     print_line(&serde_json::to_string_pretty(&out)?)?;
     if !had_pending {
-        s.save_redrawable(&flags.state)?;
+        crate::protocol::save_redrawable(&s, &flags.state)?;
     }
     Ok(())
 }
@@ -199,7 +199,7 @@ pub fn tell(flags: &StateFlags, returns: &Path) -> Result<()> {
 /// `ephe status`.
 pub fn show_status(flags: &StateFlags) -> Result<()> {
     let _lock = StateLock::acquire_for_reading(&flags.state, flags.wait)?;
-    let s = State::load(&flags.state)?;
+    let s = crate::protocol::load(&flags.state)?;
     print_line(&serde_json::to_string_pretty(&status(&s))?)
 }
 
@@ -271,7 +271,10 @@ pub fn drive_command(flags: &DriveFlags) -> Result<()> {
                 flags.state.display()
             );
         };
-        State::new(config, flags.method.episode_seed)?.save(&flags.state)?;
+        crate::protocol::save(
+            &State::new(config, flags.method.episode_seed)?,
+            &flags.state,
+        )?;
     } else if has_method {
         bail!(
             "{} exists, so its method is already set; drop the method flags to continue it, or choose a new --state",

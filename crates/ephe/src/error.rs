@@ -142,6 +142,12 @@ pub enum Error {
         /// The tutorial's default lambda for the dimension.
         default: usize,
     },
+    /// A text is not a state file of this version.
+    #[error("not a valid ephe state file (create one with `ephe init`): {0}")]
+    NotAStateFile(String),
+    /// The returns given to a state's tell are malformed.
+    #[error("{0}")]
+    BadReturns(String),
     /// A stored state is inconsistent.
     #[error("invalid optimizer state: {0}")]
     InvalidState(String),

@@ -49,6 +49,7 @@ pub mod param;
 pub mod pgpe;
 pub mod runner;
 pub mod seed;
+pub mod state;
 
 pub use crate::cmaes::{Cmaes, CmaesConfig};
 pub use crate::ephe::{Ephe, EpheConfig, Weights};

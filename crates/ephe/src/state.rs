@@ -1,0 +1,380 @@
+//! The run state that the ask/tell protocol keeps between calls: the optimizer with its
+//! config, the root of the episode seeds, the best episode so far and the last report. Its
+//! JSON form is the state file of `ephe init | ask | tell | status | drive`, and of the
+//! Python package's `to_json` / `from_json`, so a run moves freely between them.
+//!
+//! ```
+//! use ephe::state::State;
+//! use ephe::{EpheConfig, MethodConfig};
+//! let config = MethodConfig::Ephe(EpheConfig::new(vec![0.0; 2], 1.0).population(3).elite(2));
+//! let mut run = State::new(config, 7)?;
+//! let asked = run.ask();
+//! let returns: Vec<f64> = asked.candidates.iter().map(|c| 1.0 + c.id as f64).collect();
+//! run.tell(&returns)?;
+//! let text = run.to_json()?;
+//! assert_eq!(State::from_json(&text)?, run);
+//! # Ok::<(), ephe::Error>(())
+//! ```
+
+use crate::error::{Error, Result};
+use crate::seed::{self, Stream};
+use crate::{AnyOptimizer, MethodConfig, Optimizer, Report};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// The state file's format tag.
+pub const FORMAT: &str = "ephe-state/1";
+
+/// The best episode seen so far.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Best {
+    /// Its return.
+    #[serde(rename = "return")]
+    pub ret: f64,
+    /// Its generation.
+    pub generation: u64,
+    /// Its candidate id.
+    pub id: usize,
+    /// Its parameters.
+    pub params: Vec<f64>,
+}
+
+/// Everything `ask`, `tell` and `status` need between calls.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct State {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// The config the optimizer was built from.
+    pub config: MethodConfig,
+    /// Root of the episode seeds handed to evaluators.
+    pub episode_seed: u64,
+    /// The optimizer, with its generation counter and pending candidates.
+    pub optimizer: AnyOptimizer,
+    /// The best episode so far.
+    pub best: Option<Best>,
+    /// The report of the last generation told.
+    pub last_report: Option<Report>,
+}
+
+impl State {
+    /// A fresh state from a config, checked by building it.
+    pub fn new(config: MethodConfig, episode_seed: u64) -> Result<State> {
+        let optimizer = config.clone().build()?;
+        Ok(State {
+            format: FORMAT.into(),
+            config,
+            episode_seed,
+            optimizer,
+            best: None,
+            last_report: None,
+        })
+    }
+
+    /// Parses and checks a state file's text (see [`validate`](State::validate)).
+    pub fn from_json(text: &str) -> Result<State> {
+        let state: State =
+            serde_json::from_str(text).map_err(|e| Error::NotAStateFile(e.to_string()))?;
+        state.validate()?;
+        Ok(state)
+    }
+
+    /// Checks what deserialisation cannot: the optimizer's own invariants, a config that
+    /// matches it, and a best-so-far and last report that belong to this run.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |what: String| Err(Error::InvalidState(what));
+        if self.format != FORMAT {
+            return Err(Error::NotAStateFile(format!(
+                "its format is {:?}; this ephe reads {FORMAT:?}",
+                self.format
+            )));
+        }
+        self.optimizer.validate()?;
+        if self.config.name() != self.optimizer.name() {
+            return bad(format!(
+                "the config is for {} but the optimizer is {}",
+                self.config.name(),
+                self.optimizer.name()
+            ));
+        }
+        let (generation, dim) = (self.optimizer.generation(), self.optimizer.dim());
+        if let Some(b) = &self.best
+            && (b.generation >= generation
+                || b.id >= self.optimizer.population()
+                || b.params.len() != dim)
+        {
+            return bad(format!(
+                "the best episode (generation {}, id {}, {} parameters) does not belong to a told generation of this run",
+                b.generation,
+                b.id,
+                b.params.len()
+            ));
+        }
+        match &self.last_report {
+            Some(r) if r.generation + 1 != generation || r.mean.len() != dim => bad(format!(
+                "the last report is of generation {} with {} parameters, but the optimizer is at generation {generation} with {dim}",
+                r.generation,
+                r.mean.len()
+            )),
+            None if generation > 0 => bad(format!(
+                "the optimizer is at generation {generation} but there is no last report"
+            )),
+            _ => Ok(()),
+        }
+    }
+
+    /// The state as the file holds it: compact JSON and a newline (`ephe status` and
+    /// [`status`] are the readable views).
+    pub fn to_json(&self) -> Result<String> {
+        let mut text = serde_json::to_string(self)
+            .map_err(|e| Error::InvalidState(format!("cannot serialise the state: {e}")))?;
+        text.push('\n');
+        Ok(text)
+    }
+
+    /// The episode seed of candidate `id` of `generation`, attempt `attempt` (0 first; an
+    /// episode reported invalid is retried with the next attempt's seed):
+    /// `derive(episode_seed, [Episode, generation, id])` for attempt 0, with `attempt`
+    /// appended to the path after that.
+    pub fn episode_seed(&self, generation: u64, id: usize, attempt: u32) -> u64 {
+        let base = [Stream::Episode as u64, generation, id as u64];
+        if attempt == 0 {
+            seed::derive(self.episode_seed, &base)
+        } else {
+            seed::derive(
+                self.episode_seed,
+                &[base[0], base[1], base[2], u64::from(attempt)],
+            )
+        }
+    }
+
+    /// The pending candidates, drawing them when there are none.
+    pub fn ask(&mut self) -> AskOutput {
+        let generation = self.optimizer.generation();
+        let candidates = self.optimizer.ask().to_vecs();
+        AskOutput {
+            generation,
+            candidates: candidates
+                .into_iter()
+                .enumerate()
+                .map(|(id, params)| CandidateOut {
+                    id,
+                    seed: self.episode_seed(generation, id, 0),
+                    params,
+                })
+                .collect(),
+        }
+    }
+
+    /// Tells the returns, in candidate order; updates the best-so-far.
+    pub fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        let generation = self.optimizer.generation();
+        let report = self.optimizer.tell(returns)?;
+        if let Some((id, &ret)) = returns
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1).then(b.0.cmp(&a.0)))
+            && self.best.as_ref().is_none_or(|b| ret > b.ret)
+        {
+            self.best = Some(Best {
+                ret,
+                generation,
+                id,
+                // The report's best candidate is this one: the highest return, ties to the
+                // lowest id (the optimizers' ranking).
+                params: report.best_candidate.clone(),
+            });
+        }
+        self.last_report = Some(report.clone());
+        Ok(report)
+    }
+}
+
+/// One candidate as `ask` prints it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CandidateOut {
+    /// Its id within the generation (0..N).
+    pub id: usize,
+    /// The episode seed to use for its randomness.
+    pub seed: u64,
+    /// The parameters.
+    pub params: Vec<f64>,
+}
+
+/// What `ask` prints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AskOutput {
+    /// The generation the candidates belong to.
+    pub generation: u64,
+    /// The candidates.
+    pub candidates: Vec<CandidateOut>,
+}
+
+/// Returns early with [`Error::BadReturns`] and a formatted message.
+macro_rules! bad {
+    ($($arg:tt)*) => {
+        return Err(Error::BadReturns(format!($($arg)*)))
+    };
+}
+
+/// Parses what `tell` reads: either a JSON array of returns in candidate order, or
+/// `{"generation": g, "returns": [...]}` where the returns are numbers in order or
+/// `{"id": i, "return": r}` objects in any order. Returns the returns in candidate order.
+pub fn parse_returns(text: &str, generation: u64, count: usize) -> Result<Vec<f64>> {
+    let value: Value = serde_json::from_str(text).map_err(|e| {
+        Error::BadReturns(format!(
+            "the returns are not valid JSON ({e}); give an array of numbers or {{\"generation\": g, \"returns\": [...]}}"
+        ))
+    })?;
+    let list = match &value {
+        Value::Array(a) => a,
+        Value::Object(o) => {
+            for key in o.keys() {
+                if key != "generation" && key != "returns" {
+                    bad!("unknown key {key:?} in the returns; the keys are generation and returns");
+                }
+            }
+            let Some(g) = o.get("generation") else {
+                bad!("the returns object needs \"generation\"");
+            };
+            let Some(g) = g.as_u64() else {
+                bad!("\"generation\" is {g}, not a generation number");
+            };
+            if g != generation {
+                bad!(
+                    "these returns are for generation {g}, but the pending generation is {generation}{}",
+                    if g < generation {
+                        "; that generation was already told"
+                    } else {
+                        ""
+                    }
+                );
+            }
+            match o.get("returns") {
+                Some(Value::Array(a)) => a,
+                _ => bad!("\"returns\" must be an array"),
+            }
+        }
+        _ => bad!("the returns must be an array of numbers or an object"),
+    };
+    if list.len() != count {
+        bad!(
+            "{} returns given for the {count} candidates of generation {generation}; give exactly one per candidate",
+            list.len()
+        );
+    }
+    let number = |v: &Value, what: &str| -> Result<f64> {
+        match v.as_f64() {
+            Some(x) if x.is_finite() => Ok(x),
+            _ => bad!("{what} is {v}, not a finite number"),
+        }
+    };
+    if list.iter().all(Value::is_object) {
+        let mut out: Vec<Option<f64>> = vec![None; count];
+        for item in list {
+            let Some(id) = item.get("id").and_then(Value::as_u64) else {
+                bad!("{item} has no candidate \"id\"");
+            };
+            let id = usize::try_from(id).unwrap_or(usize::MAX);
+            if id >= count {
+                bad!("unknown candidate id {id}; generation {generation} has ids 0..{count}");
+            }
+            if out[id].is_some() {
+                bad!("candidate id {id} is given twice");
+            }
+            let Some(r) = item.get("return") else {
+                bad!("candidate {id} has no \"return\"");
+            };
+            out[id] = Some(number(r, &format!("the return of candidate {id}"))?);
+        }
+        // Every id is present: there are `count` distinct ids below `count`.
+        Ok(out.into_iter().map(|r| r.unwrap_or(f64::NAN)).collect())
+    } else {
+        list.iter()
+            .enumerate()
+            .map(|(i, v)| number(v, &format!("return {i}")))
+            .collect()
+    }
+}
+
+/// The readable view of a state: what `ephe status` prints.
+pub fn status(state: &State) -> Value {
+    serde_json::json!({
+        "method": state.optimizer.name(),
+        "generation": state.optimizer.generation(),
+        "pending": state.optimizer.pending().is_some(),
+        "mean": state.optimizer.mean(),
+        "std": state.optimizer.std(),
+        "best": state.best,
+        "last_report": state.last_report,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn returns_in_order_by_id_and_with_generation() {
+        assert_eq!(parse_returns("[1, 2.5, 3]", 0, 3).unwrap(), [1.0, 2.5, 3.0]);
+        let by_id = r#"{"generation": 4, "returns": [{"id": 2, "return": 3}, {"id": 0, "return": 1}, {"id": 1, "return": 2}]}"#;
+        assert_eq!(parse_returns(by_id, 4, 3).unwrap(), [1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn bad_returns_are_named() {
+        let cases = [
+            ("[1, 2", "not valid JSON"),
+            ("[1, 2]", "2 returns given for the 3 candidates"),
+            ("[1, \"x\", 3]", "return 1 is \"x\""),
+            ("[1, null, 3]", "return 1 is null"),
+            (r#"{"generation": 3, "returns": [1, 2, 3]}"#, "already told"),
+            (
+                r#"{"generation": 5, "returns": [1, 2, 3]}"#,
+                "pending generation is 4",
+            ),
+            (
+                r#"{"generation": 4, "returns": [{"id": 0, "return": 1}, {"id": 0, "return": 1}, {"id": 1, "return": 1}]}"#,
+                "id 0 is given twice",
+            ),
+            (
+                r#"{"generation": 4, "returns": [{"id": 0, "return": 1}, {"id": 7, "return": 1}, {"id": 1, "return": 1}]}"#,
+                "unknown candidate id 7",
+            ),
+            (
+                r#"{"generation": 4, "return": [1, 2, 3]}"#,
+                "unknown key \"return\"",
+            ),
+        ];
+        for (text, expected) in cases {
+            let e = parse_returns(text, 4, 3).unwrap_err().to_string();
+            assert!(e.contains(expected), "{text}: {e}");
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn the_parser_never_panics_on_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..200)) {
+            let text = String::from_utf8_lossy(&bytes);
+            let _ = parse_returns(&text, 2, 3);
+        }
+
+        #[test]
+        fn the_parser_never_panics_on_json(
+            ids in proptest::collection::vec(-3i64..6, 0..6),
+            vals in proptest::collection::vec(prop_oneof![Just(f64::NAN), -1e300..1e300f64], 0..6),
+            g in 0u64..5,
+            as_objects in any::<bool>(),
+        ) {
+            let items: Vec<Value> = ids.iter().zip(&vals).map(|(i, v)| {
+                if as_objects { serde_json::json!({"id": i, "return": v}) } else { serde_json::json!(v) }
+            }).collect();
+            let text = serde_json::json!({"generation": g, "returns": items}).to_string();
+            if let Ok(r) = parse_returns(&text, 2, 3) {
+                prop_assert_eq!(r.len(), 3);
+                prop_assert!(r.iter().all(|x| x.is_finite()));
+            }
+        }
+    }
+}
