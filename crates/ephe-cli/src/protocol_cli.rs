@@ -65,7 +65,7 @@ pub struct MethodFlags {
     /// Elite K (ephe).
     #[arg(long)]
     pub elite: Option<usize>,
-    /// raw or shifted (ephe).
+    /// raw, shifted or rank (ephe, ephe_full).
     #[arg(long)]
     pub weights: Option<String>,
     /// alpha_eta (pgpe): a number or a JSON array.

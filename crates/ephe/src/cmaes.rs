@@ -401,6 +401,26 @@ impl Optimizer for Cmaes {
         self.state.pending.as_ref()
     }
 
+    /// sigma max(|p_c,i|, sqrt(C_ii)), pycma's TolX quantity.
+    fn step_scales(&self) -> Option<Vec<f64>> {
+        let (st, n) = (&self.state, self.state.mean.len());
+        Some(
+            (0..n)
+                .map(|i| st.sigma * st.path_c[i].abs().max(st.covariance[i * n + i].sqrt()))
+                .collect(),
+        )
+    }
+
+    /// (max D / min D)^2 of C = B D^2 B'.
+    fn condition_number(&self) -> Option<f64> {
+        let n = self.state.mean.len();
+        let eig = DMatrix::from_column_slice(n, n, &self.state.covariance).symmetric_eigenvalues();
+        let (lo, hi) = eig
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
+        Some(if lo > 0.0 { hi / lo } else { f64::INFINITY })
+    }
+
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
         check_tell(self.state.generation, self.state.pending.as_ref(), returns)?;
         let eigen = self.eigen().clone();

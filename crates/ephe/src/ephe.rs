@@ -42,6 +42,12 @@ pub enum Weights {
     /// K = N), so any finite returns work; if every weight is then 0 (the elite all tie
     /// with the threshold), the elite is averaged with equal weights.
     Shifted,
+    /// w_k = ln(K + 1/2) - ln k for the elite candidate of rank k = 1..K (best first): the
+    /// positive, decreasing weights of CMA-ES's recombination (Hansen's tutorial, Eq. 49,
+    /// with mu = K) in place of R_k in Eq. 9. They depend on the order of the returns only,
+    /// so the update is invariant to any strictly increasing transformation of the returns,
+    /// and returns of any sign work (a cost c: tell -c) [our extension].
+    Rank,
 }
 
 /// The settings of EPHE; [`build`](EpheConfig::build) validates them.
@@ -341,6 +347,7 @@ pub(crate) fn elite_weights(
     let s = match mode {
         Weights::Raw => crate::optimizer::pow2_scale(involved),
         Weights::Shifted => crate::optimizer::pow2_scale(involved.chain([base])),
+        Weights::Rank => 1.0,
     };
     match mode {
         Weights::Raw => {
@@ -361,6 +368,10 @@ pub(crate) fn elite_weights(
             } else {
                 Ok(w)
             }
+        }
+        Weights::Rank => {
+            let top = (k as f64 + 0.5).ln();
+            Ok((1..=k).map(|rank| top - (rank as f64).ln()).collect())
         }
     }
 }

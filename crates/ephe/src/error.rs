@@ -90,7 +90,7 @@ pub enum Error {
     },
     /// EPHE with raw weights got an elite return that is not strictly positive.
     #[error(
-        "EPHE with weights = \"raw\" needs strictly positive returns (the paper's assumption), but elite candidate {index} returned {value}; make the reward positive (e.g. exp(-cost)) or set weights = \"shifted\""
+        "EPHE with weights = \"raw\" needs strictly positive returns (the paper's assumption), but elite candidate {index} returned {value}; make the reward positive (e.g. exp(-cost)) or set weights = \"shifted\" or \"rank\""
     )]
     NonPositiveReturn {
         /// Candidate index.
@@ -142,6 +142,31 @@ pub enum Error {
         /// The tutorial's default lambda for the dimension.
         default: usize,
     },
+    /// An objective failed (not an invalid episode: one that cannot go on).
+    #[error("the objective failed: {0}")]
+    Objective(String),
+    /// An observer failed (a log or checkpoint that could not be written).
+    #[error("an observer failed: {0}")]
+    Observer(String),
+    /// A candidate's episode was invalid on every attempt.
+    #[error(
+        "candidate {sample} of generation {generation} was invalid {attempts} times (last: {reason}); raise max_invalid or fix the evaluation"
+    )]
+    TooManyInvalid {
+        /// The generation.
+        generation: u64,
+        /// The candidate.
+        sample: usize,
+        /// Evaluations made.
+        attempts: u32,
+        /// The last reason given.
+        reason: String,
+    },
+    /// The loop was given no budget.
+    #[error(
+        "the run has no budget: set max_generations, max_episodes or max_time in the stop rules"
+    )]
+    NoBudget,
     /// A text is not a state file of this version.
     #[error("not a valid ephe state file (create one with `ephe init`): {0}")]
     NotAStateFile(String),

@@ -61,5 +61,6 @@ pub use crate::optimizer::{Details, Optimizer, Report, ReturnStats};
 pub use crate::param::{Candidates, PerParam};
 pub use crate::pgpe::{Pgpe, PgpeConfig};
 pub use crate::runner::{
-    EvalContext, RunOptions, RunOutcome, StopReason, generation, generation_batched, run,
+    EvalContext, Outcome, RunOptions, RunOutcome, Runner, StopReason, StopRules, generation,
+    generation_batched, run,
 };

@@ -143,4 +143,10 @@ impl Optimizer for AnyOptimizer {
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
         dispatch!(self, o => o.tell(returns))
     }
+    fn step_scales(&self) -> Option<Vec<f64>> {
+        dispatch!(self, o => o.step_scales())
+    }
+    fn condition_number(&self) -> Option<f64> {
+        dispatch!(self, o => o.condition_number())
+    }
 }

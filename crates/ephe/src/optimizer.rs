@@ -27,6 +27,15 @@ pub trait Optimizer {
     fn pending(&self) -> Option<&Candidates>;
     /// Takes one return per candidate, in the order of `ask`, and updates the distribution.
     fn tell(&mut self, returns: &[f64]) -> Result<Report>;
+    /// Per coordinate, the scale of the next steps, for the TolX stopping rule: the std by
+    /// default (CMA-ES: sigma max(|p_c,i|, sqrt(C_ii)), as pycma).
+    fn step_scales(&self) -> Option<Vec<f64>> {
+        self.std().map(<[f64]>::to_vec)
+    }
+    /// The condition number of the search covariance, for methods that adapt one.
+    fn condition_number(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Summary statistics of one generation's returns.

@@ -55,6 +55,23 @@ pub fn derive(seed: u64, path: &[u64]) -> u64 {
     })
 }
 
+/// The seed of one episode: candidate `id` of `generation`, attempt `attempt` (0 first; an
+/// episode declared invalid is evaluated again with the next attempt's seed), under the
+/// root `episode_seed`: `derive(episode_seed, [Episode, generation, id])` for attempt 0, with
+/// `attempt` appended to the path after that. The library's loop, the CLI's `ask` and
+/// `drive`, and the Python package all hand out these seeds.
+pub fn episode(episode_seed: u64, generation: u64, id: usize, attempt: u32) -> u64 {
+    let base = [Stream::Episode as u64, generation, id as u64];
+    if attempt == 0 {
+        derive(episode_seed, &base)
+    } else {
+        derive(
+            episode_seed,
+            &[base[0], base[1], base[2], u64::from(attempt)],
+        )
+    }
+}
+
 /// The portable generator of the stream at `path` under `seed` (see [`derive()`]).
 pub fn rng(seed: u64, path: &[u64]) -> StreamRng {
     let mut state = derive(seed, path);

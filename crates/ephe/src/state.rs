@@ -17,7 +17,7 @@
 //! ```
 
 use crate::error::{Error, Result};
-use crate::seed::{self, Stream};
+use crate::seed;
 use crate::{AnyOptimizer, MethodConfig, Optimizer, Report};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -137,15 +137,7 @@ impl State {
     /// `derive(episode_seed, [Episode, generation, id])` for attempt 0, with `attempt`
     /// appended to the path after that.
     pub fn episode_seed(&self, generation: u64, id: usize, attempt: u32) -> u64 {
-        let base = [Stream::Episode as u64, generation, id as u64];
-        if attempt == 0 {
-            seed::derive(self.episode_seed, &base)
-        } else {
-            seed::derive(
-                self.episode_seed,
-                &[base[0], base[1], base[2], u64::from(attempt)],
-            )
-        }
+        seed::episode(self.episode_seed, generation, id, attempt)
     }
 
     /// The pending candidates, drawing them when there are none.

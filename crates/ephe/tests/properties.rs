@@ -39,6 +39,38 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(128))]
 
     #[test]
+    fn rank_weights_are_invariant_to_increasing_transforms(
+        (cands, returns, _) in batch(8, 3),
+        shift in -1e6f64..1e6,
+        scale in 1e-3f64..1e3,
+        which in 0usize..3,
+    ) {
+        let opt = EpheConfig::new(vec![0.0; 3], 1.0)
+            .population(8)
+            .elite(4)
+            .weights(ephe::Weights::Rank)
+            .build()
+            .unwrap();
+        let rows: Vec<&[f64]> = cands.iter().map(Vec::as_slice).collect();
+        let (mut a, mut b) = (with_pending(&opt, &rows), with_pending(&opt, &rows));
+        // Strictly increasing maps (the returns are distinct and positive).
+        let f = |r: f64| match which {
+            0 => scale * r + shift,
+            1 => r.ln(),
+            _ => r.powi(3) - shift,
+        };
+        let transformed: Vec<f64> = returns.iter().map(|&r| f(r)).collect();
+        // Distinct transformed values keep the order (a map can round two apart into one).
+        let mut sorted = transformed.clone();
+        sorted.sort_by(f64::total_cmp);
+        prop_assume!(sorted.windows(2).all(|w| w[0] < w[1]));
+        a.tell(&returns).unwrap();
+        b.tell(&transformed).unwrap();
+        prop_assert_eq!(a.mean(), b.mean());
+        prop_assert_eq!(a.std(), b.std());
+    }
+
+    #[test]
     fn ephe_is_permutation_and_scale_invariant((cands, returns, perm) in batch(8, 3), c in 0.001f64..1000.0) {
         let opt = EpheConfig::new(vec![0.0; 3], 1.0).population(8).elite(4).build().unwrap();
         let rows: Vec<&[f64]> = cands.iter().map(Vec::as_slice).collect();
@@ -146,15 +178,31 @@ proptest! {
             prop_assert!(delta.iter().zip(&half_width).all(|(v, b)| v.abs() <= *b + 1e-12));
             r.push(delta.iter().zip(&slope).map(|(a, g)| a * g).sum::<f64>() + intercept);
         }
+        let deltas: Vec<Vec<f64>> = opt
+            .ask()
+            .iter()
+            .map(|x| x.iter().zip(&theta0).map(|(a, t)| a - t).collect())
+            .collect();
         let report = opt.tell(&r).unwrap();
-        let expected: Vec<f64> = (0..d).map(|i| theta0[i] + rate[i] * slope[i]).collect();
-        assert_close(opt.mean(), &expected, 1e-9);
         let Details::Fd { intercept: c, gradient_norm } = report.details else {
             panic!("not an FD report: {:?}", report.details);
         };
-        prop_assert!((c - intercept).abs() <= 1e-9, "{} vs {}", c, intercept);
-        let norm = slope.iter().map(|v| v * v).sum::<f64>().sqrt();
-        prop_assert!((gradient_norm - norm).abs() <= 1e-9, "{} vs {}", gradient_norm, norm);
+        // The step taken is alpha times the fitted gradient; the fit reproduces every
+        // return (the data are exactly linear). With few, close perturbations the design
+        // can be ill-conditioned, so the gradient itself is compared only where the fit
+        // pins it down: relative to the returns' scale over the perturbations' spread.
+        let fitted: Vec<f64> = (0..d).map(|i| (opt.mean()[i] - theta0[i]) / rate[i]).collect();
+        let scale = 1.0 + intercept.abs() + slope.iter().map(|g| g.abs()).sum::<f64>();
+        for (delta, ret) in deltas.iter().zip(&r) {
+            let model = fitted.iter().zip(delta).map(|(g, x)| g * x).sum::<f64>() + c;
+            prop_assert!((model - ret).abs() <= 1e-9 * scale, "{} vs {}", model, ret);
+        }
+        let norm = fitted.iter().map(|v| v * v).sum::<f64>().sqrt();
+        prop_assert!((gradient_norm - norm).abs() <= 1e-9 * (1.0 + norm), "{} vs {}", gradient_norm, norm);
+        if d == 1 && extra >= 3 {
+            prop_assert!((fitted[0] - slope[0]).abs() <= 1e-6 * scale / half_width[0]);
+            prop_assert!((c - intercept).abs() <= 1e-6 * scale, "{} vs {}", c, intercept);
+        }
     }
 }
 

@@ -221,3 +221,30 @@ fn fd_perturbations_stay_in_bounds() {
         assert!(c[0].abs() < 3.46 && (c[1] - 10.0).abs() < 0.1, "{c:?}");
     }
 }
+
+#[test]
+fn ephe_rank_weights_match_eq9_with_log_rank_weights_by_hand() {
+    // Returns (1, 3, 0.5, 2): the elite is candidate 1 (rank 1) and candidate 3 (rank 2),
+    // weighted w_1 = ln 2.5 - ln 1 and w_2 = ln 2.5 - ln 2 = ln 1.25.
+    let (w1, w2) = (2.5f64.ln(), 1.25f64.ln());
+    let s = w1 + w2;
+    let eta = [(w1 * 3.0 + w2 * 2.0) / s, (w1 * 0.0 + w2 * 4.0) / s];
+    let var =
+        |i: usize, a: f64, b: f64| (w1 * (a - eta[i]).powi(2) + w2 * (b - eta[i]).powi(2)) / s;
+    let mut opt = ephe_case(Weights::Rank);
+    let r = opt.tell(&[1.0, 3.0, 0.5, 2.0]).unwrap();
+    assert_close(opt.mean(), &eta, TOL);
+    assert_close(
+        opt.std().unwrap(),
+        &[var(0, 3.0, 2.0).sqrt(), var(1, 0.0, 4.0).sqrt()],
+        TOL,
+    );
+    match r.details {
+        Details::Ephe { weight_sum, .. } => assert_close(&[weight_sum], &[s / w1], TOL),
+        other => panic!("wrong details {other:?}"),
+    }
+    // Negative returns are fine with rank weights, and the ranks are all that count.
+    let mut neg = ephe_case(Weights::Rank);
+    neg.tell(&[-100.0, -1.0, -1e9, -5.0]).unwrap();
+    assert_eq!(neg.mean(), opt.mean());
+}

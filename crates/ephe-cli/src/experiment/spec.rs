@@ -137,7 +137,7 @@ pub struct MethodSpec {
     /// sigma_0, EPHE and PGPE.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub initial_std: Option<Setting>,
-    /// raw or shifted, EPHE only.
+    /// raw, shifted or rank, EPHE only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weights: Option<Weights>,
     /// sigma floor, EPHE and PGPE.

@@ -1,0 +1,200 @@
+//! Observers: called after every generation with its report, the optimizer and the run's
+//! [`Progress`], in the order they were added (argmin's observers are the model). One can
+//! log, write a checkpoint, draw a progress bar, or stop the run by returning
+//! [`Control::Stop`].
+
+use super::progress::Progress;
+use crate::error::{Error, Result};
+use crate::optimizer::{Optimizer, Report};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// What an observer tells the loop.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Control {
+    /// Go on.
+    Continue,
+    /// Stop after this generation, with this message ([`StopReason::Observer`](super::StopReason::Observer)).
+    Stop(String),
+}
+
+/// Sees every generation; see the [module documentation](self).
+pub trait Observer<O: ?Sized> {
+    /// Called after each told generation. An `Err` ends the run with that error.
+    fn observe(&mut self, report: &Report, optimizer: &O, progress: &Progress) -> Result<Control>;
+}
+
+impl<O: ?Sized, F> Observer<O> for F
+where
+    F: FnMut(&Report, &O, &Progress) -> Result<Control>,
+{
+    fn observe(&mut self, report: &Report, optimizer: &O, progress: &Progress) -> Result<Control> {
+        self(report, optimizer, progress)
+    }
+}
+
+fn io_error(what: &str, e: std::io::Error) -> Error {
+    Error::Observer(format!("{what}: {e}"))
+}
+
+/// Writes one JSON object per generation: `{"generation", "episodes", "best_return",
+/// "report"}`, flushed at once.
+#[derive(Debug)]
+pub struct JsonLines<W: Write>(pub W);
+
+impl<O: ?Sized, W: Write> Observer<O> for JsonLines<W> {
+    fn observe(&mut self, report: &Report, _: &O, progress: &Progress) -> Result<Control> {
+        let line = serde_json::json!({
+            "generation": report.generation,
+            "episodes": progress.episodes,
+            "best_return": progress.best_return,
+            "report": report,
+        });
+        writeln!(self.0, "{line}")
+            .and_then(|()| self.0.flush())
+            .map_err(|e| io_error("writing the JSON-lines log", e))?;
+        Ok(Control::Continue)
+    }
+}
+
+/// Writes a CSV row per generation (a header first): generation, episodes, mean_return,
+/// max_return, min_return, mean_std (empty for methods without a std), best_return.
+#[derive(Debug)]
+pub struct Csv<W: Write> {
+    out: W,
+    header_written: bool,
+}
+
+impl<W: Write> Csv<W> {
+    /// A CSV log into `out`.
+    pub fn new(out: W) -> Self {
+        Csv {
+            out,
+            header_written: false,
+        }
+    }
+}
+
+impl<O: ?Sized, W: Write> Observer<O> for Csv<W> {
+    fn observe(&mut self, report: &Report, _: &O, progress: &Progress) -> Result<Control> {
+        let mut text = String::new();
+        if !self.header_written {
+            text.push_str(
+                "generation,episodes,mean_return,max_return,min_return,mean_std,best_return\n",
+            );
+            self.header_written = true;
+        }
+        let std = report.std.as_ref().map(|_| report.mean_std().to_string());
+        let r = &report.returns;
+        text.push_str(&format!(
+            "{},{},{},{},{},{},{}\n",
+            report.generation,
+            progress.episodes,
+            r.mean,
+            r.max,
+            r.min,
+            std.unwrap_or_default(),
+            progress
+                .best_return
+                .map(|b| b.to_string())
+                .unwrap_or_default()
+        ));
+        self.out
+            .write_all(text.as_bytes())
+            .and_then(|()| self.out.flush())
+            .map_err(|e| io_error("writing the CSV log", e))?;
+        Ok(Control::Continue)
+    }
+}
+
+/// What a checkpoint file holds: the optimizer and the loop's progress. Resuming from it
+/// ([`Runner::resume`](super::Runner::resume)) gives the numbers of an uninterrupted run, bit
+/// for bit, at any thread count.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint<O> {
+    /// The optimizer, with its generation counter.
+    pub optimizer: O,
+    /// The loop's counters.
+    pub progress: Progress,
+}
+
+impl<O: serde::de::DeserializeOwned> Checkpoint<O> {
+    /// Reads a checkpoint written by [`Checkpointer`]. Check the optimizer with its
+    /// `validate()` before use.
+    pub fn load(path: &Path) -> Result<Checkpoint<O>> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| io_error(&format!("reading the checkpoint {}", path.display()), e))?;
+        serde_json::from_str(&text).map_err(|e| {
+            Error::InvalidState(format!("{} is not a checkpoint: {e}", path.display()))
+        })
+    }
+}
+
+/// Writes a [`Checkpoint`] every `every` generations, atomically (a temporary file in the
+/// same directory, synced, then renamed over `path`), so a crash never leaves a torn file.
+#[derive(Debug, Clone)]
+pub struct Checkpointer {
+    path: PathBuf,
+    every: u64,
+}
+
+impl Checkpointer {
+    /// A checkpoint to `path` after every generation.
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        Checkpointer {
+            path: path.into(),
+            every: 1,
+        }
+    }
+
+    /// Only every `n`-th generation (at least 1).
+    pub fn every(mut self, n: u64) -> Self {
+        self.every = n.max(1);
+        self
+    }
+}
+
+/// Writes `bytes` to `path` through a synced temporary file and a rename.
+pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+impl<O: Optimizer + Serialize + ?Sized> Observer<O> for Checkpointer {
+    fn observe(&mut self, _: &Report, optimizer: &O, progress: &Progress) -> Result<Control> {
+        if progress.generations.is_multiple_of(self.every) {
+            #[derive(Serialize)]
+            struct View<'a, O: ?Sized> {
+                optimizer: &'a O,
+                progress: &'a Progress,
+            }
+            let text = serde_json::to_string(&View {
+                optimizer,
+                progress,
+            })
+            .map_err(|e| Error::Observer(format!("serialising the checkpoint: {e}")))?;
+            write_atomically(&self.path, text.as_bytes()).map_err(|e| {
+                io_error(
+                    &format!("writing the checkpoint {}", self.path.display()),
+                    e,
+                )
+            })?;
+        }
+        Ok(Control::Continue)
+    }
+}

@@ -1,0 +1,359 @@
+//! The library's generation loop: stopping rules, observers, invalid episodes, objectives
+//! of every kind, checkpoints.
+
+use ephe::runner::{
+    Batched, Checkpoint, Checkpointer, Control, Outcome, Parallel, Progress, Runner, Sequential,
+    StopReason, StopRules, step,
+};
+use ephe::{AnyOptimizer, CmaesConfig, EpheConfig, EvalContext, MethodConfig, Optimizer, Weights};
+
+/// A noisy sphere: its noise comes from the episode seed only.
+fn sphere(t: &[f64], c: EvalContext) -> f64 {
+    let noise = (c.seed % 1000) as f64 * 1e-6;
+    -t.iter().map(|x| (x - 1.0) * (x - 1.0)).sum::<f64>() - noise
+}
+
+fn ephe() -> ephe::Ephe {
+    EpheConfig::new(vec![0.0; 3], 1.0)
+        .weights(Weights::Rank)
+        .seed(5)
+        .build()
+        .unwrap()
+}
+
+fn rules() -> StopRules {
+    StopRules::generations(1000)
+}
+
+#[test]
+fn each_budget_rule_fires_where_it_should() {
+    let mut o = ephe();
+    let out = Runner::new(&mut o)
+        .stop(StopRules::generations(7))
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    assert_eq!(
+        (out.stop, out.reports.len()),
+        (StopReason::MaxGenerations, 7)
+    );
+    // 20 episodes a generation: a budget of 150 allows 7 generations (140), not 8.
+    let mut o = ephe();
+    let out = Runner::new(&mut o)
+        .stop(StopRules {
+            max_episodes: Some(150),
+            ..StopRules::default()
+        })
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    assert_eq!(out.stop, StopReason::EpisodeBudget);
+    assert_eq!((out.reports.len(), out.progress.episodes), (7, 140));
+    let mut o = ephe();
+    let out = Runner::new(&mut o)
+        .stop(StopRules {
+            max_time: Some(std::time::Duration::ZERO),
+            ..StopRules::default()
+        })
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    assert_eq!((out.stop, out.reports.len()), (StopReason::WallClock, 0));
+    // No budget at all is refused.
+    let mut o = ephe();
+    assert!(matches!(
+        Runner::new(&mut o).run(&mut Parallel(sphere)),
+        Err(ephe::Error::NoBudget)
+    ));
+}
+
+#[test]
+fn target_fires_at_the_first_generation_that_reaches_it() {
+    let mut o = ephe();
+    let all = Runner::new(&mut o)
+        .stop(StopRules::generations(40))
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    let first = all
+        .reports
+        .iter()
+        .position(|r| r.returns.max >= -0.05)
+        .expect("reached within 40 generations");
+    let mut o = ephe();
+    let out = Runner::new(&mut o)
+        .stop(StopRules {
+            target_return: Some(-0.05),
+            ..rules()
+        })
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    assert_eq!(out.stop, StopReason::TargetReached);
+    assert_eq!(out.reports.len(), first + 1);
+    assert_eq!(out.reports[..], all.reports[..=first]);
+}
+
+#[test]
+fn sigma_patience_and_tol_fun_fire_and_not_before() {
+    // Plain EPHE collapses: sigma below 1e-3 at some generation, and not before it.
+    let mut o = ephe();
+    let out = Runner::new(&mut o)
+        .stop(StopRules {
+            min_std: Some(1e-3),
+            ..rules()
+        })
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    assert_eq!(out.stop, StopReason::SigmaBelow);
+    let (last, before) = out.reports.split_last().unwrap();
+    assert!(last.mean_std() < 1e-3);
+    assert!(before.iter().all(|r| r.mean_std() >= 1e-3));
+
+    // A constant objective never improves after the first generation: patience 5 stops
+    // after generation 6, and the returns are flat (TolFun) after TOL_FUN_HISTORY.
+    let mut o = ephe();
+    let out = Runner::new(&mut o)
+        .stop(StopRules {
+            patience: Some(5),
+            ..rules()
+        })
+        .run(&mut Parallel(|_: &[f64], _| 1.0))
+        .unwrap();
+    assert_eq!(
+        (out.stop, out.reports.len()),
+        (StopReason::NoImprovement, 6)
+    );
+    let mut o = ephe();
+    let out = Runner::new(&mut o)
+        .stop(StopRules {
+            tol_fun: Some(1e-9),
+            ..rules()
+        })
+        .run(&mut Parallel(|_: &[f64], _| 1.0))
+        .unwrap();
+    assert_eq!(
+        (out.stop, out.reports.len()),
+        (StopReason::TolFun, ephe::runner::TOL_FUN_HISTORY)
+    );
+}
+
+#[test]
+fn cmaes_tolerances_fire() {
+    let cmaes = || CmaesConfig::new(vec![3.0; 4], 1.0).seed(2).build().unwrap();
+    let mut o = cmaes();
+    let out = Runner::new(&mut o)
+        .stop(StopRules {
+            tol_x: Some(1e-8),
+            ..rules()
+        })
+        .run(&mut Parallel(|t: &[f64], _| {
+            -t.iter().map(|x| x * x).sum::<f64>()
+        }))
+        .unwrap();
+    assert_eq!(out.stop, StopReason::TolX);
+    assert!(o.step_scales().unwrap().iter().all(|&s| s < 1e-8));
+    // An ill-conditioned ellipsoid drives C's condition number up.
+    let mut o = cmaes();
+    let out = Runner::new(&mut o)
+        .stop(StopRules {
+            max_condition: Some(1e4),
+            ..rules()
+        })
+        .run(&mut Parallel(|t: &[f64], _| {
+            -t.iter()
+                .enumerate()
+                .map(|(i, x)| 1e6f64.powi(i as i32) * x * x)
+                .sum::<f64>()
+        }))
+        .unwrap();
+    assert_eq!(out.stop, StopReason::ConditionNumber);
+    assert!(o.condition_number().unwrap() > 1e4);
+}
+
+#[test]
+fn an_observer_sees_every_generation_and_can_stop_the_run() {
+    let mut seen = Vec::new();
+    let mut o = ephe();
+    let out = Runner::new(&mut o)
+        .stop(rules())
+        .observe(|r: &ephe::Report, _: &ephe::Ephe, p: &Progress| {
+            seen.push((r.generation, p.generations, p.episodes));
+            Ok(if p.generations == 4 {
+                Control::Stop("enough".into())
+            } else {
+                Control::Continue
+            })
+        })
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    assert_eq!(
+        out.stop,
+        StopReason::Observer {
+            message: "enough".into()
+        }
+    );
+    assert_eq!(seen, [(0, 1, 20), (1, 2, 40), (2, 3, 60), (3, 4, 80)]);
+}
+
+#[test]
+fn sequential_batched_and_parallel_objectives_run_the_same_generations() {
+    let run = |objective: &mut dyn ephe::runner::Objective| {
+        let mut o = ephe();
+        Runner::new(&mut o)
+            .stop(StopRules::generations(15))
+            .run(objective)
+            .unwrap()
+            .reports
+    };
+    let parallel = run(&mut Parallel(sphere));
+    let mut calls = 0;
+    let sequential = run(&mut Sequential(|t: &[f64], c| {
+        calls += 1;
+        sphere(t, c)
+    }));
+    let batched = run(&mut Batched {
+        chunk: 7,
+        f: |ps: &[&[f64]], cs: &[EvalContext]| {
+            ps.iter()
+                .zip(cs)
+                .map(|(p, &c)| sphere(p, c))
+                .collect::<Vec<_>>()
+        },
+    });
+    assert_eq!(parallel, sequential);
+    assert_eq!(parallel, batched);
+    assert_eq!(calls, 15 * 20);
+}
+
+#[test]
+fn invalid_episodes_are_retried_with_the_next_seed_and_never_told() {
+    // Candidates 3 and 7 are invalid on their first attempt, 7 on its second too.
+    let objective = |t: &[f64], c: EvalContext| -> Option<f64> {
+        let invalid = (c.sample == 3 && c.attempt == 0) || (c.sample == 7 && c.attempt < 2);
+        (!invalid).then(|| sphere(t, c))
+    };
+    let mut o = ephe();
+    let g = step(&mut o, &mut Parallel(objective), 11, 3).unwrap();
+    assert_eq!((g.episodes, g.invalid), (23, 3));
+    // The told returns are those of the valid attempts, with their own seeds.
+    let mut reference = ephe();
+    let cands = reference.ask().clone();
+    let returns: Vec<f64> = (0..20)
+        .map(|i| {
+            let attempt = match i {
+                3 => 1,
+                7 => 2,
+                _ => 0,
+            };
+            let c = EvalContext {
+                generation: 0,
+                sample: i,
+                attempt,
+                seed: ephe::seed::episode(11, 0, i, attempt),
+            };
+            sphere(cands.get(i), c)
+        })
+        .collect();
+    let expected = reference.tell(&returns).unwrap();
+    assert_eq!(g.report, expected);
+    // One invalid attempt too many is an error, and nothing is told.
+    let mut o = ephe();
+    let e = step(&mut o, &mut Parallel(objective), 11, 1).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("candidate 7 of generation 0 was invalid 2 times"),
+        "{e}"
+    );
+    assert_eq!(o.generation(), 0);
+    assert!(o.pending().is_some());
+    // Errors count as invalid episodes too, with their message as the reason.
+    let mut o = ephe();
+    let e = step(
+        &mut o,
+        &mut Parallel(|_: &[f64], _| -> Result<f64, String> { Err("fell off".into()) }),
+        0,
+        0,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("fell off"), "{e}");
+    // An objective that answers the wrong number of outcomes is an error, not a shift.
+    let mut o = ephe();
+    let mut short = |ps: &[&[f64]], _: &[EvalContext]| -> ephe::Result<Vec<Outcome>> {
+        Ok(vec![Outcome::Return(1.0); ps.len() - 1])
+    };
+    assert!(step(&mut o, &mut short, 0, 0).is_err());
+}
+
+/// Runs 12 generations of CMA-ES through the loop with a checkpoint after each, stopping
+/// after `stop_at` and resuming from the file, on `threads` threads.
+fn checkpointed(stop_at: Option<u64>, threads: usize, dir: &std::path::Path) -> Vec<f64> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let path = dir.join(format!("ck-{threads}-{stop_at:?}.json"));
+        let config = MethodConfig::Cmaes(CmaesConfig::new(vec![2.0; 5], 1.0).seed(3));
+        let mut opt: AnyOptimizer = config.build().unwrap();
+        let objective = || Parallel(sphere);
+        if let Some(g) = stop_at {
+            Runner::new(&mut opt)
+                .episode_seed(9)
+                .stop(StopRules::generations(g))
+                .observe(Checkpointer::new(&path))
+                .run(&mut objective())
+                .unwrap();
+            let ck: Checkpoint<AnyOptimizer> = Checkpoint::load(&path).unwrap();
+            ck.optimizer.validate().unwrap();
+            opt = ck.optimizer;
+            let out = Runner::new(&mut opt)
+                .episode_seed(9)
+                .stop(StopRules::generations(12))
+                .resume(ck.progress)
+                .run(&mut objective())
+                .unwrap();
+            assert_eq!(out.reports.len() as u64, 12 - g);
+            assert_eq!(out.progress.generations, 12);
+        } else {
+            Runner::new(&mut opt)
+                .episode_seed(9)
+                .stop(StopRules::generations(12))
+                .run(&mut objective())
+                .unwrap();
+        }
+        let mut v = opt.mean().to_vec();
+        v.extend(opt.std().unwrap());
+        v
+    })
+}
+
+#[test]
+fn checkpoint_and_resume_are_bit_identical_at_any_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = checkpointed(None, 1, dir.path());
+    for threads in [1, 2] {
+        assert_eq!(checkpointed(None, threads, dir.path()), whole);
+        for stop in [1, 5, 11] {
+            assert_eq!(
+                checkpointed(Some(stop), threads, dir.path()),
+                whole,
+                "{stop}"
+            );
+        }
+    }
+}
+
+#[test]
+fn logs_are_written_per_generation() {
+    let (mut csv, mut lines) = (Vec::new(), Vec::new());
+    let mut o = ephe();
+    Runner::new(&mut o)
+        .stop(StopRules::generations(3))
+        .observe(ephe::runner::Csv::new(&mut csv))
+        .observe(ephe::runner::JsonLines(&mut lines))
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    let csv = String::from_utf8(csv).unwrap();
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    assert!(csv.starts_with("generation,episodes,mean_return"));
+    let lines = String::from_utf8(lines).unwrap();
+    let last: serde_json::Value = serde_json::from_str(lines.lines().last().unwrap()).unwrap();
+    assert_eq!(last["generation"], 2);
+    assert_eq!(last["episodes"], 60);
+}
