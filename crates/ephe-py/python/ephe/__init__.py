@@ -1,0 +1,49 @@
+"""ephe: black-box policy search (EPHE, PGPE, finite differences, CMA-ES) from a Rust core.
+
+The optimizers are ask/tell objects, one class per method, with keyword arguments named as
+in the TOML experiment files of the ``ephe`` command line::
+
+    import numpy as np
+    import ephe
+
+    opt = ephe.EPHE(initial_mean=np.zeros(4), initial_std=1.0, seed=7)
+    for _ in range(50):
+        thetas = opt.ask()                       # (N, dim) float64, a copy
+        returns = np.exp(-((thetas - 0.5) ** 2).sum(axis=1))
+        report = opt.tell(returns)               # any 1-D array-like of length N
+    opt.save("run.json")                         # the CLI's state file (`ephe status`)
+
+- :class:`EPHE`, :class:`EPHEFull`, :class:`PGPE`, :class:`FD`, :class:`CMAES`: the methods;
+  :func:`from_json` and :func:`load` restore any of them from a state file.
+- :mod:`ephe.tasks`: the paper's pendulum, cart-pole and robot, on numpy arrays.
+- :func:`optimize`: a generation loop for Python objectives (invalid episodes, stopping
+  rules, callbacks, checkpoints).
+- :mod:`ephe.gym`: a gymnasium adapter (``pip install ./crates/ephe-py[gym]``).
+
+Every invalid setting or input raises :class:`EpheError`, a :class:`ValueError` whose
+message is the Rust library's and says what to change.
+"""
+
+from __future__ import annotations
+
+from . import tasks
+from ._ephe import EpheError, __version__
+from ._loop import OptimizeResult, optimize
+from ._optimizers import CMAES, EPHE, FD, PGPE, EPHEFull, Optimizer, Report, from_json, load
+
+__all__ = [
+    "CMAES",
+    "EPHE",
+    "FD",
+    "PGPE",
+    "EPHEFull",
+    "EpheError",
+    "OptimizeResult",
+    "Optimizer",
+    "Report",
+    "__version__",
+    "from_json",
+    "load",
+    "optimize",
+    "tasks",
+]

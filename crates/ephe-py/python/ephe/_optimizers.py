@@ -1,0 +1,496 @@
+"""The optimizers: one class per method, each a thin shell around the Rust run state.
+
+An optimizer *is* a state file of the ``ephe`` command line (``ephe.state.State`` in Rust):
+the method's config, the optimizer with its generation counter and pending candidates, the
+root of the episode seeds, the best episode so far and the last report. :meth:`to_json`
+gives the file's exact text, so a run moves between Python, ``ephe ask``/``ephe tell`` and
+``ephe drive`` at any generation.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from . import _ephe
+from ._convert import float_vector, setting
+from ._ephe import EpheError
+
+
+@dataclass(frozen=True)
+class Report:
+    """What one :meth:`Optimizer.tell` did.
+
+    Attributes:
+        generation: the generation that was told (0 for the first).
+        mean_return: the mean of its returns.
+        max_return: the largest return.
+        min_return: the smallest return.
+        best: the index of the candidate with the largest return (the first on ties).
+        best_candidate: that candidate's parameters.
+        mean: the distribution's mean after the update (the policy to deploy).
+        std: its standard deviations after the update, or None (finite differences).
+        details: method-specific figures, e.g. ``{"method": "ephe", "elite_threshold": ...,
+            "weight_sum": ...}`` (see the Rust ``ephe::Details``).
+    """
+
+    generation: int
+    mean_return: float
+    max_return: float
+    min_return: float
+    best: int
+    best_candidate: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray | None
+    details: dict[str, Any]
+
+    @classmethod
+    def _from_dict(cls, d: dict[str, Any]) -> Report:
+        """A report from the dict the native module returns."""
+        return cls(**d)
+
+
+class Optimizer:
+    """Base of the method classes; build one with :class:`EPHE`, :class:`EPHEFull`,
+    :class:`PGPE`, :class:`FD` or :class:`CMAES`, or restore one with :func:`from_json` or
+    :func:`load`.
+
+    One generation is one :meth:`ask` followed by one :meth:`tell`. Asking again before
+    telling gives the same candidates; a rejected tell leaves the optimizer unchanged.
+    Returns are maximised.
+    """
+
+    #: The method's name in the state file and TOML configs.
+    method: ClassVar[str] = ""
+    _state: _ephe.State
+
+    def __init__(self, *, episode_seed: int = 0, **settings: Any) -> None:
+        """Builds the optimizer of :attr:`method` from TOML-named settings.
+
+        Args:
+            episode_seed: root of the candidates' episode seeds (see :meth:`episode_seed`).
+            **settings: the method's config keys; ``None`` values are left to the Rust
+                defaults. Unknown keys and invalid values raise :class:`EpheError`.
+        """
+        if not self.method:
+            raise TypeError(
+                "Optimizer is abstract: use ephe.EPHE, EPHEFull, PGPE, FD or CMAES, "
+                "or ephe.from_json / ephe.load for a saved state"
+            )
+        config: dict[str, Any] = {"method": self.method}
+        for name, value in settings.items():
+            if value is not None:
+                config[name] = setting(name, value)
+        self._state = _ephe.State(config, _seed(episode_seed, "episode_seed"))
+
+    @staticmethod
+    def _wrap(state: _ephe.State) -> Optimizer:
+        """The optimizer of the right class around a native state."""
+        cls = _CLASSES[state.method]
+        opt = cls.__new__(cls)
+        opt._state = state
+        return opt
+
+    # --- ask/tell -------------------------------------------------------------------------
+
+    def ask(self) -> np.ndarray:
+        """The candidates of the current generation.
+
+        Returns:
+            A new, writable float64 array of shape (N, dim), one candidate per row: a copy,
+            so changing it does not change the optimizer. Until :meth:`tell`, every call
+            returns the same values. Candidate ``i`` should be evaluated with the episode
+            seed ``seeds[i]`` (see :attr:`seeds`).
+        """
+        return self._state.ask()
+
+    def tell(self, returns: Any) -> Report:
+        """Takes one return per candidate, in the order of :meth:`ask`, and updates.
+
+        Args:
+            returns: any 1-D array-like of N real numbers (a list, a float32 or
+                non-contiguous array, ...). Larger is better.
+
+        Returns:
+            The generation's :class:`Report`.
+
+        Raises:
+            EpheError: no pending ask, a wrong length or shape, a NaN or infinite return, a
+                string or other non-number, or a return the method cannot use (EPHE with
+                raw weights needs positive returns). The optimizer is then unchanged.
+        """
+        return Report._from_dict(self._state.tell(float_vector(returns, "the returns")))
+
+    def episode_seed(self, id: int, attempt: int = 0, generation: int | None = None) -> int:
+        """The episode seed of candidate ``id`` (what ``ephe ask`` and ``ephe drive`` hand out).
+
+        Args:
+            id: the candidate's index in its generation (its row in :meth:`ask`).
+            attempt: 0 for the first evaluation; an invalid episode is evaluated again with
+                the seed of the next attempt.
+            generation: the generation; the current one when None.
+        """
+        g = self.generation if generation is None else generation
+        return self._state.episode_seed(g, id, attempt)
+
+    # --- what it holds --------------------------------------------------------------------
+
+    @property
+    def seeds(self) -> np.ndarray | None:
+        """The episode seeds (uint64, attempt 0) of the pending candidates, row for row, or
+        None when nothing is pending (call :meth:`ask` first)."""
+        return self._state.seeds()
+
+    @property
+    def mean(self) -> np.ndarray:
+        """The mean of the search distribution: the deterministic policy to deploy (a copy)."""
+        return self._state.mean
+
+    @property
+    def std(self) -> np.ndarray | None:
+        """The standard deviations (a copy), or None for finite differences."""
+        return self._state.std
+
+    @property
+    def generation(self) -> int:
+        """The current generation: the number of generations told so far."""
+        return self._state.generation
+
+    @property
+    def population(self) -> int:
+        """N, candidates per generation."""
+        return self._state.population
+
+    @property
+    def dim(self) -> int:
+        """The number of parameters."""
+        return self._state.dim
+
+    @property
+    def pending(self) -> bool:
+        """True when candidates have been asked for and not yet told."""
+        return self._state.pending
+
+    @property
+    def last_report(self) -> Report | None:
+        """The report of the last generation told, or None before the first."""
+        d = self._state.last_report
+        return None if d is None else Report._from_dict(d)
+
+    @property
+    def best(self) -> dict[str, Any] | None:
+        """The best episode so far: ``{"return", "generation", "id", "params"}``, or None."""
+        return self._state.best
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The config as the state file holds it (TOML keys, with ``method``)."""
+        return self._state.config
+
+    @property
+    def root_seed(self) -> int:
+        """The root of the episode seeds (``episode_seed`` at construction)."""
+        return self._state.root_seed
+
+    def status(self) -> dict[str, Any]:
+        """What ``ephe status`` prints for this state, as a dict."""
+        return self._state.status()
+
+    # --- state that travels ---------------------------------------------------------------
+
+    def to_json(self) -> str:
+        """The state file's text, exactly as ``ephe init``/``ask``/``tell`` write it."""
+        return self._state.to_json()
+
+    @classmethod
+    def from_json(cls, text: str) -> Optimizer:
+        """Restores an optimizer from a state file's text (checked as the CLI checks it).
+
+        Args:
+            text: what :meth:`to_json` or the CLI wrote. On a method class the state must be
+                of that method; on :class:`Optimizer` any method is accepted.
+        """
+        return cls._check_class(Optimizer._wrap(_ephe.State.from_json(text)))
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Writes the state file at ``path`` atomically and durably (a temporary file in the
+        same directory, fsync, rename), holding the CLI's lock ``<path>.lock`` meanwhile.
+
+        Args:
+            path: the state file; ``ephe status --state path`` reads it. Fails with
+                :class:`EpheError` if an ``ephe`` command is working on it.
+        """
+        self._state.save(os.fspath(path))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Optimizer:
+        """Reads a state file (from :meth:`save`, ``ephe init`` or ``ephe drive``).
+
+        Args:
+            path: the state file. On a method class the state must be of that method.
+        """
+        return cls._check_class(Optimizer._wrap(_ephe.State.load(os.fspath(path))))
+
+    @classmethod
+    def _check_class(cls, opt: Optimizer) -> Optimizer:
+        if cls is not Optimizer and opt.method != cls.method:
+            raise EpheError(
+                f"the state is of method {opt.method!r}, not {cls.method!r}; "
+                f"load it with ephe.{type(opt).__name__} or ephe.from_json / ephe.load"
+            )
+        return opt
+
+    def copy(self) -> Optimizer:
+        """An independent copy (same state, same next candidates)."""
+        return Optimizer._wrap(self._state.copy())
+
+    def __reduce__(self) -> tuple[Any, tuple[str]]:
+        """Pickles through the state file's JSON (Ray and multiprocessing need pickling)."""
+        return (from_json, (self.to_json(),))
+
+    def __copy__(self) -> Optimizer:
+        return self.copy()
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> Optimizer:
+        return self.copy()
+
+    def __eq__(self, other: object) -> bool:
+        """Equal when both hold the same state, value for value."""
+        if not isinstance(other, Optimizer):
+            return NotImplemented
+        return self._state == other._state
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return (
+            f"ephe.{type(self).__name__}(dim={self.dim}, population={self.population}, "
+            f"generation={self.generation})"
+        )
+
+
+def _seed(value: int, name: str) -> int:
+    """Checks a seed: an integer in 0..2**64."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise EpheError(f"{name} must be an integer in 0..2**64, got {value!r}")
+    if not 0 <= int(value) < 2**64:
+        raise EpheError(f"{name} must lie in 0..2**64, got {value}")
+    return int(value)
+
+
+class EPHE(Optimizer):
+    """EM-based Policy Hyper Parameter Exploration (Wang, Uchibe and Doya 2016).
+
+    Each generation draws N parameter vectors from N(mean, diag std^2), keeps the K best
+    and sets mean and std to the return-weighted averages over them (the paper's Eq. 9).
+    No learning rate.
+    """
+
+    method = "ephe"
+
+    def __init__(
+        self,
+        initial_mean: Any,
+        initial_std: Any,
+        *,
+        population: int | None = None,
+        elite: int | None = None,
+        weights: str | None = None,
+        std_floor: float | None = None,
+        seed: int | None = None,
+        episode_seed: int = 0,
+        **settings: Any,
+    ) -> None:
+        """Builds EPHE; None leaves a setting at its Rust default.
+
+        Args:
+            initial_mean: eta_0, one value per parameter (its length is the dimension).
+            initial_std: sigma_0 (> 0): one number, or one per parameter.
+            population: N, candidates per generation (default 20, the paper's).
+            elite: K, the best candidates that enter the update, 1 <= K <= N (default 10).
+            weights: "raw" (w = R, the paper's; returns must be > 0; default) or "shifted"
+                (w = R - R_(K+1): any finite returns).
+            std_floor: lower bound on each sigma after an update (default 1e-12).
+            seed: seed of the candidate sampling (default 0).
+            episode_seed: root of the candidates' episode seeds (default 0).
+            **settings: further keys of the Rust config as the library adds them.
+        """
+        super().__init__(
+            initial_mean=initial_mean,
+            initial_std=initial_std,
+            population=population,
+            elite=elite,
+            weights=weights,
+            std_floor=std_floor,
+            seed=seed,
+            episode_seed=episode_seed,
+            **settings,
+        )
+
+
+class EPHEFull(EPHE):
+    """EPHE with a full covariance matrix (``method = "ephe_full"``, the paper's future work).
+
+    The same settings as :class:`EPHE`; ``std`` reports the square roots of the
+    covariance's diagonal.
+    """
+
+    method = "ephe_full"
+
+
+class PGPE(Optimizer):
+    """Policy Gradients with Parameter-based Exploration (Sehnke et al. 2010).
+
+    Samples like EPHE, but moves mean and std along a likelihood-ratio gradient estimate
+    with learning rates (the EPHE paper's Eqs. 7 and 8, batch-mean baseline).
+    """
+
+    method = "pgpe"
+
+    def __init__(
+        self,
+        initial_mean: Any,
+        initial_std: Any,
+        learning_rate_mean: Any,
+        learning_rate_std: Any,
+        *,
+        population: int | None = None,
+        symmetric: bool | None = None,
+        std_floor: float | None = None,
+        seed: int | None = None,
+        episode_seed: int = 0,
+        **settings: Any,
+    ) -> None:
+        """Builds PGPE; None leaves a setting at its Rust default.
+
+        Args:
+            initial_mean: eta_0, one value per parameter.
+            initial_std: sigma_0 (> 0): one number, or one per parameter.
+            learning_rate_mean: alpha_eta (> 0): one number, or one per parameter.
+            learning_rate_std: alpha_sigma (> 0): one number, or one per parameter.
+            population: N (default 20; even with symmetric sampling).
+            symmetric: sample in pairs mean +- epsilon (default False, as in the paper).
+            std_floor: lower bound on each sigma after an update (default 1e-3).
+            seed: seed of the candidate sampling (default 0).
+            episode_seed: root of the candidates' episode seeds (default 0).
+            **settings: further keys of the Rust config as the library adds them.
+        """
+        super().__init__(
+            initial_mean=initial_mean,
+            initial_std=initial_std,
+            learning_rate_mean=learning_rate_mean,
+            learning_rate_std=learning_rate_std,
+            population=population,
+            symmetric=symmetric,
+            std_floor=std_floor,
+            seed=seed,
+            episode_seed=episode_seed,
+            **settings,
+        )
+
+
+class FD(Optimizer):
+    """Finite-difference policy gradient (Peters and Schaal 2008, section 3.1).
+
+    Each generation perturbs theta by N uniform steps in (-b, b), regresses the returns on
+    the perturbations by least squares and steps theta along the estimated gradient.
+    ``mean`` is theta; ``std`` is None.
+    """
+
+    method = "fd"
+
+    def __init__(
+        self,
+        initial_mean: Any,
+        perturbation: Any,
+        learning_rate: Any,
+        *,
+        population: int | None = None,
+        seed: int | None = None,
+        episode_seed: int = 0,
+        **settings: Any,
+    ) -> None:
+        """Builds finite differences; None leaves a setting at its Rust default.
+
+        Args:
+            initial_mean: theta_0, one value per parameter.
+            perturbation: b (> 0), the half-width of the uniform perturbations: one number,
+                or one per parameter.
+            learning_rate: alpha (> 0): one number, or one per parameter.
+            population: N, perturbations per generation (default 20).
+            seed: seed of the perturbations (default 0).
+            episode_seed: root of the candidates' episode seeds (default 0).
+            **settings: further keys of the Rust config as the library adds them.
+        """
+        super().__init__(
+            initial_mean=initial_mean,
+            perturbation=perturbation,
+            learning_rate=learning_rate,
+            population=population,
+            seed=seed,
+            episode_seed=episode_seed,
+            **settings,
+        )
+
+
+class CMAES(Optimizer):
+    """CMA-ES (Hansen's tutorial, arXiv:1604.00772, its defaults), for comparison; maximises."""
+
+    method = "cmaes"
+
+    def __init__(
+        self,
+        initial_mean: Any,
+        initial_std: Any,
+        *,
+        population: int | None = None,
+        seed: int | None = None,
+        episode_seed: int = 0,
+        **settings: Any,
+    ) -> None:
+        """Builds CMA-ES; None leaves a setting at its Rust default.
+
+        Args:
+            initial_mean: m_0, one value per parameter.
+            initial_std: the initial std (> 0), one number or one per parameter:
+                sigma_0 is their mean and C_0 = diag((std / sigma_0)^2).
+            population: lambda >= 2 (default 4 + floor(3 ln dim)).
+            seed: seed of the candidate sampling (default 0).
+            episode_seed: root of the candidates' episode seeds (default 0).
+            **settings: further keys of the Rust config as the library adds them.
+        """
+        super().__init__(
+            initial_mean=initial_mean,
+            initial_std=initial_std,
+            population=population,
+            seed=seed,
+            episode_seed=episode_seed,
+            **settings,
+        )
+
+
+_CLASSES: dict[str, type[Optimizer]] = {
+    c.method: c for c in (EPHE, EPHEFull, PGPE, FD, CMAES)
+}
+
+
+def from_json(text: str) -> Optimizer:
+    """Restores the optimizer of any method from a state file's text.
+
+    Args:
+        text: what :meth:`Optimizer.to_json`, ``ephe init``, ``ephe ask``/``tell`` or
+            ``ephe drive`` wrote.
+    """
+    return Optimizer.from_json(text)
+
+
+def load(path: str | os.PathLike[str]) -> Optimizer:
+    """Reads the state file at ``path`` into the optimizer of its method.
+
+    Args:
+        path: a state file (from :meth:`Optimizer.save` or the CLI).
+    """
+    return Optimizer.load(path)

@@ -1,0 +1,45 @@
+//! The native half of the Python package `ephe` (the module `ephe._ephe`), built by maturin.
+//!
+//! Bindings only: the optimizers, the state file and the tasks are the Rust crates'
+//! ([`ephe`], [`ephe::state`], [`ephe_envs`]); this crate converts between them and Python
+//! objects and numpy arrays. The pythonic layer (one class per method, `ephe.optimize`, the
+//! gymnasium adapter) is in `python/ephe/`.
+//!
+//! - [`state::PyState`] (`ephe._ephe.State`): an [`ephe::state::State`], the CLI's state
+//!   file, with ask/tell on numpy arrays.
+//! - [`tasks::PyTask`] (`ephe._ephe.Task`): one of the paper's tasks; batched episodes run
+//!   with the GIL released, on rayon.
+//! - [`bench`]: the Rust loops the benchmark script compares the Python calls with.
+//!
+//! Every error of the Rust crates becomes `ephe.EpheError` (a `ValueError`) with the Rust
+//! message.
+
+use pyo3::prelude::*;
+
+pub mod bench;
+pub mod state;
+pub mod tasks;
+
+pyo3::create_exception!(
+    ephe,
+    EpheError,
+    pyo3::exceptions::PyValueError,
+    "An invalid setting, input or state: the message is the Rust library's and says what to change."
+);
+
+/// The Python exception for any error of the Rust crates, carrying its message.
+pub(crate) fn error(e: impl std::fmt::Display) -> PyErr {
+    EpheError::new_err(e.to_string())
+}
+
+/// The module `ephe._ephe`.
+#[pymodule]
+fn _ephe(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("EpheError", m.py().get_type::<EpheError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<state::PyState>()?;
+    m.add_class::<tasks::PyTask>()?;
+    m.add_function(wrap_pyfunction!(bench::bench_ask_tell, m)?)?;
+    m.add_function(wrap_pyfunction!(bench::bench_episodes, m)?)?;
+    Ok(())
+}

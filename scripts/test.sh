@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# The tests, Rust and Python: the README's one test command.
+#
+# 1. a virtual environment under target/py-venv (created if missing) with maturin, numpy,
+#    pytest, gymnasium and ruff from PyPI;
+# 2. the Python package installed into it from crates/ephe-py (pip, maturin as the PEP 517
+#    backend, the [gym] extra), built in target/py-build;
+# 3. cargo test --workspace --release (which also builds target/release/ephe);
+# 4. pytest crates/ephe-py/tests (the CLI round trips use target/release/ephe).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root="$(pwd)"
+venv="$root/target/py-venv"
+python="${PYTHON:-python3}"
+
+echo "== python venv ($venv)"
+if [ ! -x "$venv/bin/python" ]; then
+    "$python" -m venv "$venv"
+fi
+"$venv/bin/python" -m pip install --quiet --upgrade pip
+"$venv/bin/python" -m pip install --quiet "maturin>=1.16,<2" "numpy>=1.21" pytest \
+    "gymnasium>=1.0" ruff
+
+echo "== pip install ./crates/ephe-py[gym]"
+# Its own target directory, so that the extension build (which maturin configures with
+# PYO3_BUILD_EXTENSION_MODULE) does not invalidate the workspace's cargo builds.
+CARGO_TARGET_DIR="$root/target/py-build" "$venv/bin/python" -m pip install --quiet \
+    --no-build-isolation --force-reinstall --no-deps "./crates/ephe-py[gym]"
+
+echo "== cargo test --workspace --release"
+cargo test --workspace --release
+
+echo "== pytest crates/ephe-py/tests"
+cargo build --release -p ephe-cli --bin ephe
+EPHE_BIN="$root/target/release/ephe" "$venv/bin/python" -m pytest -q crates/ephe-py/tests
