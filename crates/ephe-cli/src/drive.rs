@@ -19,6 +19,10 @@
 
 use crate::protocol::{Journal, State, told_record};
 use anyhow::{Context, Result, bail};
+use ephe::Report;
+use ephe::runner::{
+    Control, EvalContext, Objective, Outcome, Progress, Runner, StopReason, StopRules,
+};
 use serde_json::{Value, json};
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
@@ -77,8 +81,8 @@ struct Worker {
     /// None once closed (at shutdown).
     stdin: Option<ChildStdin>,
     epoch: u64,
-    /// (candidate id, attempt, when sent).
-    busy: Option<(usize, u32, Instant)>,
+    /// (request index, when sent).
+    busy: Option<(usize, Instant)>,
 }
 
 impl Worker {
@@ -227,210 +231,255 @@ fn parse_reply(line: &str, id: usize) -> Result<Reply> {
     }
 }
 
-/// Runs `options.generations` generations on the state file, evaluating with the
-/// evaluator; the state is saved after each generation.
+/// Runs `options.generations` generations on the state file with the library's loop
+/// (`ephe::runner`), evaluating with the evaluator processes; the state is saved after
+/// each generation, then its told record is journaled.
 pub fn drive(state_path: &Path, options: &DriveOptions) -> Result<()> {
     options.check()?;
     let mut state = crate::protocol::load(state_path)?;
-    let mut journal = Journal::open(state_path)?;
     let (tx, rx) = channel::<Event>();
-    let mut pool = Pool {
-        workers: Vec::with_capacity(options.workers),
-        grace: options.grace,
+    let mut evaluators = Evaluators {
+        pool: Pool {
+            workers: Vec::with_capacity(options.workers),
+            grace: options.grace,
+        },
+        tx,
+        rx,
+        journal: Journal::open(state_path)?,
+        restarts: 0,
+        options,
     };
     for i in 0..options.workers {
-        pool.workers.push(spawn(&options.command, i, 0, &tx)?);
+        let worker = spawn(&options.command, i, 0, &evaluators.tx)?;
+        evaluators.pool.workers.push(worker);
     }
-    let mut restarts = 0u32;
-    for _ in 0..options.generations {
-        let returns = evaluate_generation(
-            &mut state,
-            options,
-            &mut pool.workers,
-            &tx,
-            &rx,
-            &mut journal,
-            &mut restarts,
-        )?;
-        let report = state.tell(&returns)?;
-        // Printed before the state is written, so a closed stdout stops the run before it
-        // commits a generation that nobody saw.
-        crate::io::print_line(
-            &json!({
-                "generation": report.generation,
-                "mean_return": report.returns.mean,
-                "max_return": report.returns.max,
-                "min_return": report.returns.min,
-                "mean_std": report.std.as_ref().map(|_| report.mean_std()),
-            })
-            .to_string(),
-        )?;
-        crate::protocol::save(&state, state_path)?;
-        journal.append(&told_record(&report)).with_context(|| {
-            format!(
-                "generation {} was told and saved in {}, but its told record could not be journaled",
-                report.generation,
-                state_path.display()
-            )
+    let mut told = Journal::open(state_path)?;
+    let rules = StopRules {
+        max_generations: Some(options.generations),
+        target_return: options.target,
+        ..StopRules::default()
+    };
+    let episode_seed = state.episode_seed;
+    let outcome = Runner::new(&mut state)
+        .episode_seed(episode_seed)
+        .max_invalid(options.max_invalid)
+        .stop(rules)
+        .observe(|report: &Report, state: &State, _: &Progress| {
+            commit(state_path, report, state, &mut told)
+                .map(|()| Control::Continue)
+                .map_err(|e| ephe::Error::Observer(format!("{e:#}")))
+        })
+        .run(&mut evaluators)
+        .map_err(|e| match e {
+            // The evaluators' own errors keep their wording.
+            ephe::Error::Objective(m) | ephe::Error::Observer(m) => anyhow::anyhow!(m),
+            ephe::Error::TooManyInvalid { .. } => {
+                anyhow::anyhow!("{e}").context("raise --max-invalid or fix the evaluator")
+            }
+            other => other.into(),
         })?;
-        if options.target.is_some_and(|t| report.returns.max >= t) {
-            eprintln!(
-                "generation {}: best return {} reached the target",
-                report.generation, report.returns.max
-            );
-            break;
-        }
+    if outcome.stop == StopReason::TargetReached
+        && let Some(r) = outcome.reports.last()
+    {
+        eprintln!(
+            "generation {}: best return {} reached the target",
+            r.generation, r.returns.max
+        );
     }
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn evaluate_generation(
-    state: &mut State,
-    options: &DriveOptions,
-    workers: &mut [Worker],
-    tx: &Sender<Event>,
-    rx: &Receiver<Event>,
-    journal: &mut Journal,
-    restarts: &mut u32,
-) -> Result<Vec<f64>> {
-    let asked = state.ask();
-    let generation = asked.generation;
-    let params: Vec<Vec<f64>> = asked.candidates.into_iter().map(|c| c.params).collect();
-    let mut queue: VecDeque<(usize, u32)> = (0..params.len()).map(|i| (i, 0)).collect();
-    let mut results: Vec<Option<f64>> = vec![None; params.len()];
-    let mut restart = |workers: &mut [Worker], w: usize, why: String| -> Result<()> {
-        *restarts += 1;
-        if *restarts > options.max_restarts {
+/// After a told generation: print its line (before the state is written, so a closed
+/// stdout stops the run before it commits a generation that nobody saw), write the state,
+/// journal the told record.
+fn commit(state_path: &Path, report: &Report, state: &State, told: &mut Journal) -> Result<()> {
+    crate::io::print_line(
+        &json!({
+            "generation": report.generation,
+            "mean_return": report.returns.mean,
+            "max_return": report.returns.max,
+            "min_return": report.returns.min,
+            "mean_std": report.std.as_ref().map(|_| report.mean_std()),
+        })
+        .to_string(),
+    )?;
+    crate::protocol::save(state, state_path)?;
+    told.append(&told_record(report)).with_context(|| {
+        format!(
+            "generation {} was told and saved in {}, but its told record could not be journaled",
+            report.generation,
+            state_path.display()
+        )
+    })
+}
+
+/// The evaluator processes as the loop's objective: each request goes to an idle
+/// evaluator; a crashed or hung one is replaced and its request sent again with the same
+/// seed; every evaluation is journaled when its reply arrives.
+struct Evaluators<'a> {
+    pool: Pool,
+    tx: Sender<Event>,
+    rx: Receiver<Event>,
+    journal: Journal,
+    restarts: u32,
+    options: &'a DriveOptions,
+}
+
+impl Objective for Evaluators<'_> {
+    fn evaluate(
+        &mut self,
+        params: &[&[f64]],
+        contexts: &[EvalContext],
+    ) -> ephe::Result<Vec<Outcome>> {
+        self.evaluate_all(params, contexts)
+            .map_err(|e| ephe::Error::Objective(format!("{e:#}")))
+    }
+}
+
+impl Evaluators<'_> {
+    /// Replaces evaluator `w`, counting the restart against `--max-restarts`.
+    fn restart(&mut self, w: usize, why: String) -> Result<()> {
+        self.restarts += 1;
+        if self.restarts > self.options.max_restarts {
             bail!(
                 "{why}; the evaluators were restarted {} times, the limit (--max-restarts)",
-                options.max_restarts
+                self.options.max_restarts
             );
         }
         eprintln!("warning: {why}; restarting it");
+        let workers = &mut self.pool.workers;
         let epoch = workers[w].epoch + 1;
         // A crashed or hung evaluator: no request will reach it, so skip closing stdin.
-        shut_down(std::slice::from_mut(&mut workers[w]), options.grace, false);
-        workers[w] = spawn(&options.command, w, epoch, tx)?;
+        shut_down(
+            std::slice::from_mut(&mut workers[w]),
+            self.options.grace,
+            false,
+        );
+        workers[w] = spawn(&self.options.command, w, epoch, &self.tx)?;
         Ok(())
-    };
-    while results.iter().any(Option::is_none) {
-        // Hand out work to idle evaluators.
-        for w in 0..workers.len() {
-            if workers[w].busy.is_some() {
-                continue;
-            }
-            let Some((id, attempt)) = queue.pop_front() else {
-                break;
-            };
-            let request = json!({
-                "id": id,
-                "generation": generation,
-                "attempt": attempt,
-                "seed": state.episode_seed(generation, id, attempt),
-                "params": params[id],
-            });
-            match workers[w].send(&request.to_string()) {
-                Ok(()) => workers[w].busy = Some((id, attempt, Instant::now())),
-                Err(e) => {
-                    queue.push_front((id, attempt));
-                    restart(
-                        workers,
-                        w,
-                        format!("evaluator {w} does not take requests ({e})"),
-                    )?;
-                }
-            }
-        }
-        let deadline = workers
-            .iter()
-            .filter_map(|w| w.busy.map(|b| b.2 + options.timeout))
-            .min();
-        let wait = deadline.map_or(options.timeout, |d| {
-            d.saturating_duration_since(Instant::now())
-        });
-        match rx.recv_timeout(wait) {
-            Ok((w, epoch, line)) => {
-                if epoch != workers[w].epoch {
-                    continue; // a line from a process already replaced
-                }
-                let Some((id, attempt, sent)) = workers[w].busy else {
-                    match line {
-                        Some(l) => bail!("evaluator {w} printed {l:?} without being asked"),
-                        None => {
-                            restart(workers, w, format!("evaluator {w} exited while idle"))?;
-                            continue;
-                        }
-                    }
-                };
-                let seed = state.episode_seed(generation, id, attempt);
-                let Some(line) = line else {
-                    journal.append(
-                        &json!({"generation": generation, "id": id, "attempt": attempt,
-                        "seed": seed, "params": params[id], "crashed": true}),
-                    )?;
-                    queue.push_front((id, attempt));
-                    workers[w].busy = None;
-                    restart(
-                        workers,
-                        w,
-                        format!("evaluator {w} exited while evaluating candidate {id}"),
-                    )?;
-                    continue;
-                };
-                let seconds = sent.elapsed().as_secs_f64();
-                workers[w].busy = None;
-                match parse_reply(&line, id)? {
-                    Reply::Return(r) => {
-                        journal.append(
-                            &json!({"generation": generation, "id": id, "attempt": attempt,
-                            "seed": seed, "params": params[id], "return": r, "seconds": seconds}),
-                        )?;
-                        results[id] = Some(r);
-                    }
-                    Reply::Invalid(reason) => {
-                        journal.append(
-                            &json!({"generation": generation, "id": id, "attempt": attempt,
-                            "seed": seed, "params": params[id], "invalid": true, "reason": reason,
-                            "seconds": seconds}),
-                        )?;
-                        if attempt >= options.max_invalid {
-                            bail!(
-                                "candidate {id} of generation {generation} was invalid {} times (last: {reason}); raise --max-invalid or fix the evaluator",
-                                attempt + 1
-                            );
-                        }
-                        queue.push_front((id, attempt + 1));
-                    }
-                }
-            }
-            Err(RecvTimeoutError::Timeout) => {
-                let now = Instant::now();
-                for w in 0..workers.len() {
-                    if let Some((id, attempt, sent)) = workers[w].busy
-                        && now >= sent + options.timeout
-                    {
-                        journal.append(&json!({"generation": generation, "id": id, "attempt": attempt,
-                            "seed": state.episode_seed(generation, id, attempt), "params": params[id],
-                            "timed_out": true, "seconds": sent.elapsed().as_secs_f64()}))?;
-                        queue.push_front((id, attempt));
-                        workers[w].busy = None;
-                        restart(
-                            workers,
-                            w,
-                            format!(
-                                "evaluator {w} gave no reply to candidate {id} within {:?} (--timeout)",
-                                options.timeout
-                            ),
-                        )?;
-                    }
-                }
-            }
-            Err(RecvTimeoutError::Disconnected) => bail!("every evaluator is gone"),
-        }
     }
-    // Every slot is filled: the loop ends only then.
-    Ok(results.into_iter().map(|r| r.unwrap_or(f64::NAN)).collect())
+
+    /// One outcome per request; request k is `params[k]` under `contexts[k]`.
+    fn evaluate_all(
+        &mut self,
+        params: &[&[f64]],
+        contexts: &[EvalContext],
+    ) -> Result<Vec<Outcome>> {
+        let timeout = self.options.timeout;
+        let mut queue: VecDeque<usize> = (0..params.len()).collect();
+        let mut results: Vec<Option<Outcome>> = vec![None; params.len()];
+        let record = |k: usize, extra: Value| {
+            let c = &contexts[k];
+            let mut r = json!({"generation": c.generation, "id": c.sample,
+                "attempt": c.attempt, "seed": c.seed, "params": params[k]});
+            if let (Some(r), Value::Object(extra)) = (r.as_object_mut(), extra) {
+                r.extend(extra);
+            }
+            r
+        };
+        while results.iter().any(Option::is_none) {
+            // Hand out work to idle evaluators.
+            for w in 0..self.pool.workers.len() {
+                if self.pool.workers[w].busy.is_some() {
+                    continue;
+                }
+                let Some(k) = queue.pop_front() else {
+                    break;
+                };
+                let c = &contexts[k];
+                let request = json!({
+                    "id": c.sample,
+                    "generation": c.generation,
+                    "attempt": c.attempt,
+                    "seed": c.seed,
+                    "params": params[k],
+                });
+                match self.pool.workers[w].send(&request.to_string()) {
+                    Ok(()) => self.pool.workers[w].busy = Some((k, Instant::now())),
+                    Err(e) => {
+                        queue.push_front(k);
+                        self.restart(w, format!("evaluator {w} does not take requests ({e})"))?;
+                    }
+                }
+            }
+            let deadline = self
+                .pool
+                .workers
+                .iter()
+                .filter_map(|w| w.busy.map(|b| b.1 + timeout))
+                .min();
+            let wait = deadline.map_or(timeout, |d| d.saturating_duration_since(Instant::now()));
+            match self.rx.recv_timeout(wait) {
+                Ok((w, epoch, line)) => {
+                    if epoch != self.pool.workers[w].epoch {
+                        continue; // a line from a process already replaced
+                    }
+                    let Some((k, sent)) = self.pool.workers[w].busy else {
+                        match line {
+                            Some(l) => bail!("evaluator {w} printed {l:?} without being asked"),
+                            None => {
+                                self.restart(w, format!("evaluator {w} exited while idle"))?;
+                                continue;
+                            }
+                        }
+                    };
+                    let id = contexts[k].sample;
+                    let Some(line) = line else {
+                        self.journal.append(&record(k, json!({"crashed": true})))?;
+                        queue.push_front(k);
+                        self.pool.workers[w].busy = None;
+                        self.restart(
+                            w,
+                            format!("evaluator {w} exited while evaluating candidate {id}"),
+                        )?;
+                        continue;
+                    };
+                    let seconds = sent.elapsed().as_secs_f64();
+                    self.pool.workers[w].busy = None;
+                    match parse_reply(&line, id)? {
+                        Reply::Return(r) => {
+                            self.journal
+                                .append(&record(k, json!({"return": r, "seconds": seconds})))?;
+                            results[k] = Some(Outcome::Return(r));
+                        }
+                        Reply::Invalid(reason) => {
+                            self.journal.append(&record(
+                                k,
+                                json!({"invalid": true, "reason": reason, "seconds": seconds}),
+                            ))?;
+                            results[k] = Some(Outcome::Invalid(reason));
+                        }
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => {
+                    let now = Instant::now();
+                    for w in 0..self.pool.workers.len() {
+                        if let Some((k, sent)) = self.pool.workers[w].busy
+                            && now >= sent + timeout
+                        {
+                            let seconds = sent.elapsed().as_secs_f64();
+                            self.journal.append(&record(
+                                k,
+                                json!({"timed_out": true, "seconds": seconds}),
+                            ))?;
+                            queue.push_front(k);
+                            self.pool.workers[w].busy = None;
+                            self.restart(
+                                w,
+                                format!(
+                                    "evaluator {w} gave no reply to candidate {} within {timeout:?} (--timeout)",
+                                    contexts[k].sample
+                                ),
+                            )?;
+                        }
+                    }
+                }
+                Err(RecvTimeoutError::Disconnected) => bail!("every evaluator is gone"),
+            }
+        }
+        // Every slot is filled: the loop ends only then.
+        Ok(results.into_iter().flatten().collect())
+    }
 }
 
 #[cfg(test)]

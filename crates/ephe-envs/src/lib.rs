@@ -9,6 +9,11 @@
 //!   TASKS.md's ([`PendulumConfig`], [`CartPoleConfig`], [`RobotConfig`]).
 //! - A [`Policy`] maps observations to actions deterministically: [`RbfPolicy`],
 //!   [`LinearPolicy`], [`SwitchingController`] (linear stabilizer + CPG destabilizer).
+//! - Your own task: [`generic::EpisodicEnv`] (vector observations and actions) and
+//!   [`generic::ParamPolicy`] (a policy set by a parameter vector: [`generic::Linear`] with
+//!   bias and clipping, [`generic::Rbf`], [`generic::Switching`]) meet in
+//!   [`generic::rollout`]; the paper's environments plug in through
+//!   [`generic::ScalarAction`].
 //! - A [`Task`] joins an environment, its policy and the horizon into one black box:
 //!   parameters and an episode seed in, an [`Episode`] out; plus the task's deterministic
 //!   evaluation protocol ([`Task::evaluate`]).
@@ -27,6 +32,7 @@ pub mod cartpole;
 pub mod controller;
 pub mod env;
 pub mod error;
+pub mod generic;
 pub mod math;
 pub mod pendulum;
 pub mod policy;

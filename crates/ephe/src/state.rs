@@ -182,6 +182,41 @@ impl State {
     }
 }
 
+/// A state is an optimizer: its tell also keeps the best episode and the last report, so
+/// the library's loop can run on it and checkpoint it as a state file.
+impl Optimizer for State {
+    fn dim(&self) -> usize {
+        self.optimizer.dim()
+    }
+    fn population(&self) -> usize {
+        self.optimizer.population()
+    }
+    fn generation(&self) -> u64 {
+        self.optimizer.generation()
+    }
+    fn mean(&self) -> &[f64] {
+        self.optimizer.mean()
+    }
+    fn std(&self) -> Option<&[f64]> {
+        self.optimizer.std()
+    }
+    fn ask(&mut self) -> &crate::Candidates {
+        self.optimizer.ask()
+    }
+    fn pending(&self) -> Option<&crate::Candidates> {
+        self.optimizer.pending()
+    }
+    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        State::tell(self, returns)
+    }
+    fn step_scales(&self) -> Option<Vec<f64>> {
+        self.optimizer.step_scales()
+    }
+    fn condition_number(&self) -> Option<f64> {
+        self.optimizer.condition_number()
+    }
+}
+
 /// One candidate as `ask` prints it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CandidateOut {

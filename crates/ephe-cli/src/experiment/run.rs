@@ -4,6 +4,7 @@
 use super::spec::ExperimentSpec;
 use crate::io::atomic_write_fast;
 use anyhow::{Context, Result, bail};
+use ephe::runner::{Batched, Control, Runner, StopRules};
 use ephe::seed::{self, Stream};
 use ephe::{AnyOptimizer, Error as OptError, MethodConfig, Optimizer};
 use ephe_envs::Evaluation;
@@ -148,19 +149,19 @@ fn run_job(
             Err(_) => vec![f64::NAN; ps.len()],
         }
     };
-    let mut done_now = 0;
-    while (state.rows.len() as u64) < spec.iterations {
-        if control.stop_after.is_some_and(|s| done_now >= s) {
-            return Ok(None);
-        }
-        let iteration = state.rows.len() as u64 + 1;
-        let row = if state.diverged_at.is_some() {
-            diverged_row(iteration)
-        } else {
-            let batch = task.batch_lanes();
-            match ephe::generation_batched(&mut state.optimizer, batch, &objective, episode_root) {
-                Ok(report) => match task.evaluate_batch(state.optimizer.mean()) {
-                    Ok(eval) => Row {
+    let todo = spec.iterations - (state.rows.len() as u64).min(spec.iterations);
+    let budget = control.stop_after.map_or(todo, |s| s.min(todo));
+    let interrupted = budget < todo;
+    let mut rows = std::mem::take(&mut state.rows);
+    let mut diverged_at = state.diverged_at;
+    if diverged_at.is_none() && budget > 0 {
+        // The library's loop, one iteration per generation; after each, the mean policy's
+        // evaluation makes the row, and the job's checkpoint is written.
+        let mut record = |report: &ephe::Report, opt: &AnyOptimizer, _: &ephe::runner::Progress| {
+            let iteration = rows.len() as u64 + 1;
+            let (row, control) = match task.evaluate_batch(opt.mean()) {
+                Ok(eval) => (
+                    Row {
                         iteration,
                         mean_return: report.returns.mean,
                         max_return: report.returns.max,
@@ -169,24 +170,62 @@ fn run_job(
                         mean_std: Some(fd_std.unwrap_or_else(|| report.mean_std())),
                         diverged: false,
                     },
-                    Err(_) => {
-                        state.diverged_at = Some(iteration);
-                        diverged_row(iteration)
-                    }
-                },
-                Err(OptError::NonFiniteReturn { .. } | OptError::Diverged { .. }) => {
-                    state.diverged_at = Some(iteration);
-                    diverged_row(iteration)
+                    Control::Continue,
+                ),
+                Err(_) => {
+                    diverged_at = Some(iteration);
+                    (diverged_row(iteration), Control::Stop("diverged".into()))
                 }
-                Err(e) => return Err(e.into()),
+            };
+            rows.push(row);
+            if let Some(p) = &checkpoint {
+                save_job(p, m, r, opt, &rows, diverged_at)
+                    .map_err(|e| OptError::Observer(format!("{e:#}")))?;
             }
+            progress.inc(1);
+            Ok(control)
         };
-        state.rows.push(row);
-        done_now += 1;
-        if let Some(p) = &checkpoint {
-            atomic_write_fast(p, &serde_json::to_vec(&state)?)?;
+        let batched = &mut Batched {
+            chunk: task.batch_lanes(),
+            f: &objective,
+        };
+        let ran = Runner::new(&mut state.optimizer)
+            .episode_seed(episode_root)
+            .max_invalid(0)
+            .stop(StopRules::generations(budget))
+            .observe(&mut record)
+            .run(batched);
+        match ran {
+            Ok(_) => {}
+            // A rejected update (non-finite returns of diverged parameters, an overflow):
+            // the run has diverged at this iteration.
+            Err(
+                OptError::NonFiniteReturn { .. }
+                | OptError::Diverged { .. }
+                | OptError::Overflow { .. },
+            ) => {
+                let iteration = rows.len() as u64 + 1;
+                diverged_at = Some(iteration);
+                rows.push(diverged_row(iteration));
+                progress.inc(1);
+            }
+            Err(e) => return Err(e.into()),
         }
+    }
+    // A diverged run scores 0 for its remaining iterations (within this call's budget).
+    let end = (spec.iterations - todo + budget) as usize;
+    while diverged_at.is_some() && rows.len() < end {
+        let iteration = rows.len() as u64 + 1;
+        rows.push(diverged_row(iteration));
         progress.inc(1);
+    }
+    if let Some(p) = &checkpoint {
+        save_job(p, m, r, &state.optimizer, &rows, diverged_at)?;
+    }
+    state.rows = rows;
+    state.diverged_at = diverged_at;
+    if interrupted {
+        return Ok(None);
     }
     let evaluation = match state.diverged_at {
         Some(_) => None,
@@ -200,6 +239,33 @@ fn run_job(
         evaluation,
         diverged_at: state.diverged_at,
     }))
+}
+
+/// Writes a job's checkpoint (fast: a lost checkpoint only costs a recomputation).
+fn save_job(
+    path: &Path,
+    method: usize,
+    run: usize,
+    optimizer: &AnyOptimizer,
+    rows: &[Row],
+    diverged_at: Option<u64>,
+) -> Result<()> {
+    #[derive(Serialize)]
+    struct View<'a> {
+        method: usize,
+        run: usize,
+        optimizer: &'a AnyOptimizer,
+        rows: &'a [Row],
+        diverged_at: Option<u64>,
+    }
+    let view = View {
+        method,
+        run,
+        optimizer,
+        rows,
+        diverged_at,
+    };
+    atomic_write_fast(path, &serde_json::to_vec(&view)?)
 }
 
 /// A diverged run scores 0 from its divergence on: its policy is unusable \[our choice\].
