@@ -102,12 +102,6 @@ fn atomic_write(path: &Path, text: &str) -> PyResult<()> {
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    if !dir.is_dir() {
-        return Err(error(format!(
-            "the directory {} of the state file does not exist",
-            dir.display()
-        )));
-    }
     let io = |what: &str, e: std::io::Error| error(format!("{what} {}: {e}", path.display()));
     let mut tmp =
         tempfile::NamedTempFile::new_in(dir).map_err(|e| io("creating a temporary file for", e))?;
@@ -189,6 +183,16 @@ impl PyState {
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
         let text = self.to_json()?;
         py.detach(|| {
+            let dir = path
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            if !dir.is_dir() {
+                return Err(error(format!(
+                    "the directory {} of the state file does not exist",
+                    dir.display()
+                )));
+            }
             let _lock = lock(&path)?;
             atomic_write(&path, &text)
         })

@@ -3,9 +3,11 @@
 It is deliberately thin: ask, evaluate with the episode seeds of the state file, retry
 invalid episodes with the next attempt's seed, tell, checkpoint, stop. The seeds and the
 rules are those of ``ephe drive`` (docs/protocol.md), so a run checkpointed here can go on
-under the CLI and back. The generation loop of the Rust library (``ephe::run``) is meant to
-own this logic once it has hooks for invalid episodes and checkpoints; this function will
-then call it and keep its signature.
+under the CLI and back. The stop reasons are named as the Rust ``ephe::StopReason``. The
+Rust library's generation loop (``ephe::runner::Runner``: objectives, invalid episodes, stop
+rules, observers, checkpoints) is to replace this loop's internals, with a Python objective
+and callback behind its ``Objective`` and ``Observer`` traits; this function keeps its
+signature and results then.
 """
 
 from __future__ import annotations
@@ -39,7 +41,8 @@ class OptimizeResult:
 
     Attributes:
         reports: one :class:`Report` per generation run, in order.
-        stop: why the run ended: "generations", "target", "max_episodes" or "callback".
+        stop: why the run ended, named as the Rust ``ephe::StopReason``: "max_generations",
+            "episode_budget", "target_reached", or "callback" (the callback returned True).
         episodes: objective evaluations made, invalid ones included.
         invalid: evaluations that were invalid (and retried).
         mean: the optimizer's mean at the end: the policy to deploy.
@@ -48,7 +51,7 @@ class OptimizeResult:
     """
 
     reports: list[Report] = field(default_factory=list)
-    stop: str = "generations"
+    stop: str = "max_generations"
     episodes: int = 0
     invalid: int = 0
     mean: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -163,7 +166,7 @@ def optimize(
         for done in range(int(generations)):
             n = optimizer.population
             if max_episodes is not None and result.episodes + n > max_episodes:
-                result.stop = "max_episodes"
+                result.stop = "episode_budget"
                 break
             returns = _evaluate(objective, optimizer, batch, max_invalid, result)
             report = optimizer.tell(returns)
@@ -174,7 +177,7 @@ def optimize(
                 end_generation()
             bar.update(done + 1, report)
             if target is not None and report.max_return >= target:
-                result.stop = "target"
+                result.stop = "target_reached"
                 break
             if callback is not None and callback(report, optimizer) is True:
                 result.stop = "callback"

@@ -1,0 +1,108 @@
+"""A run moves between Python and the CLI: same candidates, bit for bit, and one state file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pytest
+
+import ephe
+
+MEAN = [0.5, -1.0, 2.0]
+COMMON = ["--seed", "11", "--episode-seed", "5", "--initial-mean", json.dumps(MEAN)]
+
+# (CLI flags, the same optimizer built in Python)
+CASES: dict[str, tuple[list[str], Callable[[], ephe.Optimizer]]] = {
+    "ephe": (
+        ["--method", "ephe", "--initial-std", "0.7", "--population", "8", "--elite", "3"],
+        lambda: ephe.EPHE(MEAN, 0.7, population=8, elite=3, seed=11, episode_seed=5),
+    ),
+    "ephe_full": (
+        ["--method", "ephe_full", "--initial-std", "[0.7, 0.2, 1.5]", "--population", "8", "--elite", "4"],
+        lambda: ephe.EPHEFull(MEAN, [0.7, 0.2, 1.5], population=8, elite=4, seed=11, episode_seed=5),
+    ),
+    "pgpe": (
+        [
+            "--method", "pgpe", "--initial-std", "[0.7, 0.2, 1.5]", "--learning-rate-mean",
+            "0.2", "--learning-rate-std", "0.05", "--population", "6", "--symmetric",
+        ],
+        lambda: ephe.PGPE(
+            MEAN, [0.7, 0.2, 1.5], 0.2, 0.05, population=6, symmetric=True, seed=11,
+            episode_seed=5,
+        ),
+    ),
+    "fd": (
+        ["--method", "fd", "--perturbation", "0.3", "--learning-rate", "0.1", "--population", "7"],
+        lambda: ephe.FD(MEAN, 0.3, 0.1, population=7, seed=11, episode_seed=5),
+    ),
+    "cmaes": (
+        ["--method", "cmaes", "--initial-std", "0.7"],
+        lambda: ephe.CMAES(MEAN, 0.7, seed=11, episode_seed=5),
+    ),
+}  # fmt: skip
+
+
+def returns_of(params: np.ndarray) -> np.ndarray:
+    """Positive, distinct returns (EPHE's raw weights need them)."""
+    return 1.0 + np.exp(-((params - 0.3) ** 2).sum(axis=1))
+
+
+def cli_candidates(out: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    params = np.array([c["params"] for c in out["candidates"]], dtype=np.float64)
+    seeds = np.array([c["seed"] for c in out["candidates"]], dtype=np.uint64)
+    return params, seeds
+
+
+@pytest.mark.parametrize("method", sorted(CASES))
+def test_python_asks_what_the_cli_asks_bit_for_bit(
+    method: str, cli: Callable[..., Any], tmp_path: Path
+) -> None:
+    flags, build = CASES[method]
+    state = tmp_path / "run.json"
+    cli("init", "--state", str(state), *flags, *COMMON)
+    made = build()
+    # The same config gives the same state file, byte for byte.
+    assert made.to_json() == state.read_text()
+    loaded = ephe.load(state)
+    assert type(loaded) is type(made) and loaded == made
+    cli_params, cli_seeds = cli_candidates(cli("ask", "--state", str(state)))
+    for opt in (made, loaded):
+        x = opt.ask()
+        assert x.dtype == np.float64 and x.shape == cli_params.shape
+        assert x.tobytes() == cli_params.tobytes()
+        assert opt.seeds is not None and opt.seeds.tobytes() == cli_seeds.tobytes()
+        assert [opt.episode_seed(i) for i in range(len(x))] == cli_seeds.tolist()
+
+
+@pytest.mark.parametrize("method", sorted(CASES))
+def test_a_state_saved_by_python_goes_on_under_the_cli_and_back(
+    method: str, cli: Callable[..., Any], tmp_path: Path
+) -> None:
+    _, build = CASES[method]
+    opt = build()
+    twin = build()  # the same run, told the same returns, entirely in Python
+    for _ in range(2):
+        for o in (opt, twin):
+            o.tell(returns_of(o.ask()))
+    state = tmp_path / "run.json"
+    opt.save(state)
+    status = cli("status", "--state", str(state))
+    assert status["method"] == method and status["generation"] == 2
+    assert status["pending"] is False
+    assert np.array(status["mean"]).tobytes() == opt.mean.tobytes()
+    assert status["last_report"]["returns"]["max"] == opt.last_report.max_return
+    assert status == opt.status()
+    params, _ = cli_candidates(cli("ask", "--state", str(state)))
+    assert params.tobytes() == twin.ask().tobytes()
+    returns = returns_of(params)
+    (tmp_path / "r.json").write_text(json.dumps(returns.tolist()))
+    report = cli("tell", "--state", str(state), "--returns", str(tmp_path / "r.json"))
+    back = ephe.load(state)
+    twin.tell(returns)
+    assert back.generation == 3
+    assert np.array(report["mean"]).tobytes() == back.mean.tobytes()
+    assert back == twin
+    assert back.to_json() == twin.to_json()
