@@ -6,10 +6,9 @@ import json
 from pathlib import Path
 from typing import Any, Callable
 
+import ephe
 import numpy as np
 import pytest
-
-import ephe
 
 MEAN = [0.5, -1.0, 2.0]
 COMMON = ["--seed", "11", "--episode-seed", "5", "--initial-mean", json.dumps(MEAN)]
@@ -21,8 +20,11 @@ CASES: dict[str, tuple[list[str], Callable[[], ephe.Optimizer]]] = {
         lambda: ephe.EPHE(MEAN, 0.7, population=8, elite=3, seed=11, episode_seed=5),
     ),
     "ephe_full": (
-        ["--method", "ephe_full", "--initial-std", "[0.7, 0.2, 1.5]", "--population", "8", "--elite", "4"],
-        lambda: ephe.EPHEFull(MEAN, [0.7, 0.2, 1.5], population=8, elite=4, seed=11, episode_seed=5),
+        ["--method", "ephe_full", "--initial-std", "[0.7, 0.2, 1.5]", "--population", "8",
+         "--elite", "4"],
+        lambda: ephe.EPHEFull(
+            MEAN, [0.7, 0.2, 1.5], population=8, elite=4, seed=11, episode_seed=5
+        ),
     ),
     "pgpe": (
         [

@@ -8,10 +8,9 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
+import ephe
 import numpy as np
 import pytest
-
-import ephe
 
 NAN = math.nan
 
@@ -75,13 +74,13 @@ def test_config_errors_carry_the_rust_message(build: Callable[[], Any], message:
 
 @pytest.mark.parametrize(("build", "message"), SETTING_ERRORS)
 def test_setting_errors_are_clear(build: Callable[[], Any], message: str) -> None:
-    with pytest.raises(ephe.EpheError, match=None) as e:
+    with pytest.raises(ephe.EpheError) as e:
         build()
     assert message in str(e.value), str(e.value)
 
 
 def test_the_base_class_is_abstract() -> None:
-    with pytest.raises(TypeError, match="ephe.EPHE"):
+    with pytest.raises(TypeError, match=r"use ephe\.EPHE"):
         ephe.Optimizer()
 
 
@@ -106,7 +105,8 @@ TELL_ERRORS: list[tuple[Any, str]] = [
     ([1.0, 2.0, 3.0, NAN, 5.0, 6.0],
      "return of candidate 3 is NaN; every return must be finite (report a failed episode as "
      "a low finite return)"),
-    (np.array([1, 2, 3, 4, 5, np.inf]), "return of candidate 5 is inf; every return must be finite"),
+    (np.array([1, 2, 3, 4, 5, np.inf]),
+     "return of candidate 5 is inf; every return must be finite"),
     ([2.0, 1.0, 0.0, -1.0, -2.0, -3.0],
      "EPHE with weights = \"raw\" needs strictly positive returns (the paper's assumption), "
      "but elite candidate 2 returned 0; make the reward positive (e.g. exp(-cost)) or set "
@@ -200,7 +200,7 @@ def test_save_is_refused_while_an_ephe_command_holds_the_lock(tmp_path: Path) ->
         held.write("4242")
         held.flush()
         opt.ask()
-        with pytest.raises(ephe.EpheError, match="run.json is in use by process 4242"):
+        with pytest.raises(ephe.EpheError, match=r"run\.json is in use by process 4242"):
             opt.save(state)
     assert ephe.load(state).pending is False  # the file on disk is the earlier one
     opt.save(state)

@@ -6,10 +6,9 @@ import copy
 import pickle
 from typing import Callable
 
+import ephe
 import numpy as np
 import pytest
-
-import ephe
 
 BUILDERS: dict[str, Callable[[], ephe.Optimizer]] = {
     "ephe": lambda: ephe.EPHE(np.zeros(5), 1.0, seed=3, episode_seed=9),

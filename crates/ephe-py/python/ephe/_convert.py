@@ -72,7 +72,9 @@ def seed_vector(value: Any, what: str = "seeds") -> np.ndarray:
     if isinstance(value, (str, bytes)):
         raise EpheError(f"{what} must be integers, got the string {value!r}")
     try:
-        a = np.asarray(value)
+        # Python ints are read one by one: numpy would turn a list holding ints above 2**63
+        # into float64, losing the seeds' low bits.
+        a = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)
     except (TypeError, ValueError) as e:
         raise EpheError(f"{what} must be a 1-D array of integers: {e}") from None
     if a.ndim != 1:

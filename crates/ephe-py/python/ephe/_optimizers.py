@@ -472,9 +472,7 @@ class CMAES(Optimizer):
         )
 
 
-_CLASSES: dict[str, type[Optimizer]] = {
-    c.method: c for c in (EPHE, EPHEFull, PGPE, FD, CMAES)
-}
+_CLASSES: dict[str, type[Optimizer]] = {c.method: c for c in (EPHE, EPHEFull, PGPE, FD, CMAES)}
 
 
 def from_json(text: str) -> Optimizer:

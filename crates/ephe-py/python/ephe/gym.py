@@ -133,7 +133,9 @@ class LinearPolicy:
     ``W obs + b`` (the first on ties), offset by the space's ``start``.
     """
 
-    def __init__(self, observation_space: spaces.Space[Any], action_space: spaces.Space[Any]) -> None:
+    def __init__(
+        self, observation_space: spaces.Space[Any], action_space: spaces.Space[Any]
+    ) -> None:
         """A policy for these spaces.
 
         Args:
