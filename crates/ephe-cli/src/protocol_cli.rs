@@ -77,6 +77,9 @@ pub struct MethodFlags {
     /// Symmetric sampling (pgpe).
     #[arg(long)]
     pub symmetric: bool,
+    /// Tell costs (lower is better) instead of returns: tell negates them.
+    #[arg(long)]
+    pub minimize: bool,
     /// Perturbation bounds (fd): a number or a JSON array.
     #[arg(long)]
     pub perturbation: Option<String>,
@@ -133,6 +136,9 @@ impl MethodFlags {
             }
             if self.symmetric {
                 obj.insert("symmetric".into(), true.into());
+            }
+            if self.minimize {
+                obj.insert("minimize".into(), true.into());
             }
             serde_json::from_value(Value::Object(obj)).context(
                 "the flags do not make a valid method config (a flag given to a method that does not have it, or a required one missing)",

@@ -28,7 +28,9 @@
 //! ```
 
 use crate::error::{Error, Result};
-use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_state, check_tell, ranking};
+use crate::optimizer::{
+    Details, Optimizer, Report, ReturnStats, check_state, check_tell, oriented, ranking,
+};
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
 use nalgebra::{DMatrix, DVector};
@@ -50,6 +52,10 @@ pub struct CmaesConfig {
     /// Seed of the candidate sampling streams.
     #[serde(default)]
     pub seed: u64,
+    /// Tell costs instead of returns: `tell` negates what it is given, so minimising f is
+    /// maximising -f bit for bit; reports and stop rules then see the returns -f.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub minimize: bool,
 }
 
 impl CmaesConfig {
@@ -60,6 +66,7 @@ impl CmaesConfig {
             initial_mean,
             initial_std: initial_std.into(),
             seed: 0,
+            minimize: false,
         }
     }
 
@@ -72,6 +79,12 @@ impl CmaesConfig {
     /// Sets the seed.
     pub fn seed(mut self, seed: u64) -> Self {
         self.seed = seed;
+        self
+    }
+
+    /// Tell costs (minimised) instead of returns (maximised).
+    pub fn minimize(mut self, minimize: bool) -> Self {
+        self.minimize = minimize;
         self
     }
 
@@ -422,6 +435,7 @@ impl Optimizer for Cmaes {
     }
 
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        let returns = &*oriented(returns, self.state.config.minimize);
         check_tell(self.state.generation, self.state.pending.as_ref(), returns)?;
         let eigen = self.eigen().clone();
         let st = &self.state;

@@ -25,7 +25,7 @@
 //! Life and Robotics 21 (2016) 125-131, DOI 10.1007/s10015-015-0260-7.
 
 use crate::error::{Error, Result};
-use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_tell, ranking};
+use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_tell, oriented, ranking};
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
 use rand_distr::{Distribution, StandardNormal};
@@ -75,6 +75,10 @@ pub struct EpheConfig {
     /// Seed of the candidate sampling streams.
     #[serde(default)]
     pub seed: u64,
+    /// Tell costs instead of returns: `tell` negates what it is given, so minimising f is
+    /// maximising -f bit for bit; reports and stop rules then see the returns -f.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub minimize: bool,
 }
 
 fn default_population() -> usize {
@@ -98,6 +102,7 @@ impl EpheConfig {
             weights: Weights::Raw,
             std_floor: default_std_floor(),
             seed: 0,
+            minimize: false,
         }
     }
 
@@ -122,6 +127,12 @@ impl EpheConfig {
     /// Sets the seed.
     pub fn seed(mut self, seed: u64) -> Self {
         self.seed = seed;
+        self
+    }
+
+    /// Tell costs (minimised) instead of returns (maximised).
+    pub fn minimize(mut self, minimize: bool) -> Self {
+        self.minimize = minimize;
         self
     }
 
@@ -241,6 +252,7 @@ impl Optimizer for Ephe {
     }
 
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        let returns = &*oriented(returns, self.config.minimize);
         let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
         let k = self.config.elite;
         // "Select K best trajectories from the sorted R(h^n)".

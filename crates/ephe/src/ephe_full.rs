@@ -41,7 +41,9 @@
 
 use crate::ephe::{EpheConfig, elite_weights, relative_weight_sum, weighted_mean};
 use crate::error::{Error, Result};
-use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_state, check_tell, ranking};
+use crate::optimizer::{
+    Details, Optimizer, Report, ReturnStats, check_state, check_tell, oriented, ranking,
+};
 use crate::param::Candidates;
 use crate::seed::{self, Stream};
 use nalgebra::DMatrix;
@@ -276,6 +278,7 @@ impl Optimizer for EpheFull {
     }
 
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        let returns = &*oriented(returns, self.state.config.minimize);
         let candidates = check_tell(self.state.generation, self.state.pending.as_ref(), returns)?;
         let k = self.state.config.elite;
         let order = ranking(returns);

@@ -24,8 +24,8 @@
 
 use crate::error::{Error, Result};
 use crate::optimizer::{
-    Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm, pow2_scale,
-    unsampleable,
+    Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm, oriented,
+    pow2_scale, unsampleable,
 };
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
@@ -50,6 +50,10 @@ pub struct FdConfig {
     /// Seed of the perturbation streams.
     #[serde(default)]
     pub seed: u64,
+    /// Tell costs instead of returns: `tell` negates what it is given, so minimising f is
+    /// maximising -f bit for bit; reports and stop rules then see the returns -f.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub minimize: bool,
 }
 
 fn default_population() -> usize {
@@ -69,6 +73,7 @@ impl FdConfig {
             perturbation: perturbation.into(),
             learning_rate: learning_rate.into(),
             seed: 0,
+            minimize: false,
         }
     }
 
@@ -81,6 +86,12 @@ impl FdConfig {
     /// Sets the seed.
     pub fn seed(mut self, seed: u64) -> Self {
         self.seed = seed;
+        self
+    }
+
+    /// Tell costs (minimised) instead of returns (maximised).
+    pub fn minimize(mut self, minimize: bool) -> Self {
+        self.minimize = minimize;
         self
     }
 
@@ -232,6 +243,7 @@ impl Optimizer for FiniteDifference {
     }
 
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        let returns = &*oriented(returns, self.config.minimize);
         let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
         // The exact perturbations, drawn again from their streams (candidate - theta
         // would round).

@@ -238,6 +238,15 @@ pub(crate) fn check_tell<'a>(
     Ok(candidates)
 }
 
+/// The returns as the method maximises them: negated when the config minimises costs.
+pub(crate) fn oriented(values: &[f64], minimize: bool) -> std::borrow::Cow<'_, [f64]> {
+    if minimize {
+        std::borrow::Cow::Owned(values.iter().map(|v| -v).collect())
+    } else {
+        std::borrow::Cow::Borrowed(values)
+    }
+}
+
 /// Indices of `returns` from best to worst; ties keep the lower index first, so the order
 /// (and every sum taken in it) does not depend on how candidates were numbered.
 pub(crate) fn ranking(returns: &[f64]) -> Vec<usize> {

@@ -23,8 +23,8 @@
 use crate::ephe::sample_gaussian;
 use crate::error::{Error, Result};
 use crate::optimizer::{
-    Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm, pow2_scale, ranking,
-    unsampleable,
+    Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm, oriented,
+    pow2_scale, ranking, unsampleable,
 };
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
@@ -55,6 +55,10 @@ pub struct PgpeConfig {
     /// Seed of the candidate sampling streams.
     #[serde(default)]
     pub seed: u64,
+    /// Tell costs instead of returns: `tell` negates what it is given, so minimising f is
+    /// maximising -f bit for bit; reports and stop rules then see the returns -f.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub minimize: bool,
 }
 
 fn default_population() -> usize {
@@ -81,6 +85,7 @@ impl PgpeConfig {
             symmetric: false,
             std_floor: default_std_floor(),
             seed: 0,
+            minimize: false,
         }
     }
 
@@ -99,6 +104,12 @@ impl PgpeConfig {
     /// Sets the seed.
     pub fn seed(mut self, seed: u64) -> Self {
         self.seed = seed;
+        self
+    }
+
+    /// Tell costs (minimised) instead of returns (maximised).
+    pub fn minimize(mut self, minimize: bool) -> Self {
+        self.minimize = minimize;
         self
     }
 
@@ -286,6 +297,7 @@ impl Optimizer for Pgpe {
     }
 
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        let returns = &*oriented(returns, self.config.minimize);
         let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
         let stats = ReturnStats::of(returns);
         // Sums run in rank order, so relabelling the candidates changes no bit.

@@ -357,3 +357,45 @@ fn logs_are_written_per_generation() {
     assert_eq!(last["generation"], 2);
     assert_eq!(last["episodes"], 60);
 }
+
+#[test]
+fn minimize_on_a_cost_is_maximize_on_its_negation_bit_for_bit() {
+    let cost = |t: &[f64], c: EvalContext| sphere(t, c).abs() + 0.5;
+    let with = |minimize: bool| -> Vec<MethodConfig> {
+        let m = vec![0.3, -0.2, 0.1];
+        vec![
+            MethodConfig::Ephe(
+                EpheConfig::new(m.clone(), 1.0)
+                    .weights(Weights::Rank)
+                    .minimize(minimize),
+            ),
+            MethodConfig::EpheFull(
+                EpheConfig::new(m.clone(), 1.0)
+                    .weights(Weights::Shifted)
+                    .minimize(minimize),
+            ),
+            MethodConfig::Pgpe(
+                ephe::PgpeConfig::new(m.clone(), 1.0, 1e-2, 1e-3).minimize(minimize),
+            ),
+            MethodConfig::Fd(ephe::FdConfig::new(m.clone(), 0.5, 1e-2).minimize(minimize)),
+            MethodConfig::Cmaes(CmaesConfig::new(m, 1.0).minimize(minimize)),
+        ]
+    };
+    for (min_config, max_config) in with(true).into_iter().zip(with(false)) {
+        let run = |config: MethodConfig, sign: f64| {
+            let mut o = config.build().unwrap();
+            let out = Runner::new(&mut o)
+                .stop(StopRules::generations(12))
+                .run(&mut Parallel(move |t: &[f64], c| sign * cost(t, c)))
+                .unwrap();
+            (out.reports, o.mean().to_vec(), o.std().map(<[f64]>::to_vec))
+        };
+        let name = min_config.name();
+        let minimised = run(min_config, 1.0);
+        let maximised = run(max_config, -1.0);
+        assert_eq!(minimised, maximised, "{name}");
+    }
+    // The switch is off by default and not written when off (old files stay the same).
+    let v = serde_json::to_value(EpheConfig::new(vec![0.0], 1.0)).unwrap();
+    assert!(v.get("minimize").is_none(), "{v}");
+}
