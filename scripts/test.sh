@@ -13,6 +13,8 @@ root="$(pwd)"
 venv="$root/target/py-venv"
 python="${PYTHON:-python3}"
 
+export PATH="$venv/bin:$PATH"  # maturin, the PEP 517 backend, runs from the venv
+
 echo "== python venv ($venv)"
 if [ ! -x "$venv/bin/python" ]; then
     "$python" -m venv "$venv"
@@ -22,6 +24,8 @@ fi
     "gymnasium>=1.0" ruff
 
 echo "== pip install ./crates/ephe-py[gym]"
+# The documented install command, with the build tools of the venv (--no-build-isolation)
+# and a fresh build every time (--force-reinstall; the dependencies are installed above).
 # Its own target directory, so that the extension build (which maturin configures with
 # PYO3_BUILD_EXTENSION_MODULE) does not invalidate the workspace's cargo builds.
 CARGO_TARGET_DIR="$root/target/py-build" "$venv/bin/python" -m pip install --quiet \

@@ -203,7 +203,10 @@ impl PyState {
     fn ask<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let candidates = self.inner.optimizer.ask();
         let (n, dim) = (candidates.len(), candidates.dim());
-        let data: Vec<f64> = candidates.iter().flatten().copied().collect();
+        let mut data = Vec::with_capacity(n * dim);
+        for row in candidates.iter() {
+            data.extend_from_slice(row);
+        }
         let array = Array2::from_shape_vec((n, dim), data)
             .map_err(|e| error(format!("candidate matrix: {e}")))?;
         Ok(array.into_pyarray(py))
