@@ -69,9 +69,9 @@ impl EpisodicEnv for PointMass {
     }
     fn step(&mut self, u: &[f64], obs: &mut [f64]) -> Transition {
         let dt = 0.05;
-        for i in 0..2 {
-            self.v[i] += dt * u[i];
-            self.x[i] += dt * self.v[i];
+        for ((x, v), u) in self.x.iter_mut().zip(&mut self.v).zip(u) {
+            *v += dt * u;
+            *x += dt * *v;
         }
         self.t += 1;
         obs.copy_from_slice(&[self.x[0], self.x[1], self.v[0], self.v[1]]);

@@ -56,6 +56,9 @@ pub struct CmaesConfig {
     /// maximising -f bit for bit; reports and stop rules then see the returns -f.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub minimize: bool,
+    /// Box bounds on the candidates (clipped; see [`crate::bounds`]); none by default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bounds: Option<crate::bounds::Bounds>,
 }
 
 impl CmaesConfig {
@@ -67,6 +70,7 @@ impl CmaesConfig {
             initial_std: initial_std.into(),
             seed: 0,
             minimize: false,
+            bounds: None,
         }
     }
 
@@ -85,6 +89,11 @@ impl CmaesConfig {
     /// Tell costs (minimised) instead of returns (maximised).
     pub fn minimize(mut self, minimize: bool) -> Self {
         self.minimize = minimize;
+        self
+    }
+    /// Keeps every candidate in the box (see [`crate::bounds`]).
+    pub fn bounds(mut self, bounds: crate::bounds::Bounds) -> Self {
+        self.bounds = Some(bounds);
         self
     }
 
@@ -132,6 +141,9 @@ impl CmaesConfig {
             crate::param::check_sizes(population, n, true)?;
         } else {
             crate::param::check_sizes(default, n, true)?;
+        }
+        if let Some(b) = &self.bounds {
+            b.resolve(&self.initial_mean)?;
         }
         Ok(self.lambda())
     }
@@ -325,6 +337,11 @@ impl Cmaes {
             Some(&std),
             state.pending.as_ref(),
         )?;
+        crate::bounds::check_pending(
+            state.config.bounds.as_ref(),
+            &state.config.initial_mean,
+            state.pending.as_ref(),
+        )?;
         if let Some(i) = crate::optimizer::unsampleable(&state.mean, spread) {
             return bad(&format!(
                 "mean[{i}] would be sampled beyond the range of f64"
@@ -402,6 +419,8 @@ impl Optimizer for Cmaes {
                     *x = mean[i] + sigma * y;
                 }
             }
+            let config = &self.state.config;
+            crate::bounds::apply(config.bounds.as_ref(), &config.initial_mean, &mut c);
             self.state.pending = Some(c);
         }
         self.state

@@ -79,6 +79,9 @@ pub struct EpheConfig {
     /// maximising -f bit for bit; reports and stop rules then see the returns -f.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub minimize: bool,
+    /// Box bounds on the candidates (clipped; see [`crate::bounds`]); none by default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bounds: Option<crate::bounds::Bounds>,
 }
 
 fn default_population() -> usize {
@@ -103,6 +106,7 @@ impl EpheConfig {
             std_floor: default_std_floor(),
             seed: 0,
             minimize: false,
+            bounds: None,
         }
     }
 
@@ -135,6 +139,11 @@ impl EpheConfig {
         self.minimize = minimize;
         self
     }
+    /// Keeps every candidate in the box (see [`crate::bounds`]).
+    pub fn bounds(mut self, bounds: crate::bounds::Bounds) -> Self {
+        self.bounds = Some(bounds);
+        self
+    }
 
     /// Checks every setting and builds the optimizer.
     pub fn build(self) -> Result<Ephe> {
@@ -158,6 +167,9 @@ impl EpheConfig {
             .positive("initial_std", self.initial_mean.len())?;
         crate::param::check_positive("std_floor", self.std_floor)?;
         crate::param::check_sizes(self.population, self.initial_mean.len(), false)?;
+        if let Some(b) = &self.bounds {
+            b.resolve(&self.initial_mean)?;
+        }
         Ok(Ephe {
             mean: self.initial_mean.clone(),
             std,
@@ -193,6 +205,11 @@ impl Ephe {
             self.generation,
             &self.mean,
             Some(&self.std),
+            self.pending.as_ref(),
+        )?;
+        crate::bounds::check_pending(
+            self.config.bounds.as_ref(),
+            &self.config.initial_mean,
             self.pending.as_ref(),
         )
     }
@@ -239,10 +256,11 @@ impl Optimizer for Ephe {
     /// Algorithm box: draw theta_i^n ~ N(eta_i, sigma_i^2) for all i, n = 1..N.
     fn ask(&mut self) -> &Candidates {
         let (seed, generation) = (self.config.seed, self.generation);
-        let (mean, std) = (&self.mean, &self.std);
+        let (mean, std, config) = (&self.mean, &self.std, &self.config);
         self.pending.get_or_insert_with(|| {
-            let mut c = Candidates::zeros(self.config.population, mean.len());
+            let mut c = Candidates::zeros(config.population, mean.len());
             sample_gaussian(seed, generation, mean, std, &mut c);
+            crate::bounds::apply(config.bounds.as_ref(), &config.initial_mean, &mut c);
             c
         })
     }

@@ -168,6 +168,11 @@ impl EpheFull {
             Some(&std),
             state.pending.as_ref(),
         )?;
+        crate::bounds::check_pending(
+            state.config.bounds.as_ref(),
+            &state.config.initial_mean,
+            state.pending.as_ref(),
+        )?;
         let opt = EpheFull {
             state,
             cholesky,
@@ -256,6 +261,7 @@ impl Optimizer for EpheFull {
         let st = &mut self.state;
         let (seed, generation, dim) = (st.config.seed, st.generation, st.mean.len());
         let (mean, l, population) = (&st.mean, &self.cholesky, st.config.population);
+        let config = &st.config;
         st.pending.get_or_insert_with(|| {
             let mut c = Candidates::zeros(population, dim);
             let mut z = vec![0.0; dim];
@@ -269,6 +275,7 @@ impl Optimizer for EpheFull {
                     *t = mean[i] + lz;
                 }
             }
+            crate::bounds::apply(config.bounds.as_ref(), &config.initial_mean, &mut c);
             c
         })
     }

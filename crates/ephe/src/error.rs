@@ -173,6 +173,9 @@ pub enum Error {
     /// The returns given to a state's tell are malformed.
     #[error("{0}")]
     BadReturns(String),
+    /// Bounds that cannot hold.
+    #[error("{0}")]
+    InvalidBounds(String),
     /// A stored state is inconsistent.
     #[error("invalid optimizer state: {0}")]
     InvalidState(String),

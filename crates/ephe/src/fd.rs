@@ -54,6 +54,9 @@ pub struct FdConfig {
     /// maximising -f bit for bit; reports and stop rules then see the returns -f.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub minimize: bool,
+    /// Box bounds on the candidates (clipped; see [`crate::bounds`]); none by default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bounds: Option<crate::bounds::Bounds>,
 }
 
 fn default_population() -> usize {
@@ -74,6 +77,7 @@ impl FdConfig {
             learning_rate: learning_rate.into(),
             seed: 0,
             minimize: false,
+            bounds: None,
         }
     }
 
@@ -94,6 +98,11 @@ impl FdConfig {
         self.minimize = minimize;
         self
     }
+    /// Keeps every candidate in the box (see [`crate::bounds`]).
+    pub fn bounds(mut self, bounds: crate::bounds::Bounds) -> Self {
+        self.bounds = Some(bounds);
+        self
+    }
 
     /// Checks every setting and builds the optimizer.
     pub fn build(self) -> Result<FiniteDifference> {
@@ -105,6 +114,9 @@ impl FdConfig {
         let half_width = self.perturbation.positive("perturbation", dim)?;
         let learning_rate = self.learning_rate.positive("learning_rate", dim)?;
         crate::param::check_sizes(self.population, dim, false)?;
+        if let Some(b) = &self.bounds {
+            b.resolve(&self.initial_mean)?;
+        }
         Ok(FiniteDifference {
             theta: self.initial_mean.clone(),
             half_width,
@@ -147,6 +159,11 @@ impl FiniteDifference {
             self.generation,
             &self.theta,
             None,
+            self.pending.as_ref(),
+        )?;
+        crate::bounds::check_pending(
+            self.config.bounds.as_ref(),
+            &self.config.initial_mean,
             self.pending.as_ref(),
         )?;
         match unsampleable(&self.theta, self.half_width.iter().copied()) {
@@ -233,6 +250,8 @@ impl Optimizer for FiniteDifference {
                     *t = m + d;
                 }
             }
+            let config = &self.config;
+            crate::bounds::apply(config.bounds.as_ref(), &config.initial_mean, &mut c);
             self.pending = Some(c);
         }
         self.pending.as_ref().expect("pending was just filled")
@@ -246,8 +265,17 @@ impl Optimizer for FiniteDifference {
         let returns = &*oriented(returns, self.config.minimize);
         let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
         // The exact perturbations, drawn again from their streams (candidate - theta
-        // would round).
-        let deltas = self.perturbations();
+        // would round); with bounds, the perturbations the clipped candidates made.
+        let deltas = match &self.config.bounds {
+            None => self.perturbations(),
+            Some(_) => {
+                let mut d = candidates.clone();
+                for row in d.iter_mut() {
+                    row.iter_mut().zip(&self.theta).for_each(|(x, t)| *x -= t);
+                }
+                d
+            }
+        };
         let rows: Vec<&[f64]> = deltas.iter().collect();
         // The fit is linear in the returns: fit returns scaled by a power of two (exact, so
         // the same bits where nothing overflows) and undo the scale, so that finite returns

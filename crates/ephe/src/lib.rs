@@ -37,6 +37,7 @@
 //! # Ok::<(), ephe::Error>(())
 //! ```
 
+pub mod bounds;
 pub mod cmaes;
 pub mod ephe;
 pub mod ephe_full;
@@ -51,6 +52,7 @@ pub mod runner;
 pub mod seed;
 pub mod state;
 
+pub use crate::bounds::Bounds;
 pub use crate::cmaes::{Cmaes, CmaesConfig};
 pub use crate::ephe::{Ephe, EpheConfig, Weights};
 pub use crate::ephe_full::EpheFull;

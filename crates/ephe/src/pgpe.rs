@@ -59,6 +59,9 @@ pub struct PgpeConfig {
     /// maximising -f bit for bit; reports and stop rules then see the returns -f.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub minimize: bool,
+    /// Box bounds on the candidates (clipped; see [`crate::bounds`]); none by default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bounds: Option<crate::bounds::Bounds>,
 }
 
 fn default_population() -> usize {
@@ -86,6 +89,7 @@ impl PgpeConfig {
             std_floor: default_std_floor(),
             seed: 0,
             minimize: false,
+            bounds: None,
         }
     }
 
@@ -112,6 +116,11 @@ impl PgpeConfig {
         self.minimize = minimize;
         self
     }
+    /// Keeps every candidate in the box (see [`crate::bounds`]).
+    pub fn bounds(mut self, bounds: crate::bounds::Bounds) -> Self {
+        self.bounds = Some(bounds);
+        self
+    }
 
     /// Checks every setting and builds the optimizer.
     pub fn build(self) -> Result<Pgpe> {
@@ -132,6 +141,14 @@ impl PgpeConfig {
         let lr_std = self.learning_rate_std.positive("learning_rate_std", dim)?;
         crate::param::check_positive("std_floor", self.std_floor)?;
         crate::param::check_sizes(self.population, dim, false)?;
+        if let Some(b) = &self.bounds {
+            if self.symmetric {
+                return Err(Error::InvalidBounds(
+                    "symmetric sampling cannot be combined with bounds: a clipped pair is no longer eta +- eps; turn one off".into(),
+                ));
+            }
+            b.resolve(&self.initial_mean)?;
+        }
         Ok(Pgpe {
             mean: self.initial_mean.clone(),
             std,
@@ -176,6 +193,11 @@ impl Pgpe {
             self.generation,
             &self.mean,
             Some(&self.std),
+            self.pending.as_ref(),
+        )?;
+        crate::bounds::check_pending(
+            self.config.bounds.as_ref(),
+            &self.config.initial_mean,
             self.pending.as_ref(),
         )
     }
@@ -286,6 +308,8 @@ impl Optimizer for Pgpe {
                     &self.std,
                     &mut c,
                 );
+                let config = &self.config;
+                crate::bounds::apply(config.bounds.as_ref(), &config.initial_mean, &mut c);
             }
             self.pending = Some(c);
         }
