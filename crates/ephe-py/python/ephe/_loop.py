@@ -124,7 +124,8 @@ def optimize(
             gymnasium adapter updates its observation normaliser there).
         optimizer: the optimizer to run; it is updated in place.
         generations: the most generations to run in this call.
-        target: stop after the first generation whose best return is >= target.
+        target: stop after the first generation whose best return is >= target (with
+            ``minimize=True``, the reports hold negated costs: give the negated cost).
         max_episodes: an evaluation budget: a generation is started only if its N
             evaluations fit in what is left (retries of invalid episodes count, and may
             take the last generation past the budget).

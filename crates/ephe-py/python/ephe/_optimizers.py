@@ -82,7 +82,11 @@ class Optimizer:
             )
         config: dict[str, Any] = {"method": self.method}
         for name, value in settings.items():
-            if value is not None:
+            if value is None:
+                continue
+            if name == "bounds":
+                config[name] = _bounds(value)
+            else:
                 config[name] = setting(name, value)
         self._state = _ephe.State(config, _seed(episode_seed, "episode_seed"))
 
@@ -272,6 +276,20 @@ class Optimizer:
         )
 
 
+def _bounds(value: Any) -> dict[str, Any]:
+    """Box bounds as the Rust config reads them: ``{"lower": ..., "upper": ...}``, from a
+    ``(lower, upper)`` pair or such a dict."""
+    if isinstance(value, dict):
+        if set(value) != {"lower", "upper"}:
+            raise EpheError(f"bounds as a dict needs the keys lower and upper, got {sorted(value)}")
+        lower, upper = value["lower"], value["upper"]
+    elif isinstance(value, (tuple, list)) and len(value) == 2:
+        lower, upper = value
+    else:
+        raise EpheError("bounds must be a pair (lower, upper) of numbers or per-parameter arrays")
+    return {"lower": setting("bounds.lower", lower), "upper": setting("bounds.upper", upper)}
+
+
 def _seed(value: int, name: str) -> int:
     """Checks a seed: an integer in 0..2**64."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
@@ -301,6 +319,8 @@ class EPHE(Optimizer):
         weights: str | None = None,
         std_floor: float | None = None,
         seed: int | None = None,
+        minimize: bool | None = None,
+        bounds: Any = None,
         episode_seed: int = 0,
         **settings: Any,
     ) -> None:
@@ -311,10 +331,14 @@ class EPHE(Optimizer):
             initial_std: sigma_0 (> 0): one number, or one per parameter.
             population: N, candidates per generation (default 20, the paper's).
             elite: K, the best candidates that enter the update, 1 <= K <= N (default 10).
-            weights: "raw" (w = R, the paper's; returns must be > 0; default) or "shifted"
-                (w = R - R_(K+1): any finite returns).
+            weights: "raw" (w = R, the paper's; returns must be > 0; default), "shifted"
+                (w = R - R_(K+1): any finite returns) or "rank" (w_k = ln(K + 1/2) - ln k:
+                invariant to any increasing transform of the returns).
             std_floor: lower bound on each sigma after an update (default 1e-12).
             seed: seed of the candidate sampling (default 0).
+            minimize: tell takes costs to minimise instead of returns (default False).
+            bounds: box bounds ``(lower, upper)`` on the candidates (numbers or one per
+                parameter; candidates are clipped into them in ask), or None.
             episode_seed: root of the candidates' episode seeds (default 0).
             **settings: further keys of the Rust config as the library adds them.
         """
@@ -326,6 +350,8 @@ class EPHE(Optimizer):
             weights=weights,
             std_floor=std_floor,
             seed=seed,
+            minimize=minimize,
+            bounds=bounds,
             episode_seed=episode_seed,
             **settings,
         )
@@ -361,6 +387,8 @@ class PGPE(Optimizer):
         symmetric: bool | None = None,
         std_floor: float | None = None,
         seed: int | None = None,
+        minimize: bool | None = None,
+        bounds: Any = None,
         episode_seed: int = 0,
         **settings: Any,
     ) -> None:
@@ -375,6 +403,9 @@ class PGPE(Optimizer):
             symmetric: sample in pairs mean +- epsilon (default False, as in the paper).
             std_floor: lower bound on each sigma after an update (default 1e-3).
             seed: seed of the candidate sampling (default 0).
+            minimize: tell takes costs to minimise instead of returns (default False).
+            bounds: box bounds ``(lower, upper)`` on the candidates (numbers or one per
+                parameter; candidates are clipped into them in ask), or None.
             episode_seed: root of the candidates' episode seeds (default 0).
             **settings: further keys of the Rust config as the library adds them.
         """
@@ -387,6 +418,8 @@ class PGPE(Optimizer):
             symmetric=symmetric,
             std_floor=std_floor,
             seed=seed,
+            minimize=minimize,
+            bounds=bounds,
             episode_seed=episode_seed,
             **settings,
         )
@@ -410,6 +443,8 @@ class FD(Optimizer):
         *,
         population: int | None = None,
         seed: int | None = None,
+        minimize: bool | None = None,
+        bounds: Any = None,
         episode_seed: int = 0,
         **settings: Any,
     ) -> None:
@@ -422,6 +457,9 @@ class FD(Optimizer):
             learning_rate: alpha (> 0): one number, or one per parameter.
             population: N, perturbations per generation (default 20).
             seed: seed of the perturbations (default 0).
+            minimize: tell takes costs to minimise instead of returns (default False).
+            bounds: box bounds ``(lower, upper)`` on the candidates (numbers or one per
+                parameter; candidates are clipped into them in ask), or None.
             episode_seed: root of the candidates' episode seeds (default 0).
             **settings: further keys of the Rust config as the library adds them.
         """
@@ -431,6 +469,8 @@ class FD(Optimizer):
             learning_rate=learning_rate,
             population=population,
             seed=seed,
+            minimize=minimize,
+            bounds=bounds,
             episode_seed=episode_seed,
             **settings,
         )
@@ -448,6 +488,8 @@ class CMAES(Optimizer):
         *,
         population: int | None = None,
         seed: int | None = None,
+        minimize: bool | None = None,
+        bounds: Any = None,
         episode_seed: int = 0,
         **settings: Any,
     ) -> None:
@@ -459,6 +501,9 @@ class CMAES(Optimizer):
                 sigma_0 is their mean and C_0 = diag((std / sigma_0)^2).
             population: lambda >= 2 (default 4 + floor(3 ln dim)).
             seed: seed of the candidate sampling (default 0).
+            minimize: tell takes costs to minimise instead of returns (default False).
+            bounds: box bounds ``(lower, upper)`` on the candidates (numbers or one per
+                parameter; candidates are clipped into them in ask), or None.
             episode_seed: root of the candidates' episode seeds (default 0).
             **settings: further keys of the Rust config as the library adds them.
         """
@@ -467,6 +512,8 @@ class CMAES(Optimizer):
             initial_std=initial_std,
             population=population,
             seed=seed,
+            minimize=minimize,
+            bounds=bounds,
             episode_seed=episode_seed,
             **settings,
         )
