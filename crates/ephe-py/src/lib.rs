@@ -9,7 +9,7 @@
 //!   file, with ask/tell on numpy arrays.
 //! - [`tasks::PyTask`] (`ephe._ephe.Task`): one of the paper's tasks; batched episodes run
 //!   with the GIL released, on rayon.
-//! - [`bench`]: the Rust loops the benchmark script compares the Python calls with.
+//! - [`bench`](mod@bench): the Rust loops the benchmark script compares the Python calls with.
 //!
 //! Every error of the Rust crates becomes `ephe.EpheError` (a `ValueError`) with the Rust
 //! message.
