@@ -200,12 +200,17 @@ fn spawn(command: &[String], index: usize, epoch: u64, events: &Sender<Event>) -
 }
 
 /// A parsed reply.
-enum Reply {
+#[derive(Debug, Clone, PartialEq)]
+pub enum Reply {
+    /// `{"id": i, "return": r}` with a finite r.
     Return(f64),
+    /// `{"id": i, "invalid": true, "reason": "..."}`.
     Invalid(String),
 }
 
-fn parse_reply(line: &str, id: usize) -> Result<Reply> {
+/// Parses an evaluator's reply line to candidate `id`; anything else is an error quoting
+/// the line and the expected forms.
+pub fn parse_reply(line: &str, id: usize) -> Result<Reply> {
     let what = || {
         format!(
             "the evaluator replied {line:?} to candidate {id}; expected {{\"id\": {id}, \"return\": <finite number>}} or {{\"id\": {id}, \"invalid\": true, \"reason\": \"...\"}}"

@@ -1,15 +1,7 @@
 //! The `ephe` command line: glue between the optimizers (`ephe`), the tasks (`ephe-envs`),
 //! files and plots.
 
-mod drive;
-mod experiment;
-mod io;
-mod lock;
-mod plot;
-mod protocol;
-mod protocol_cli;
-mod simulate;
-mod stats;
+use ephe_cli::{experiment, io, plot, protocol_cli, simulate};
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
