@@ -716,7 +716,7 @@ fn at_least_250_bad_inputs_fail_cleanly_and_change_nothing() {
         String::new(),
         "garbage".into(),
         base.into(),
-        format!("{method}"),
+        method.to_string(),
         format!("{base}{method}bogus = 1\n"),
         format!("{}{method}", base.replace("runs = 2", "runs = 0")),
         format!("{}{method}", base.replace("runs = 2", "runs = 1000000000")),
