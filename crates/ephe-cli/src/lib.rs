@@ -6,6 +6,7 @@
 
 pub mod drive;
 pub mod experiment;
+pub mod fuzzing;
 pub mod io;
 pub mod lock;
 pub mod plot;

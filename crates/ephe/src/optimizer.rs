@@ -53,7 +53,7 @@ pub struct ReturnStats {
 
 impl ReturnStats {
     /// Statistics of a non-empty slice of finite returns. The mean is summed at a
-    /// power-of-two scale (see [`pow2_scale`]), so finite returns give a finite mean, with
+    /// power-of-two scale (exact), so finite returns give a finite mean, with
     /// the bits of the plain sum wherever that sum does not overflow.
     pub fn of(returns: &[f64]) -> Self {
         let mut best = 0;

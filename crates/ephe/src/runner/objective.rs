@@ -62,7 +62,7 @@ impl<E: Display> From<std::result::Result<f64, E>> for Outcome {
     }
 }
 
-/// Evaluates candidates; see the [module documentation](self).
+/// Evaluates candidates; see the module documentation.
 pub trait Objective {
     /// One outcome per candidate, in order: `params[i]` is evaluated under `contexts[i]`.
     /// An `Err` ends the run (an evaluator that cannot go on); an invalid episode is an

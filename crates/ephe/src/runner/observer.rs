@@ -19,7 +19,7 @@ pub enum Control {
     Stop(String),
 }
 
-/// Sees every generation; see the [module documentation](self).
+/// Sees every generation; see the module documentation.
 pub trait Observer<O: ?Sized> {
     /// Called after each told generation. An `Err` ends the run with that error.
     fn observe(&mut self, report: &Report, optimizer: &O, progress: &Progress) -> Result<Control>;
