@@ -9,9 +9,17 @@
 //!   returns (maximised) and returns a [`Report`]. [`Optimizer::mean`] is the policy to deploy.
 //! - Randomness comes only from [`seed`]: each stream is derived from (seed, generation,
 //!   sample), so results never depend on scheduling.
-//! - [`run`] is the generation loop for an objective in this process, evaluated in parallel.
+//! - [`runner`] is the one generation loop: a [`Runner`] asks, evaluates an
+//!   [`runner::Objective`] (in parallel, in sequence, in batches, or fallibly), retries
+//!   invalid episodes ([`Outcome::Invalid`]) with fresh seeds, tells, calls
+//!   [`runner::Observer`]s (logs, checkpoints, a closure that may stop the run) and checks
+//!   the [`StopRules`]; [`run`] is its simplest form. Environments and policies for it
+//!   live in `ephe_envs::generic`; this crate knows no physics.
+//! - [`Bounds`] keep every candidate in a box; `minimize` on every config tells costs.
 //! - Optimizers serialise with serde: the state is a checkpoint ([`AnyOptimizer`] for any
-//!   method), to be checked with `validate()` after loading.
+//!   method), to be checked with `validate()` after loading; [`state::State`] adds the
+//!   episode seeds, the best episode and the last report, and is the CLI's and the Python
+//!   package's state file.
 //!
 //! # Ask/tell in a few lines
 //! ```
