@@ -7,6 +7,8 @@
 //!
 //! - [`state::PyState`] (`ephe._ephe.State`): an [`ephe::state::State`], the CLI's state
 //!   file, with ask/tell on numpy arrays.
+//! - [`run::run`] (`ephe._ephe.run`): the loop of `ephe.optimize`, the Rust
+//!   [`ephe::runner::Runner`] with the Python objective and callback behind its traits.
 //! - [`tasks::PyTask`] (`ephe._ephe.Task`): one of the paper's tasks; batched episodes run
 //!   with the GIL released, on rayon.
 //! - [`bench`](mod@bench): the Rust loops the benchmark script compares the Python calls with.
@@ -17,6 +19,7 @@
 use pyo3::prelude::*;
 
 pub mod bench;
+pub mod run;
 pub mod state;
 pub mod tasks;
 
@@ -39,6 +42,7 @@ fn _ephe(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<state::PyState>()?;
     m.add_class::<tasks::PyTask>()?;
+    m.add_function(wrap_pyfunction!(run::run, m)?)?;
     m.add_function(wrap_pyfunction!(bench::bench_ask_tell, m)?)?;
     m.add_function(wrap_pyfunction!(bench::bench_episodes, m)?)?;
     Ok(())

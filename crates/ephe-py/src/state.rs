@@ -29,6 +29,11 @@ impl PyState {
     pub fn inner(&self) -> &State {
         &self.inner
     }
+
+    /// Replaces the Rust state (what `ephe.optimize`'s loop hands back).
+    pub(crate) fn set_inner(&mut self, state: State) {
+        self.inner = state;
+    }
 }
 
 /// Converts a Rust value to Python objects (dicts, lists, floats) through serde.
@@ -37,7 +42,7 @@ fn to_python<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<B
 }
 
 /// A report as a dict whose vectors are numpy arrays.
-fn report_dict<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn report_dict<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("generation", r.generation)?;
     d.set_item("mean_return", r.returns.mean)?;
@@ -120,6 +125,23 @@ fn atomic_write(path: &Path, text: &str) -> PyResult<()> {
     Ok(())
 }
 
+/// Writes a state file's text at `path` as `save` does: the directory must exist, the CLI's
+/// lock is taken (without waiting), then the text is written atomically. Needs no GIL.
+pub(crate) fn save_text(path: &Path, text: &str) -> PyResult<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        return Err(error(format!(
+            "the directory {} of the state file does not exist",
+            dir.display()
+        )));
+    }
+    let _lock = lock(path)?;
+    atomic_write(path, text)
+}
+
 /// Reads a state file's text, refusing files larger than the CLI reads.
 fn read_state(path: &Path) -> PyResult<String> {
     let io = |e: std::io::Error| error(format!("reading the state file {}: {e}", path.display()));
@@ -182,20 +204,7 @@ impl PyState {
     /// the CLI's lock `<path>.lock` meanwhile; fails at once if an `ephe` command holds it.
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
         let text = self.to_json()?;
-        py.detach(|| {
-            let dir = path
-                .parent()
-                .filter(|p| !p.as_os_str().is_empty())
-                .unwrap_or(Path::new("."));
-            if !dir.is_dir() {
-                return Err(error(format!(
-                    "the directory {} of the state file does not exist",
-                    dir.display()
-                )));
-            }
-            let _lock = lock(&path)?;
-            atomic_write(&path, &text)
-        })
+        py.detach(|| save_text(&path, &text))
     }
 
     /// The pending candidates as a new (N, dim) float64 array (a copy), drawing them when

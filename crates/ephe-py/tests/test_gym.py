@@ -94,7 +94,7 @@ def test_ephe_learns_cartpole_through_the_adapter() -> None:
             generations=CARTPOLE_GENERATIONS,
             callback=lambda report, _opt: report.min_return >= 500.0,
         )
-        if result.stop != "callback":
+        if result.stop != "observer":
             failures.append(seed)
         else:
             # The learned mean is a deployable policy: a fresh episode lasts to the limit.

@@ -121,7 +121,12 @@ def test_stop_rules_and_callback() -> None:
 
     opt = make()
     r = ephe.optimize(value, opt, generations=100, callback=callback)
-    assert r.stop == "callback" and seen == [0, 1, 2] and opt.generation == 3
+    assert (
+        r.stop == "observer"
+        and r.message.endswith("the callback returned True")
+        and seen == [0, 1, 2]
+        and opt.generation == 3
+    )
     r = ephe.optimize(value, make(), generations=0)
     assert r.reports == [] and r.stop == "max_generations" and r.best_return is None
     assert r.best_params is None and r.mean.tobytes() == np.zeros(3).tobytes()

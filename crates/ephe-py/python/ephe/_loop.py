@@ -1,18 +1,16 @@
 """``ephe.optimize``: the generation loop for objectives written in Python.
 
-It is deliberately thin: ask, evaluate with the episode seeds of the state file, retry
-invalid episodes with the next attempt's seed, tell, checkpoint, stop. The seeds and the
-rules are those of ``ephe drive`` (docs/protocol.md), so a run checkpointed here can go on
-under the CLI and back. The stop reasons are named as the Rust ``ephe::StopReason``. The
-Rust library's generation loop (``ephe::runner::Runner``: objectives, invalid episodes, stop
-rules, observers, checkpoints) is to replace this loop's internals, with a Python objective
-and callback behind its ``Objective`` and ``Observer`` traits; this function keeps its
-signature and results then.
+The loop is the Rust library's, ``ephe::runner::Runner`` (``ephe._ephe.run``): ask,
+evaluate with the episode seeds of the state file, retry invalid episodes with the next
+attempt's seed, tell, checkpoint, check the stopping rules. It runs without the GIL, taking
+it only to call the objective and the callback. The seeds and the rules are those of
+``ephe drive`` (docs/protocol.md), so a run checkpointed here can go on under the CLI and
+back. This module only checks the arguments, wraps the callback (with ``end_generation``
+and the progress display) and builds the :class:`OptimizeResult`.
 """
 
 from __future__ import annotations
 
-import math
 import numbers
 import os
 import sys
@@ -23,6 +21,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from . import _ephe
 from ._ephe import EpheError
 from ._optimizers import Optimizer, Report
 
@@ -41,13 +40,16 @@ class OptimizeResult:
 
     Attributes:
         reports: one :class:`Report` per generation run, in order.
-        stop: why the run ended, named as the Rust ``ephe::StopReason``: "max_generations",
-            "episode_budget", "target_reached", or "callback" (the callback returned True).
+        stop: why the run ended, the serde name of the Rust ``ephe::StopReason``:
+            "max_generations", "episode_budget", "target_reached", "wall_clock" (max_time),
+            "sigma_below" (min_std), "no_improvement" (patience), "tol_fun", "tol_x",
+            "condition_number" (max_condition), or "observer" (the callback returned True).
         episodes: objective evaluations made, invalid ones included.
         invalid: evaluations that were invalid (and retried).
         mean: the optimizer's mean at the end: the policy to deploy.
         best_return: the best return so far in the run's state (None before any tell).
         best_params: its parameters (None before any tell).
+        message: the stop reason in words (the Rust ``StopReason``'s text).
     """
 
     reports: list[Report] = field(default_factory=list)
@@ -57,12 +59,13 @@ class OptimizeResult:
     mean: np.ndarray = field(default_factory=lambda: np.zeros(0))
     best_return: float | None = None
     best_params: np.ndarray | None = None
+    message: str = ""
 
 
 class _Progress:
     """A one-line progress display on stderr (no dependency)."""
 
-    def __init__(self, enabled: bool, total: int) -> None:
+    def __init__(self, enabled: bool, total: int | None) -> None:
         self.enabled = enabled
         self.total = total
         self.start = time.monotonic()
@@ -71,8 +74,9 @@ class _Progress:
         if not self.enabled:
             return
         elapsed = time.monotonic() - self.start
+        total = "?" if self.total is None else self.total
         sys.stderr.write(
-            f"\rgeneration {done}/{self.total}  max {report.max_return:.6g}  "
+            f"\rgeneration {done}/{total}  max {report.max_return:.6g}  "
             f"mean {report.mean_return:.6g}  {elapsed:.1f} s"
         )
         sys.stderr.flush()
@@ -83,15 +87,23 @@ class _Progress:
             sys.stderr.flush()
 
 
-def _as_return(value: Any, generation: int, id: int) -> float | None:
-    """An objective's answer as a float, None for an invalid episode."""
+def _count(name: str, value: Any, optional: bool = True) -> int | None:
+    """An integer argument >= 0 (or None when optional), else EpheError."""
+    if value is None and optional:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise EpheError(f"{name} must be an integer >= 0, got {value!r}")
+    if value < 0:
+        raise EpheError(f"{name} must be >= 0, got {value}")
+    return int(value)
+
+
+def _real(name: str, value: Any) -> float | None:
+    """A real-number argument (or None), else EpheError; the Rust rules check its range."""
     if value is None:
         return None
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise EpheError(
-            f"the objective returned {value!r} for candidate {id} of generation {generation}; "
-            "return a number, or None for an invalid episode"
-        )
+        raise EpheError(f"{name} must be a number, got {value!r}")
     return float(value)
 
 
@@ -99,9 +111,15 @@ def optimize(
     objective: Objective | BatchObjective,
     optimizer: Optimizer,
     *,
-    generations: int = 100,
+    generations: int | None = 100,
     target: float | None = None,
     max_episodes: int | None = None,
+    max_time: float | None = None,
+    min_std: float | None = None,
+    patience: int | None = None,
+    tol_fun: float | None = None,
+    tol_x: float | None = None,
+    max_condition: float | None = None,
     batch: bool = False,
     max_invalid: int = 3,
     callback: Callback | None = None,
@@ -110,32 +128,51 @@ def optimize(
 ) -> OptimizeResult:
     """Runs ``optimizer`` on ``objective`` until a stopping rule fires.
 
-    Each candidate ``i`` of generation ``g`` is evaluated with the episode seed
+    The loop is the Rust ``ephe::runner::Runner`` on the optimizer's state. Each candidate
+    ``i`` of generation ``g`` is evaluated with the episode seed
     ``optimizer.episode_seed(i, attempt, g)``: attempt 0 first; an invalid episode (the
-    objective raised an exception or returned None) is evaluated again with attempt 1, 2,
-    ... and never told. The seeds are those ``ephe ask`` and ``ephe drive`` hand out.
+    objective raised an ``Exception`` or returned None) is evaluated again with attempt 1,
+    2, ... and never told. The seeds are those ``ephe ask`` and ``ephe drive`` hand out.
+
+    Every stopping rule is off unless given; they are checked in the order below (the
+    budgets before each generation, the rest after it, after the callback) and the first
+    that holds ends the run. At least one budget (``generations``, ``max_episodes`` or
+    ``max_time``) must be set.
 
     Args:
         objective: ``objective(params, seed) -> float | None`` per candidate (params is
-            one row of :meth:`Optimizer.ask`), or with ``batch=True``
-            ``objective(params (M, dim), seeds (M,)) -> M floats or Nones``; an exception
-            from a batched objective makes its M episodes invalid. If the objective has a
-            method ``end_generation()``, it is called after each told generation (the
-            gymnasium adapter updates its observation normaliser there).
+            one row of :meth:`Optimizer.ask`, a new array), or with ``batch=True``
+            ``objective(params (M, dim), seeds (M,) uint64) -> M floats or Nones``; an
+            exception from a batched objective makes its M episodes invalid. If the
+            objective has a method ``end_generation()``, it is called after each told
+            generation (the gymnasium adapter updates its observation normaliser there).
         optimizer: the optimizer to run; it is updated in place.
-        generations: the most generations to run in this call.
+        generations: the most generations to run in this call (None: no limit).
         target: stop after the first generation whose best return is >= target (with
             ``minimize=True``, the reports hold negated costs: give the negated cost).
         max_episodes: an evaluation budget: a generation is started only if its N
             evaluations fit in what is left (retries of invalid episodes count, and may
             take the last generation past the budget).
+        max_time: seconds of wall-clock time: no generation is started after it (0 runs
+            none).
+        min_std: stop when the mean of the stds falls below this (EPHE's collapse;
+            methods without a std never stop by it).
+        patience: stop when the best return of this call has not improved for this many
+            generations.
+        tol_fun: stop when the generation's returns and the best returns of the last 10
+            generations each span less than this (pycma's TolFun).
+        tol_x: stop when every coordinate's step scale is below this (the std; for CMA-ES
+            sigma * max(|p_c,i|, sqrt(C_ii)), pycma's TolX).
+        max_condition: stop when the covariance's condition number exceeds this (CMA-ES).
         batch: call ``objective`` with the candidates to evaluate as one batch.
         max_invalid: re-evaluations of an invalid candidate before the run stops with
             :class:`EpheError` (that generation is then left pending, untold).
         callback: ``callback(report, optimizer)`` after each generation (after the
-            checkpoint); returning True stops the run.
-        checkpoint: a state file written atomically after each generation (read it with
-            :func:`ephe.load` or ``ephe status``/``ephe drive --state``).
+            checkpoint and ``end_generation``); returning True stops the run (stop
+            "observer"). The optimizer is read-only there: changing it raises EpheError.
+        checkpoint: a state file written atomically after each generation under the CLI's
+            lock, as :meth:`Optimizer.save` (read it with :func:`ephe.load` or
+            ``ephe status``/``ephe drive --state``).
         progress: show a one-line progress display on stderr; None (the default) shows
             it only when stderr is a terminal.
 
@@ -145,107 +182,60 @@ def optimize(
     Raises:
         EpheError: a candidate invalid more than ``max_invalid`` times, a non-finite or
             non-numeric return, a batched objective returning the wrong number of
-            returns, or any error of :meth:`Optimizer.tell`.
+            returns, a bad stopping rule, no budget, or any error of :meth:`Optimizer.tell`
+            or of the checkpoint.
+        BaseException: a ``KeyboardInterrupt`` or other exception that is not an
+            ``Exception``, raised in the objective, and any exception of the callback or
+            ``end_generation``, end the run and are raised as they are.
     """
-    if isinstance(generations, bool) or not isinstance(generations, numbers.Integral):
-        raise EpheError(f"generations must be an integer >= 0, got {generations!r}")
-    if generations < 0:
-        raise EpheError(f"generations must be >= 0, got {generations}")
-    if isinstance(max_invalid, bool) or not isinstance(max_invalid, numbers.Integral):
-        raise EpheError(f"max_invalid must be an integer >= 0, got {max_invalid!r}")
-    if max_invalid < 0:
-        raise EpheError(f"max_invalid must be >= 0, got {max_invalid}")
-    if target is not None and not math.isfinite(target):
-        raise EpheError(f"target must be a finite number, got {target}")
-    if max_episodes is not None and max_episodes < 0:
-        raise EpheError(f"max_episodes must be >= 0, got {max_episodes}")
+    generations = _count("generations", generations)
+    max_invalid = _count("max_invalid", max_invalid, optional=False)
+    max_episodes = _count("max_episodes", max_episodes)
+    patience = _count("patience", patience)
     show = sys.stderr.isatty() if progress is None else bool(progress)
-    bar = _Progress(show, int(generations))
-    result = OptimizeResult()
+    bar = _Progress(show, generations)
     end_generation = getattr(objective, "end_generation", None)
+    end_generation = end_generation if callable(end_generation) else None
+    done = 0
+
+    def after(d: dict[str, Any]) -> bool:
+        nonlocal done
+        report = Report._from_dict(d)
+        done += 1
+        if end_generation is not None:
+            end_generation()
+        bar.update(done, report)
+        return callback is not None and callback(report, optimizer) is True
+
+    hook = after if (show or end_generation is not None or callback is not None) else None
     try:
-        for done in range(int(generations)):
-            n = optimizer.population
-            if max_episodes is not None and result.episodes + n > max_episodes:
-                result.stop = "episode_budget"
-                break
-            returns = _evaluate(objective, optimizer, batch, max_invalid, result)
-            report = optimizer.tell(returns)
-            result.reports.append(report)
-            if checkpoint is not None:
-                optimizer.save(checkpoint)
-            if callable(end_generation):
-                end_generation()
-            bar.update(done + 1, report)
-            if target is not None and report.max_return >= target:
-                result.stop = "target_reached"
-                break
-            if callback is not None and callback(report, optimizer) is True:
-                result.stop = "callback"
-                break
+        out = _ephe.run(
+            optimizer._state,
+            objective,
+            batch=bool(batch),
+            max_generations=generations,
+            max_episodes=max_episodes,
+            target_return=_real("target", target),
+            max_time=_real("max_time", max_time),
+            min_std=_real("min_std", min_std),
+            patience=patience,
+            tol_fun=_real("tol_fun", tol_fun),
+            tol_x=_real("tol_x", tol_x),
+            max_condition=_real("max_condition", max_condition),
+            max_invalid=max_invalid,
+            checkpoint=None if checkpoint is None else os.fspath(checkpoint),
+            callback=hook,
+        )
     finally:
         bar.close()
-        result.mean = optimizer.mean
-        best = optimizer.best
-        if best is not None:
-            result.best_return = best["return"]
-            result.best_params = best["params"]
-    return result
-
-
-def _evaluate(
-    objective: Any,
-    optimizer: Optimizer,
-    batch: bool,
-    max_invalid: int,
-    result: OptimizeResult,
-) -> np.ndarray:
-    """Evaluates the current generation, retrying invalid episodes; returns the returns."""
-    params = optimizer.ask()
-    g = optimizer.generation
-    n = params.shape[0]
-    returns = np.zeros(n)
-    todo = list(range(n))
-    attempt = 0
-    while todo:
-        seeds = [optimizer.episode_seed(i, attempt, g) for i in todo]
-        errors: dict[int, BaseException] = {}
-        if batch:
-            try:
-                answers = list(objective(params[todo], np.array(seeds, dtype=np.uint64)))
-            except Exception as e:
-                answers = [None] * len(todo)
-                errors = dict.fromkeys(todo, e)
-            if len(answers) != len(todo):
-                raise EpheError(
-                    f"the batched objective returned {len(answers)} returns for "
-                    f"{len(todo)} candidates; return one per row"
-                )
-        else:
-            answers = []
-            for i, seed in zip(todo, seeds):
-                try:
-                    answers.append(objective(params[i], seed))
-                except Exception as e:
-                    answers.append(None)
-                    errors[i] = e
-        result.episodes += len(todo)
-        invalid = []
-        for i, answer in zip(todo, answers):
-            value = None if i in errors else _as_return(answer, g, i)
-            if value is None:
-                invalid.append(i)
-            else:
-                returns[i] = value
-        result.invalid += len(invalid)
-        if invalid and attempt >= max_invalid:
-            i = invalid[0]
-            cause = errors.get(i)
-            why = f"last: {type(cause).__name__}: {cause}" if cause else "last: returned None"
-            raise EpheError(
-                f"candidate {i} of generation {g} was invalid {attempt + 1} times ({why}); "
-                "raise max_invalid or fix the objective"
-            ) from cause
-        todo = invalid
-        attempt += 1
-    return returns
+    best = optimizer.best
+    return OptimizeResult(
+        reports=[Report._from_dict(d) for d in out["reports"]],
+        stop=out["stop"],
+        episodes=out["episodes"],
+        invalid=out["invalid"],
+        mean=optimizer.mean,
+        best_return=None if best is None else best["return"],
+        best_params=None if best is None else best["params"],
+        message=out["message"],
+    )

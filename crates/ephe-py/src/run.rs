@@ -1,0 +1,337 @@
+//! `ephe._ephe.run`: the loop of `ephe.optimize`, which is the Rust
+//! [`Runner`](ephe::runner::Runner) on the [`State`] a Python optimizer wraps, with the
+//! Python objective behind its [`Objective`](ephe::runner::Objective) and the Python callback
+//! (and the checkpoint) behind an [`Observer`](ephe::runner::Observer).
+//!
+//! The loop runs without the GIL; it is taken only to call Python (the objective, the
+//! callback). The seeds are the runner's, [`ephe::seed::episode`] on the state's root: those
+//! of `ephe ask` and `ephe drive`.
+//!
+//! How Python answers map to the runner:
+//! - a number is [`Outcome::Return`];
+//! - `None`, or an exception (a subclass of `Exception`), is [`Outcome::Invalid`], with
+//!   "returned None" or "Type: message" as the reason (a batched objective that raises makes
+//!   all its rows invalid);
+//! - anything else (a string, a bool, a wrong number of rows), a `BaseException` that is
+//!   not an `Exception` (`KeyboardInterrupt`, `SystemExit`), a signal (Ctrl-C while a native
+//!   objective ran), or any exception of the callback ends the run: that Python exception is
+//!   raised from `run`, as it is.
+
+use crate::error;
+use crate::state::{PyState, report_dict, save_text};
+use ephe::runner::{Control, EvalContext, Outcome, Progress, Runner, StopRules};
+use ephe::state::State;
+use ephe::{Error, Report};
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1};
+use pyo3::exceptions::PyException;
+use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyDict, PyList};
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// What Python said that the runner's errors cannot carry.
+#[derive(Default)]
+struct Failure {
+    /// The Python exception that ended the run, raised again as it is.
+    error: Option<PyErr>,
+    /// Per candidate, the exception of its last invalid episode (the cause of
+    /// "invalid N times").
+    causes: HashMap<usize, PyErr>,
+}
+
+impl Failure {
+    /// Keeps `e` to raise it after the run, and stops the runner.
+    fn stop(&mut self, e: PyErr) -> Error {
+        self.error = Some(e);
+        Error::Objective("a Python exception ended the run".into())
+    }
+}
+
+/// "Type: message" for an exception.
+fn describe(py: Python<'_>, e: &PyErr) -> String {
+    let name = e
+        .get_type(py)
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_else(|_| "Exception".into());
+    let text = e.value(py).str().map(|s| s.to_string()).unwrap_or_default();
+    format!("{name}: {text}")
+}
+
+/// The Python types an answer is checked against: `numbers.Real` and `numpy.bool_`.
+struct Types<'py> {
+    real: Bound<'py, PyAny>,
+    np_bool: Bound<'py, PyAny>,
+}
+
+impl<'py> Types<'py> {
+    fn new(py: Python<'py>) -> PyResult<Self> {
+        Ok(Types {
+            real: py.import("numbers")?.getattr("Real")?,
+            np_bool: py.import("numpy")?.getattr("bool_")?,
+        })
+    }
+
+    /// An objective's answer as an outcome; an `Err` for an answer that is no return.
+    fn outcome(&self, answer: &Bound<'py, PyAny>, generation: u64, id: usize) -> PyResult<Outcome> {
+        if answer.is_none() {
+            return Ok(Outcome::Invalid("returned None".into()));
+        }
+        let number = !answer.is_instance_of::<PyBool>()
+            && !answer.is_instance(&self.np_bool)?
+            && answer.is_instance(&self.real)?;
+        if !number {
+            return Err(error(format!(
+                "the objective returned {} for candidate {id} of generation {generation}; \
+                 return a number, or None for an invalid episode",
+                answer.repr()?
+            )));
+        }
+        Ok(Outcome::Return(answer.extract::<f64>()?))
+    }
+}
+
+/// One request of the runner: the Python objective on `params`, one call per candidate or
+/// one batched call.
+fn evaluate(
+    py: Python<'_>,
+    objective: &Py<PyAny>,
+    batch: bool,
+    params: &[&[f64]],
+    contexts: &[EvalContext],
+    failure: &mut Failure,
+) -> ephe::Result<Vec<Outcome>> {
+    let types = Types::new(py).map_err(|e| failure.stop(e))?;
+    let mut outcomes = Vec::with_capacity(params.len());
+    let mut answer = |failure: &mut Failure,
+                      result: PyResult<Bound<'_, PyAny>>,
+                      c: &EvalContext|
+     -> ephe::Result<()> {
+        match result {
+            Ok(a) => {
+                let outcome = types
+                    .outcome(&a, c.generation, c.sample)
+                    .map_err(|e| failure.stop(e))?;
+                failure.causes.remove(&c.sample);
+                outcomes.push(outcome);
+            }
+            Err(e) if e.is_instance_of::<PyException>(py) => {
+                outcomes.push(Outcome::Invalid(describe(py, &e)));
+                failure.causes.insert(c.sample, e);
+            }
+            Err(e) => return Err(failure.stop(e)),
+        }
+        Ok(())
+    };
+    if batch {
+        let n = params.len();
+        let dim = params.first().map_or(0, |p| p.len());
+        let matrix = Array2::from_shape_vec((n, dim), params.concat())
+            .map_err(|e| failure.stop(error(format!("candidate matrix: {e}"))))?;
+        let seeds: Vec<u64> = contexts.iter().map(|c| c.seed).collect();
+        let answers: PyResult<Vec<Bound<'_, PyAny>>> = objective
+            .bind(py)
+            .call1((matrix.into_pyarray(py), seeds.into_pyarray(py)))
+            .and_then(|a| a.try_iter()?.collect());
+        match answers {
+            Ok(answers) => {
+                if answers.len() != n {
+                    return Err(failure.stop(error(format!(
+                        "the batched objective returned {} returns for {n} candidates; return \
+                         one per row",
+                        answers.len()
+                    ))));
+                }
+                for (a, c) in answers.into_iter().zip(contexts) {
+                    answer(failure, Ok(a), c)?;
+                }
+            }
+            Err(e) if e.is_instance_of::<PyException>(py) => {
+                for c in contexts {
+                    answer(failure, Err(e.clone_ref(py)), c)?;
+                }
+            }
+            Err(e) => return Err(failure.stop(e)),
+        }
+        py.check_signals().map_err(|e| failure.stop(e))?;
+    } else {
+        for (p, c) in params.iter().zip(contexts) {
+            let result = objective
+                .bind(py)
+                .call1((PyArray1::from_slice(py, p), c.seed));
+            answer(failure, result, c)?;
+            py.check_signals().map_err(|e| failure.stop(e))?;
+        }
+    }
+    Ok(outcomes)
+}
+
+/// The callback after a generation: the Python optimizer gets the state as it is now, the
+/// callback the report as a dict; a true answer stops the run.
+fn notify(
+    py: Python<'_>,
+    callback: &Py<PyAny>,
+    target: &Py<PyState>,
+    report: &Report,
+    state: &State,
+) -> PyResult<Control> {
+    target
+        .bind(py)
+        .try_borrow_mut()
+        .map_err(|e| error(format!("the optimizer is in use: {e}")))?
+        .set_inner(state.clone());
+    let stop = callback
+        .bind(py)
+        .call1((report_dict(py, report)?,))?
+        .is_truthy()?;
+    if target.bind(py).borrow().inner() != state {
+        return Err(error(
+            "the callback changed the optimizer during ephe.optimize; treat it as read-only \
+             there (ask or tell it after the run)",
+        ));
+    }
+    Ok(if stop {
+        Control::Stop("the callback returned True".into())
+    } else {
+        Control::Continue
+    })
+}
+
+/// Runs the optimizer `state` on `objective` with the Rust `Runner` (see the module
+/// documentation) and returns a dict: `reports` (report dicts), `stop` (the
+/// `ephe::StopReason` name), `message` (its text), `episodes`, `invalid`.
+///
+/// `callback(report_dict) -> bool` is called after each generation, after the checkpoint
+/// (the state file written atomically under the CLI's lock, as `State.save`); True stops
+/// the run. `max_time` is in seconds. On an error the state is left as the runner leaves it
+/// (the failed generation pending).
+#[pyfunction]
+#[pyo3(signature = (
+    state, objective, *, batch = false, max_generations = None, max_episodes = None,
+    target_return = None, max_time = None, min_std = None, patience = None, tol_fun = None,
+    tol_x = None, max_condition = None, max_invalid = 3, checkpoint = None, callback = None
+))]
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    py: Python<'_>,
+    state: Py<PyState>,
+    objective: Py<PyAny>,
+    batch: bool,
+    max_generations: Option<u64>,
+    max_episodes: Option<u64>,
+    target_return: Option<f64>,
+    max_time: Option<f64>,
+    min_std: Option<f64>,
+    patience: Option<u64>,
+    tol_fun: Option<f64>,
+    tol_x: Option<f64>,
+    max_condition: Option<f64>,
+    max_invalid: u32,
+    checkpoint: Option<PathBuf>,
+    callback: Option<Py<PyAny>>,
+) -> PyResult<Py<PyDict>> {
+    let max_time = max_time
+        .map(|s| {
+            Duration::try_from_secs_f64(s).map_err(|_| {
+                error(format!(
+                    "max_time must be a non-negative number of seconds, got {s}"
+                ))
+            })
+        })
+        .transpose()?;
+    let rules = StopRules {
+        max_generations,
+        max_episodes,
+        target_return,
+        max_time,
+        min_std,
+        patience,
+        tol_fun,
+        tol_x,
+        max_condition,
+    };
+    let mut inner = state.bind(py).borrow().inner().clone();
+    let root = inner.episode_seed;
+    let target = state.clone_ref(py);
+    let (inner, outcome, mut failure) = py.detach(move || {
+        let failure = RefCell::new(Failure::default());
+        let mut objective = |params: &[&[f64]], contexts: &[EvalContext]| {
+            Python::attach(|py| {
+                evaluate(
+                    py,
+                    &objective,
+                    batch,
+                    params,
+                    contexts,
+                    &mut failure.borrow_mut(),
+                )
+            })
+        };
+        let observer = |report: &Report, state: &State, _: &Progress| -> ephe::Result<Control> {
+            let stop = |e: PyErr| failure.borrow_mut().stop(e);
+            if let Some(path) = &checkpoint {
+                let text = state.to_json()?;
+                save_text(path, &text).map_err(stop)?;
+            }
+            match &callback {
+                Some(cb) => {
+                    Python::attach(|py| notify(py, cb, &target, report, state)).map_err(stop)
+                }
+                None => Ok(Control::Continue),
+            }
+        };
+        let outcome = Runner::new(&mut inner)
+            .episode_seed(root)
+            .stop(rules)
+            .max_invalid(max_invalid)
+            .observe(observer)
+            .run(&mut objective);
+        (inner, outcome, failure.into_inner())
+    });
+    state
+        .bind(py)
+        .try_borrow_mut()
+        .map_err(|e| error(format!("the optimizer is in use: {e}")))?
+        .set_inner(inner);
+    let out = match outcome {
+        Ok(out) => out,
+        Err(e) => {
+            if let Some(e) = failure.error.take() {
+                return Err(e);
+            }
+            return Err(match e {
+                Error::TooManyInvalid {
+                    generation,
+                    sample,
+                    attempts,
+                    reason,
+                } => {
+                    let err = error(format!(
+                        "candidate {sample} of generation {generation} was invalid {attempts} \
+                         times (last: {reason}); raise max_invalid or fix the objective"
+                    ));
+                    err.set_cause(py, failure.causes.remove(&sample));
+                    err
+                }
+                e => error(e),
+            });
+        }
+    };
+    let d = PyDict::new(py);
+    let reports = PyList::empty(py);
+    for r in &out.reports {
+        reports.append(report_dict(py, r)?)?;
+    }
+    d.set_item("reports", reports)?;
+    let reason = pythonize::pythonize(py, &out.stop)
+        .and_then(|v| Ok(v.get_item("reason")?))
+        .map_err(|e| error(format!("cannot convert the stop reason: {e}")))?;
+    d.set_item("stop", reason)?;
+    d.set_item("message", out.stop.to_string())?;
+    d.set_item("episodes", out.progress.episodes)?;
+    d.set_item("invalid", out.progress.invalid_episodes)?;
+    Ok(d.unbind())
+}
