@@ -169,11 +169,12 @@ fn evaluate(
     Ok(outcomes)
 }
 
-/// The callback after a generation: the Python optimizer gets the state as it is now, the
-/// callback the report as a dict; a true answer stops the run.
+/// After a generation: the Python optimizer gets the state as it is now (so that the
+/// callback, `end_generation` and the objective see the told generations), then the
+/// callback, if any, the report as a dict; a true answer stops the run.
 fn notify(
     py: Python<'_>,
-    callback: &Py<PyAny>,
+    callback: Option<&Py<PyAny>>,
     target: &Py<PyState>,
     report: &Report,
     state: &State,
@@ -183,6 +184,9 @@ fn notify(
         .try_borrow_mut()
         .map_err(|e| error(format!("the optimizer is in use: {e}")))?
         .set_inner(state.clone());
+    let Some(callback) = callback else {
+        return Ok(Control::Continue);
+    };
     let stop = callback
         .bind(py)
         .call1((report_dict(py, report)?,))?
@@ -204,9 +208,10 @@ fn notify(
 /// documentation) and returns a dict: `reports` (report dicts), `stop` (the
 /// `ephe::StopReason` name), `message` (its text), `episodes`, `invalid`.
 ///
-/// `callback(report_dict) -> bool` is called after each generation, after the checkpoint
-/// (the state file written atomically under the CLI's lock, as `State.save`); True stops
-/// the run. `max_time` is in seconds. On an error the state is left as the runner leaves it
+/// After each generation the Python `state` is set to the runner's (the run works on a
+/// copy: the Python object is not borrowed while Python code runs), the checkpoint is
+/// written (the state file, atomically under the CLI's lock, as `State.save`), and
+/// `callback(report_dict) -> bool` is called; True stops the run. `max_time` is in seconds. On an error the state is left as the runner leaves it
 /// (the failed generation pending).
 #[pyfunction]
 #[pyo3(signature = (
@@ -276,12 +281,7 @@ pub fn run(
                 let text = state.to_json()?;
                 save_text(path, &text).map_err(stop)?;
             }
-            match &callback {
-                Some(cb) => {
-                    Python::attach(|py| notify(py, cb, &target, report, state)).map_err(stop)
-                }
-                None => Ok(Control::Continue),
-            }
+            Python::attach(|py| notify(py, callback.as_ref(), &target, report, state)).map_err(stop)
         };
         let outcome = Runner::new(&mut inner)
             .episode_seed(root)

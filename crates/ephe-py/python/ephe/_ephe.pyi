@@ -1,6 +1,6 @@
 """Type stub of the native module ``ephe._ephe`` (Rust, PyO3). Use the ``ephe`` package."""
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -75,6 +75,29 @@ class Task:
     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.bool_]]: ...
     def episode(self, params: npt.NDArray[np.float64], seed: int) -> dict[str, Any]: ...
     def simulate(self, params: npt.NDArray[np.float64], seed: int) -> dict[str, Any]: ...
+
+def run(
+    state: State,
+    objective: Any,
+    *,
+    batch: bool = False,
+    max_generations: int | None = None,
+    max_episodes: int | None = None,
+    target_return: float | None = None,
+    max_time: float | None = None,
+    min_std: float | None = None,
+    patience: int | None = None,
+    tol_fun: float | None = None,
+    tol_x: float | None = None,
+    max_condition: float | None = None,
+    max_invalid: int = 3,
+    checkpoint: str | None = None,
+    callback: Callable[[dict[str, Any]], bool] | None = None,
+) -> dict[str, Any]:
+    """The loop of ``ephe.optimize``: the Rust ``ephe::runner::Runner`` on ``state``.
+
+    Returns ``{"reports", "stop", "message", "episodes", "invalid"}``.
+    """
 
 def _bench_ask_tell(method: str, dim: int, iterations: int) -> float: ...
 def _bench_episodes(

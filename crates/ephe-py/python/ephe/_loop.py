@@ -192,6 +192,8 @@ def optimize(
     max_invalid = _count("max_invalid", max_invalid, optional=False)
     max_episodes = _count("max_episodes", max_episodes)
     patience = _count("patience", patience)
+    if generations is None and max_episodes is None and max_time is None:
+        raise EpheError("the run has no budget: give generations, max_episodes or max_time")
     show = sys.stderr.isatty() if progress is None else bool(progress)
     bar = _Progress(show, generations)
     end_generation = getattr(objective, "end_generation", None)
