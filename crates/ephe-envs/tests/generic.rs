@@ -120,7 +120,11 @@ fn a_users_environment_is_optimised_by_every_method() {
                 .elite(20)
                 .weights(Weights::Rank),
         ),
-        MethodConfig::Pgpe(PgpeConfig::new(start.clone(), 1.0, 1e-3, 1e-4)),
+        MethodConfig::Pgpe(
+            PgpeConfig::new(start.clone(), 1.0)
+                .learning_rate_mean(1e-3)
+                .learning_rate_std(1e-4),
+        ),
         MethodConfig::Fd(FdConfig::new(start.clone(), 0.5, 1e-3)),
         MethodConfig::Cmaes(CmaesConfig::new(start.clone(), 1.0)),
     ];

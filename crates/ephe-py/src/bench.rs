@@ -19,7 +19,11 @@ pub fn bench_ask_tell(py: Python<'_>, method: &str, dim: usize, iterations: u32)
     let config = match method {
         "ephe" => MethodConfig::Ephe(EpheConfig::new(mean, 1.0)),
         "ephe_full" => MethodConfig::EpheFull(EpheConfig::new(mean, 1.0)),
-        "pgpe" => MethodConfig::Pgpe(PgpeConfig::new(mean, 1.0, 1e-3, 1e-4)),
+        "pgpe" => MethodConfig::Pgpe(
+            PgpeConfig::new(mean, 1.0)
+                .learning_rate_mean(1e-3)
+                .learning_rate_std(1e-4),
+        ),
         "fd" => MethodConfig::Fd(FdConfig::new(mean, 3.46, 0.1)),
         "cmaes" => MethodConfig::Cmaes(CmaesConfig::new(mean, 1.0).population(20)),
         other => return Err(error(format!("unknown method {other:?}"))),

@@ -7,7 +7,11 @@ fn ask_tell(c: &mut Criterion) {
     let dim = 256;
     let configs = [
         MethodConfig::Ephe(EpheConfig::new(vec![0.0; dim], 1.0)),
-        MethodConfig::Pgpe(PgpeConfig::new(vec![0.0; dim], 1.0, 1e-3, 1e-4)),
+        MethodConfig::Pgpe(
+            PgpeConfig::new(vec![0.0; dim], 1.0)
+                .learning_rate_mean(1e-3)
+                .learning_rate_std(1e-4),
+        ),
         MethodConfig::Fd(FdConfig::new(vec![0.0; dim], 3.46, 0.1)),
     ];
     // Distinct positive returns, fixed across generations.

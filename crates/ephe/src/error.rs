@@ -108,6 +108,14 @@ pub enum Error {
         /// What to change.
         hint: &'static str,
     },
+    /// A required setting is missing.
+    #[error("{name} is required: set it; {hint}")]
+    Missing {
+        /// The setting.
+        name: &'static str,
+        /// Where to find a value.
+        hint: &'static str,
+    },
     /// An update overflowed f64 arithmetic; the optimizer was left unchanged.
     #[error(
         "{method} update overflowed: {quantity} is not finite; the optimizer is unchanged; {hint}"

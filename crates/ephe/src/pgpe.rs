@@ -7,7 +7,10 @@
 //!
 //! ```
 //! use ephe::{Optimizer, PgpeConfig};
-//! let mut opt = PgpeConfig::new(vec![0.0], 1.0, 0.2, 0.05).build()?;
+//! let mut opt = PgpeConfig::new(vec![0.0], 1.0)
+//!     .learning_rate_mean(0.2)
+//!     .learning_rate_std(0.05)
+//!     .build()?;
 //! for _ in 0..200 {
 //!     let r: Vec<f64> = opt.ask().iter().map(|t| (-(t[0] - 1.0).powi(2)).exp()).collect();
 //!     opt.tell(&r)?;
@@ -42,10 +45,13 @@ pub struct PgpeConfig {
     pub initial_mean: Vec<f64>,
     /// sigma_0, the initial standard deviation (> 0), scalar or per parameter.
     pub initial_std: PerParam,
-    /// alpha_eta (> 0), scalar or per parameter.
-    pub learning_rate_mean: PerParam,
-    /// alpha_sigma (> 0), scalar or per parameter.
-    pub learning_rate_std: PerParam,
+    /// alpha_eta (> 0), scalar or per parameter; required (no default: it depends on the
+    /// task's scale).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learning_rate_mean: Option<PerParam>,
+    /// alpha_sigma (> 0), scalar or per parameter; required.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learning_rate_std: Option<PerParam>,
     /// Sample in pairs eta +- epsilon (Sehnke et al. 2010); default off, as in the paper.
     #[serde(default)]
     pub symmetric: bool,
@@ -72,19 +78,16 @@ fn default_std_floor() -> f64 {
 }
 
 impl PgpeConfig {
-    /// N = 20, no symmetric sampling, sigma floored at 1e-3.
-    pub fn new(
-        initial_mean: Vec<f64>,
-        initial_std: impl Into<PerParam>,
-        learning_rate_mean: impl Into<PerParam>,
-        learning_rate_std: impl Into<PerParam>,
-    ) -> Self {
+    /// N = 20, no symmetric sampling, sigma floored at 1e-3, seed 0; the two learning
+    /// rates are required and set by name, so they cannot be swapped:
+    /// `PgpeConfig::new(mean, std).learning_rate_mean(1e-3).learning_rate_std(1e-4)`.
+    pub fn new(initial_mean: Vec<f64>, initial_std: impl Into<PerParam>) -> Self {
         PgpeConfig {
             population: default_population(),
             initial_mean,
             initial_std: initial_std.into(),
-            learning_rate_mean: learning_rate_mean.into(),
-            learning_rate_std: learning_rate_std.into(),
+            learning_rate_mean: None,
+            learning_rate_std: None,
             symmetric: false,
             std_floor: default_std_floor(),
             seed: 0,
@@ -96,6 +99,18 @@ impl PgpeConfig {
     /// Sets N.
     pub fn population(mut self, n: usize) -> Self {
         self.population = n;
+        self
+    }
+
+    /// Sets alpha_eta, the mean's learning rate (scalar or per parameter).
+    pub fn learning_rate_mean(mut self, rate: impl Into<PerParam>) -> Self {
+        self.learning_rate_mean = Some(rate.into());
+        self
+    }
+
+    /// Sets alpha_sigma, the std's learning rate (scalar or per parameter).
+    pub fn learning_rate_std(mut self, rate: impl Into<PerParam>) -> Self {
+        self.learning_rate_std = Some(rate.into());
         self
     }
 
@@ -135,10 +150,16 @@ impl PgpeConfig {
         check_mean("initial_mean", &self.initial_mean)?;
         let dim = self.initial_mean.len();
         let std = self.initial_std.positive("initial_std", dim)?;
-        let lr_mean = self
-            .learning_rate_mean
-            .positive("learning_rate_mean", dim)?;
-        let lr_std = self.learning_rate_std.positive("learning_rate_std", dim)?;
+        let required = |rate: &Option<PerParam>, name: &'static str| {
+            rate.as_ref()
+                .ok_or(Error::Missing {
+                    name,
+                    hint: "PGPE's learning rates depend on the task's scale; the paper's are in TASKS.md section 4",
+                })?
+                .positive(name, dim)
+        };
+        let lr_mean = required(&self.learning_rate_mean, "learning_rate_mean")?;
+        let lr_std = required(&self.learning_rate_std, "learning_rate_std")?;
         crate::param::check_positive("std_floor", self.std_floor)?;
         crate::param::check_sizes(self.population, dim, false)?;
         if let Some(b) = &self.bounds {

@@ -74,7 +74,9 @@ fn ephe_with_a_larger_population_solves_it_closely() {
 
 #[test]
 fn pgpe_solves_the_shifted_quadratic() {
-    let config = PgpeConfig::new(vec![0.0; DIM], 1.0, 0.5, 0.05);
+    let config = PgpeConfig::new(vec![0.0; DIM], 1.0)
+        .learning_rate_mean(0.5)
+        .learning_rate_std(0.05);
     let (fails, d) = failures(MethodConfig::Pgpe(config), 300, TOL);
     assert!(fails <= 2, "{fails} of {SEEDS} failed: {d:?}");
 }

@@ -13,7 +13,9 @@ fn batched_generations_equal_per_candidate_ones() {
     for batch in [1, 3, 8, 20, 64] {
         let mut a = EpheConfig::new(vec![0.0; 5], 1.0).seed(4).build().unwrap();
         let mut b = a.clone();
-        let mut c = PgpeConfig::new(vec![0.0; 5], 1.0, 0.1, 0.01)
+        let mut c = PgpeConfig::new(vec![0.0; 5], 1.0)
+            .learning_rate_mean(0.1)
+            .learning_rate_std(0.01)
             .seed(4)
             .build()
             .unwrap();

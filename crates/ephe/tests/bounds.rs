@@ -20,7 +20,12 @@ fn configs(b: &Bounds) -> Vec<MethodConfig> {
                 .weights(Weights::Rank)
                 .bounds(b.clone()),
         ),
-        MethodConfig::Pgpe(PgpeConfig::new(m.clone(), 2.0, 1e-2, 1e-3).bounds(b.clone())),
+        MethodConfig::Pgpe(
+            PgpeConfig::new(m.clone(), 2.0)
+                .learning_rate_mean(1e-2)
+                .learning_rate_std(1e-3)
+                .bounds(b.clone()),
+        ),
         MethodConfig::Fd(FdConfig::new(m.clone(), 1.5, 0.5).bounds(b.clone())),
         MethodConfig::Cmaes(CmaesConfig::new(m, 2.0).bounds(b.clone())),
     ]
@@ -92,7 +97,9 @@ fn bad_bounds_are_named() {
             .unwrap_err();
         assert!(e.to_string().contains(expected), "{e}");
     }
-    let e = PgpeConfig::new(m.clone(), 1.0, 0.1, 0.1)
+    let e = PgpeConfig::new(m.clone(), 1.0)
+        .learning_rate_mean(0.1)
+        .learning_rate_std(0.1)
         .population(4)
         .symmetric(true)
         .bounds(Bounds::new(-1.0, 1.0))

@@ -63,7 +63,9 @@ fn ephe_config_errors() {
 #[test]
 fn pgpe_and_fd_config_errors() {
     assert!(matches!(
-        PgpeConfig::new(vec![0.0], 1.0, 0.0, 0.1)
+        PgpeConfig::new(vec![0.0], 1.0)
+            .learning_rate_mean(0.0)
+            .learning_rate_std(0.1)
             .build()
             .unwrap_err(),
         Error::NotPositive {
@@ -72,7 +74,9 @@ fn pgpe_and_fd_config_errors() {
         }
     ));
     assert!(matches!(
-        PgpeConfig::new(vec![0.0], 1.0, 0.1, vec![0.1, 0.1])
+        PgpeConfig::new(vec![0.0], 1.0)
+            .learning_rate_mean(0.1)
+            .learning_rate_std(vec![0.1, 0.1])
             .build()
             .unwrap_err(),
         Error::DimensionMismatch {
@@ -82,7 +86,9 @@ fn pgpe_and_fd_config_errors() {
         }
     ));
     assert_eq!(
-        PgpeConfig::new(vec![0.0], 1.0, 0.1, 0.1)
+        PgpeConfig::new(vec![0.0], 1.0)
+            .learning_rate_mean(0.1)
+            .learning_rate_std(0.1)
             .population(5)
             .symmetric(true)
             .build()
@@ -119,7 +125,12 @@ fn pgpe_and_fd_config_errors() {
 fn all_methods() -> Vec<ephe::AnyOptimizer> {
     [
         MethodConfig::Ephe(EpheConfig::new(vec![0.0, 0.0], 1.0).population(4).elite(2)),
-        MethodConfig::Pgpe(PgpeConfig::new(vec![0.0, 0.0], 1.0, 0.1, 0.1).population(4)),
+        MethodConfig::Pgpe(
+            PgpeConfig::new(vec![0.0, 0.0], 1.0)
+                .learning_rate_mean(0.1)
+                .learning_rate_std(0.1)
+                .population(4),
+        ),
         MethodConfig::Fd(FdConfig::new(vec![0.0, 0.0], 1.0, 0.1).population(4)),
     ]
     .into_iter()
@@ -195,7 +206,9 @@ fn ephe_raw_rejects_non_positive_elite_returns() {
 
 #[test]
 fn divergent_learning_rate_is_rejected() {
-    let mut opt = PgpeConfig::new(vec![0.0], 1.0, 1e308, 0.1)
+    let mut opt = PgpeConfig::new(vec![0.0], 1.0)
+        .learning_rate_mean(1e308)
+        .learning_rate_std(0.1)
         .population(2)
         .build()
         .unwrap();

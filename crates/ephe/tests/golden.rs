@@ -37,7 +37,9 @@ fn ephe_golden() {
 
 #[test]
 fn pgpe_golden() {
-    let c = PgpeConfig::new(vec![0.0; 3], 1.0, 0.5, 0.1);
+    let c = PgpeConfig::new(vec![0.0; 3], 1.0)
+        .learning_rate_mean(0.5)
+        .learning_rate_std(0.1);
     let (m, s) = five_generations(MethodConfig::Pgpe(c));
     assert_close(&m, &MEAN_PGPE, 1e-12);
     assert_close(&s.unwrap(), &STD_PGPE, 1e-12);
@@ -45,7 +47,10 @@ fn pgpe_golden() {
 
 #[test]
 fn pgpe_symmetric_golden() {
-    let c = PgpeConfig::new(vec![0.0; 3], 1.0, 0.5, 0.1).symmetric(true);
+    let c = PgpeConfig::new(vec![0.0; 3], 1.0)
+        .learning_rate_mean(0.5)
+        .learning_rate_std(0.1)
+        .symmetric(true);
     let (m, s) = five_generations(MethodConfig::Pgpe(c));
     assert_close(&m, &MEAN_PGPE_SYM, 1e-12);
     assert_close(&s.unwrap(), &STD_PGPE_SYM, 1e-12);

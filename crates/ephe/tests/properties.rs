@@ -93,7 +93,7 @@ proptest! {
 
     #[test]
     fn pgpe_is_permutation_invariant((cands, returns, perm) in batch(6, 2)) {
-        let opt = PgpeConfig::new(vec![0.0; 2], 1.0, 0.01, 0.001).population(6).build().unwrap();
+        let opt = PgpeConfig::new(vec![0.0; 2], 1.0).learning_rate_mean(0.01).learning_rate_std(0.001).population(6).build().unwrap();
         let rows: Vec<&[f64]> = cands.iter().map(Vec::as_slice).collect();
         let mut a = with_pending(&opt, &rows);
         a.tell(&returns).unwrap();

@@ -17,7 +17,12 @@ fn configs() -> Vec<MethodConfig> {
         MethodConfig::Ephe(ephe.clone()),
         MethodConfig::Ephe(ephe.clone().weights(Weights::Shifted)),
         MethodConfig::EpheFull(ephe),
-        MethodConfig::Pgpe(PgpeConfig::new(vec![0.5, -1.0, 2.0], 1.0, 1e-3, 1e-4).population(3)),
+        MethodConfig::Pgpe(
+            PgpeConfig::new(vec![0.5, -1.0, 2.0], 1.0)
+                .learning_rate_mean(1e-3)
+                .learning_rate_std(1e-4)
+                .population(3),
+        ),
         MethodConfig::Fd(FdConfig::new(vec![0.5, -1.0, 2.0], 0.5, 0.1).population(3)),
         MethodConfig::Cmaes(CmaesConfig::new(vec![0.5, -1.0, 2.0], 1.0).population(4)),
     ]
@@ -156,7 +161,9 @@ fn absurd_sizes_are_errors_not_aborts() {
             .unwrap_err();
         assert!(e.to_string().contains("at most"), "{e}");
         assert!(
-            PgpeConfig::new(vec![0.0], 1.0, 0.1, 0.1)
+            PgpeConfig::new(vec![0.0], 1.0)
+                .learning_rate_mean(0.1)
+                .learning_rate_std(0.1)
                 .population(n)
                 .build()
                 .is_err()

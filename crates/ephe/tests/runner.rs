@@ -375,7 +375,10 @@ fn minimize_on_a_cost_is_maximize_on_its_negation_bit_for_bit() {
                     .minimize(minimize),
             ),
             MethodConfig::Pgpe(
-                ephe::PgpeConfig::new(m.clone(), 1.0, 1e-2, 1e-3).minimize(minimize),
+                ephe::PgpeConfig::new(m.clone(), 1.0)
+                    .learning_rate_mean(1e-2)
+                    .learning_rate_std(1e-3)
+                    .minimize(minimize),
             ),
             MethodConfig::Fd(ephe::FdConfig::new(m.clone(), 0.5, 1e-2).minimize(minimize)),
             MethodConfig::Cmaes(CmaesConfig::new(m, 1.0).minimize(minimize)),

@@ -82,7 +82,9 @@ fn pgpe_update_matches_eqs_7_8_by_hand() {
     // grad_eta = 1/3 [ (1, 2/4) - (-1, 0/4) ] = (2/3, 1/6)
     // grad_sigma_0 = 1/3 [ (1-1)/1 - (1-1)/1 ] = 0
     // grad_sigma_1 = 1/3 [ (4-4)/8 - (0-4)/8 ] = 1/6
-    let opt = PgpeConfig::new(vec![0.0, 0.0], vec![1.0, 2.0], 0.1, 0.01)
+    let opt = PgpeConfig::new(vec![0.0, 0.0], vec![1.0, 2.0])
+        .learning_rate_mean(0.1)
+        .learning_rate_std(0.01)
         .population(3)
         .build()
         .unwrap();
@@ -114,7 +116,9 @@ fn pgpe_symmetric_update_by_hand() {
     // Returns (4, 2, 1, 3); b = 2.5.
     // grad_eta = 1/2 [ (4-2)/2 * 0.5/0.25 + (1-3)/2 * (-0.2)/0.25 ] = 1.4
     // grad_sigma = 1/2 [ (3-2.5)*0 + (2-2.5)(0.04-0.25)/0.125 ] = 0.42
-    let opt = PgpeConfig::new(vec![1.0], 0.5, 0.1, 0.1)
+    let opt = PgpeConfig::new(vec![1.0], 0.5)
+        .learning_rate_mean(0.1)
+        .learning_rate_std(0.1)
         .population(4)
         .symmetric(true)
         .build()
@@ -127,7 +131,9 @@ fn pgpe_symmetric_update_by_hand() {
 
 #[test]
 fn pgpe_symmetric_ask_pairs_candidates() {
-    let mut opt = PgpeConfig::new(vec![1.0, -2.0], 0.5, 0.1, 0.1)
+    let mut opt = PgpeConfig::new(vec![1.0, -2.0], 0.5)
+        .learning_rate_mean(0.1)
+        .learning_rate_std(0.1)
         .population(6)
         .symmetric(true)
         .build()
@@ -143,7 +149,9 @@ fn pgpe_symmetric_ask_pairs_candidates() {
 
 #[test]
 fn pgpe_std_is_floored() {
-    let opt = PgpeConfig::new(vec![0.0], 0.01, 0.1, 10.0)
+    let opt = PgpeConfig::new(vec![0.0], 0.01)
+        .learning_rate_mean(0.1)
+        .learning_rate_std(10.0)
         .population(2)
         .build()
         .unwrap();

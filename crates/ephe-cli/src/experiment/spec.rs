@@ -413,12 +413,9 @@ impl ExperimentSpec {
                 }
             }
             MethodName::Pgpe => {
-                let mut c = PgpeConfig::new(
-                    mean,
-                    resolve("initial_std", &spec.initial_std)?,
-                    resolve("learning_rate_mean", &spec.learning_rate_mean)?,
-                    resolve("learning_rate_std", &spec.learning_rate_std)?,
-                );
+                let mut c = PgpeConfig::new(mean, resolve("initial_std", &spec.initial_std)?)
+                    .learning_rate_mean(resolve("learning_rate_mean", &spec.learning_rate_mean)?)
+                    .learning_rate_std(resolve("learning_rate_std", &spec.learning_rate_std)?);
                 c.population = spec.population.unwrap_or(c.population);
                 c.symmetric = spec.symmetric.unwrap_or(c.symmetric);
                 c.std_floor = spec.std_floor.unwrap_or(c.std_floor);
@@ -536,7 +533,9 @@ impl MethodSpec {
                 self.std_floor.get_or_insert(d.std_floor);
             }
             MethodName::Pgpe => {
-                let d = PgpeConfig::new(Vec::new(), 1.0, 1.0, 1.0);
+                let d = PgpeConfig::new(Vec::new(), 1.0)
+                    .learning_rate_mean(1.0)
+                    .learning_rate_std(1.0);
                 self.population.get_or_insert(d.population);
                 self.symmetric.get_or_insert(d.symmetric);
                 self.std_floor.get_or_insert(d.std_floor);
