@@ -92,6 +92,11 @@ pub struct MethodFlags {
     /// Root of the episode seeds handed to the evaluator.
     #[arg(long, default_value_t = 0)]
     pub episode_seed: u64,
+    /// Any key of the method's config, as KEY=VALUE with VALUE in JSON (a bare word is a
+    /// string), e.g. `--set std_floor=1e-6 --set 'bounds={"lower": -5, "upper": 5}'`;
+    /// repeatable. The keys are the TOML files' (docs/protocol.md).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 impl MethodFlags {
@@ -139,6 +144,14 @@ impl MethodFlags {
             }
             if self.minimize {
                 obj.insert("minimize".into(), true.into());
+            }
+            for item in &self.set {
+                let Some((key, text)) = item.split_once('=') else {
+                    bail!("--set {item:?}: write KEY=VALUE, e.g. --set std_floor=1e-6");
+                };
+                let value =
+                    serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.into()));
+                obj.insert(key.trim().to_string(), value);
             }
             serde_json::from_value(Value::Object(obj)).context(
                 "the flags do not make a valid method config (a flag given to a method that does not have it, or a required one missing)",

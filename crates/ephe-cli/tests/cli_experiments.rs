@@ -414,7 +414,7 @@ fn malformed_experiment_files_are_rejected_and_write_nothing() {
                 "perturbation = { box_fraction = 0.125 }",
                 "perturbation = { box_fraction = 0.125 }\nelite = 3",
             ),
-            "`elite` does not apply to method \"fd\"",
+            "method = \"fd\": a key it does not have, a required one missing, or a value of the wrong type: unknown field `elite`, expected one of `population`, `initial_mean`, `perturbation`, `learning_rate`",
         ),
         (
             TINY.replace("others = [\"FD\"]", "others = [\"CMA\"]"),
@@ -516,7 +516,8 @@ initial_std = 35.0
     );
     assert!(!o.status.success());
     assert!(
-        stderr(&o).contains("does not apply to method \"cmaes\""),
+        stderr(&o).contains("method = \"cmaes\"")
+            && stderr(&o).contains("unknown field `learning_rate`"),
         "{}",
         stderr(&o)
     );

@@ -417,3 +417,39 @@ fn drive_survives_crashes_and_invalid_episodes_and_reports_garbage_and_hangs() {
     assert!(!h.status.success());
     assert!(stderr(&h).contains("--timeout"), "{}", stderr(&h));
 }
+
+#[test]
+fn set_reaches_any_key_of_the_method_config() {
+    let tmp = tempfile::tempdir().unwrap();
+    let state = tmp.path().join("run.json");
+    let o = ephe(&[
+        "init",
+        "--state",
+        s(&state),
+        "--method",
+        "ephe",
+        "--initial-mean",
+        "[0, 0]",
+        "--initial-std",
+        "3",
+        "--set",
+        "weights=rank",
+        "--set",
+        "std_floor=1e-6",
+        "--set",
+        "bounds={\"lower\": -1, \"upper\": 0.5}",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_slice(&std::fs::read(&state).unwrap()).unwrap();
+    assert_eq!(v["config"]["weights"], "rank");
+    assert_eq!(v["config"]["std_floor"], 1e-6);
+    // The bounds hold: with sigma 3 some draws fall outside and are clipped.
+    let asked = json(&ephe(&["ask", "--state", s(&state)]));
+    for c in asked["candidates"].as_array().unwrap() {
+        assert!(
+            vecf(&c["params"])
+                .iter()
+                .all(|&x| (-1.0..=0.5).contains(&x))
+        );
+    }
+}

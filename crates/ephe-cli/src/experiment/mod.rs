@@ -2,6 +2,7 @@
 //! figures, summary), resumable from per-job checkpoints.
 
 pub mod figures;
+pub mod methods;
 pub mod output;
 pub mod run;
 pub mod spec;
