@@ -62,7 +62,8 @@ pub struct CmaesConfig {
 }
 
 impl CmaesConfig {
-    /// The tutorial's defaults around `initial_mean` with `initial_std`.
+    /// The tutorial's defaults around `initial_mean` with `initial_std`, seed 0 (set it
+    /// with [`seed`](CmaesConfig::seed)).
     pub fn new(initial_mean: Vec<f64>, initial_std: impl Into<PerParam>) -> Self {
         CmaesConfig {
             population: None,

@@ -50,7 +50,9 @@ pub enum Weights {
     Rank,
 }
 
-/// The settings of EPHE; [`build`](EpheConfig::build) validates them.
+/// The settings of EPHE; [`build`](EpheConfig::build) validates them and gives diagonal
+/// EPHE, [`build_full`](EpheConfig::build_full) the full-covariance variant
+/// ([`EpheFull`](crate::EpheFull), `method = "ephe_full"`) from the same settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EpheConfig {
@@ -95,7 +97,8 @@ fn default_std_floor() -> f64 {
 }
 
 impl EpheConfig {
-    /// The paper's settings (N = 20, K = 10, raw weights) around the given start.
+    /// The paper's settings (N = 20, K = 10, raw weights, std floor 1e-12) around the given
+    /// start, seed 0 (set it with [`seed`](EpheConfig::seed)).
     pub fn new(initial_mean: Vec<f64>, initial_std: impl Into<PerParam>) -> Self {
         EpheConfig {
             population: default_population(),

@@ -64,7 +64,8 @@ fn default_population() -> usize {
 }
 
 impl FdConfig {
-    /// N = 20 perturbations of half-width `perturbation`, step `learning_rate`.
+    /// N = 20 perturbations of half-width `perturbation`, step `learning_rate`, seed 0 (set
+    /// it with [`seed`](FdConfig::seed)).
     pub fn new(
         initial_mean: Vec<f64>,
         perturbation: impl Into<PerParam>,
