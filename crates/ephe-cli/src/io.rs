@@ -5,31 +5,17 @@ use anyhow::{Context, Result, bail};
 use std::io::{Read, Write};
 use std::path::Path;
 
-/// The largest state file read (a CMA-ES state at n = 2000 is about 80 MB).
-pub const MAX_STATE_BYTES: u64 = 512 << 20;
+pub use ephe::files::{MAX_INPUT_BYTES, MAX_STATE_BYTES};
 
-/// The largest parameter, returns or TOML file read.
-pub const MAX_INPUT_BYTES: u64 = 64 << 20;
-
-/// Reads at most `limit` bytes of UTF-8 text from `reader`; more is an error naming `what`,
-/// so that `/dev/zero` or a wrong file cannot exhaust the memory.
+/// Reads at most `limit` bytes of UTF-8 text from `reader` (see
+/// [`ephe::files::read_bounded`]).
 pub fn read_bounded(reader: impl Read, limit: u64, what: &str) -> Result<String> {
-    let mut bytes = Vec::new();
-    reader
-        .take(limit + 1)
-        .read_to_end(&mut bytes)
-        .with_context(|| format!("reading {what}"))?;
-    if bytes.len() as u64 > limit {
-        bail!("{what} is larger than {limit} bytes; is it the right file?");
-    }
-    String::from_utf8(bytes).with_context(|| format!("{what} is not UTF-8 text"))
+    Ok(ephe::files::read_bounded(reader, limit, what)?)
 }
 
 /// Reads a file of at most `limit` bytes as text.
 pub fn read_file_bounded(path: &Path, limit: u64) -> Result<String> {
-    let what = path.display().to_string();
-    let file = std::fs::File::open(path).with_context(|| format!("opening {what}"))?;
-    read_bounded(file, limit, &what)
+    Ok(ephe::files::read_file_bounded(path, limit)?)
 }
 
 /// Writes `text` and a newline to stdout and flushes it. A closed or full stdout is an
@@ -42,46 +28,15 @@ pub fn print_line(text: &str) -> Result<()> {
         .context("writing to stdout (is it closed?)")
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file in the same directory, flushed
-/// and synced, then renamed over `path`, so a crash never leaves a torn file.
+/// Writes `bytes` to `path` atomically and durably (see [`ephe::files::write_atomically`]).
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<()> {
-    write_via_rename(path, bytes, true)
+    Ok(ephe::files::write_atomically(path, bytes, true)?)
 }
 
 /// Like [`atomic_write`] without the sync: the rename is still atomic for a killed
 /// process, at a fraction of the cost (checkpoints written every iteration).
 pub fn atomic_write_fast(path: &Path, bytes: &[u8]) -> Result<()> {
-    write_via_rename(path, bytes, false)
-}
-
-fn write_via_rename(path: &Path, bytes: &[u8], sync: bool) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)
-        .with_context(|| format!("creating a temporary file in {}", dir.display()))?;
-    // Temporary files are created private (0600); results are meant to be shared.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        tmp.as_file()
-            .set_permissions(std::fs::Permissions::from_mode(0o644))
-            .with_context(|| format!("setting permissions of {}", path.display()))?;
-    }
-    tmp.write_all(bytes)
-        .and_then(|()| {
-            if sync {
-                tmp.as_file().sync_all()
-            } else {
-                Ok(())
-            }
-        })
-        .with_context(|| format!("writing {}", path.display()))?;
-    tmp.persist(path)
-        .with_context(|| format!("renaming the temporary file to {}", path.display()))?;
-    Ok(())
+    Ok(ephe::files::write_atomically(path, bytes, false)?)
 }
 
 /// Reads a parameter vector: a JSON array of finite numbers.

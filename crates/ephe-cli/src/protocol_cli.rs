@@ -25,7 +25,7 @@ pub struct StateFlags {
 impl StateFlags {
     /// Takes the state's lock for the rest of the command.
     fn lock(&self) -> Result<StateLock> {
-        StateLock::acquire(&self.state, self.wait)
+        crate::lock::acquire(&self.state, self.wait)
     }
 }
 
@@ -217,7 +217,7 @@ pub fn tell(flags: &StateFlags, returns: &Path) -> Result<()> {
 
 /// `ephe status`.
 pub fn show_status(flags: &StateFlags) -> Result<()> {
-    let _lock = StateLock::acquire_for_reading(&flags.state, flags.wait)?;
+    let _lock = crate::lock::acquire_for_reading(&flags.state, flags.wait)?;
     let s = crate::protocol::load(&flags.state)?;
     print_line(&serde_json::to_string_pretty(&status(&s))?)
 }
@@ -282,7 +282,7 @@ pub fn drive_command(flags: &DriveFlags) -> Result<()> {
     } else {
         None
     };
-    let _lock = StateLock::acquire(&flags.state, flags.wait)?;
+    let _lock = crate::lock::acquire(&flags.state, flags.wait)?;
     if !flags.state.exists() {
         let Some(config) = config else {
             bail!(

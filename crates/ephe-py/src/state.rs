@@ -8,12 +8,7 @@ use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::fs::{File, OpenOptions, TryLockError};
-use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-
-/// The largest state file read (the CLI's limit: a CMA-ES state at n = 2000 is about 80 MB).
-const MAX_STATE_BYTES: u64 = 512 << 20;
 
 /// A run: the optimizer with its config, the root of the episode seeds, the best episode so
 /// far and the last report. Its JSON is the state file of `ephe init | ask | tell | status |
@@ -62,101 +57,20 @@ pub(crate) fn report_dict<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'p
     Ok(d)
 }
 
-/// The lock file the CLI takes beside a state file (`<state>.lock`; see the CLI's `lock.rs`).
-fn lock_path(state: &Path) -> PathBuf {
-    let mut name = state.file_name().unwrap_or_default().to_os_string();
-    name.push(".lock");
-    state.with_file_name(name)
-}
-
-/// Takes the CLI's lock on `state` without waiting, so that a save never replaces a state
-/// that an `ephe` command is working on; the lock is released when the file is dropped.
-fn lock(state: &Path) -> PyResult<File> {
-    let path = lock_path(state);
-    let mut file = OpenOptions::new()
-        .read(true)
-        .write(true)
-        .create(true)
-        .truncate(false)
-        .open(&path)
-        .map_err(|e| error(format!("opening the lock file {}: {e}", path.display())))?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(TryLockError::WouldBlock) => {
-            let mut holder = String::new();
-            let _ = file.read_to_string(&mut holder);
-            let holder = holder.trim();
-            Err(error(format!(
-                "{} is in use by {}; wait for it to finish and save again",
-                state.display(),
-                if holder.is_empty() {
-                    "another process".to_string()
-                } else {
-                    format!("process {holder}")
-                }
-            )))
-        }
-        Err(TryLockError::Error(e)) => Err(error(format!("locking {}: {e}", path.display()))),
-    }
-}
-
-/// Writes `text` to `path` atomically and durably: a temporary file in the same directory,
-/// synced, then renamed over `path`.
-fn atomic_write(path: &Path, text: &str) -> PyResult<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let io = |what: &str, e: std::io::Error| error(format!("{what} {}: {e}", path.display()));
-    let mut tmp =
-        tempfile::NamedTempFile::new_in(dir).map_err(|e| io("creating a temporary file for", e))?;
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        tmp.as_file()
-            .set_permissions(std::fs::Permissions::from_mode(0o644))
-            .map_err(|e| io("setting permissions of", e))?;
-    }
-    tmp.write_all(text.as_bytes())
-        .and_then(|()| tmp.as_file().sync_all())
-        .map_err(|e| io("writing", e))?;
-    tmp.persist(path)
-        .map_err(|e| io("renaming the temporary file to", e.error))?;
-    Ok(())
-}
-
 /// Writes a state file's text at `path` as `save` does: the directory must exist, the CLI's
-/// lock is taken (without waiting), then the text is written atomically. Needs no GIL.
+/// lock is taken (without waiting), then the text is written atomically and durably
+/// ([`ephe::files`], the same code the CLI runs). Needs no GIL.
 pub(crate) fn save_text(path: &Path, text: &str) -> PyResult<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    if !dir.is_dir() {
-        return Err(error(format!(
-            "the directory {} of the state file does not exist",
-            dir.display()
-        )));
-    }
-    let _lock = lock(path)?;
-    atomic_write(path, text)
+    let _lock = ephe::files::StateLock::acquire(path, false).map_err(|e| match e {
+        ephe::Error::InUse { .. } => error(format!("{e}; wait for it to finish and save again")),
+        other => error(other),
+    })?;
+    ephe::files::write_atomically(path, text.as_bytes(), true).map_err(error)
 }
 
 /// Reads a state file's text, refusing files larger than the CLI reads.
 fn read_state(path: &Path) -> PyResult<String> {
-    let io = |e: std::io::Error| error(format!("reading the state file {}: {e}", path.display()));
-    let file = File::open(path).map_err(io)?;
-    let mut bytes = Vec::new();
-    file.take(MAX_STATE_BYTES + 1)
-        .read_to_end(&mut bytes)
-        .map_err(io)?;
-    if bytes.len() as u64 > MAX_STATE_BYTES {
-        return Err(error(format!(
-            "{} is larger than {MAX_STATE_BYTES} bytes; is it a state file?",
-            path.display()
-        )));
-    }
-    String::from_utf8(bytes).map_err(|_| error(format!("{} is not UTF-8 text", path.display())))
+    ephe::files::read_file_bounded(path, ephe::files::MAX_STATE_BYTES).map_err(error)
 }
 
 #[pymethods]

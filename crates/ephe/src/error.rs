@@ -175,6 +175,17 @@ pub enum Error {
         "the run has no budget: set max_generations, max_episodes or max_time in the stop rules"
     )]
     NoBudget,
+    /// Reading or writing a file failed.
+    #[error("{0}")]
+    File(String),
+    /// Another process holds a state file's lock.
+    #[error("{path} is in use by {}", holder.map_or("another process".to_string(), |p| format!("process {p}")))]
+    InUse {
+        /// The state file.
+        path: String,
+        /// The id of the process that holds it, when known.
+        holder: Option<u32>,
+    },
     /// A text is not a state file of this version.
     #[error("not a valid ephe state file (create one with `ephe init`): {0}")]
     NotAStateFile(String),

@@ -51,6 +51,7 @@ pub mod ephe;
 pub mod ephe_full;
 pub mod error;
 pub mod fd;
+pub mod files;
 pub mod method;
 pub mod optimizer;
 pub mod packed;

@@ -19,7 +19,11 @@ use ephe::seed::{self, Stream};
 use ephe_envs::Task;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
-use toml::{Table, Value};
+use serde_json::{Map, Value};
+
+/// A method entry's settings: JSON values, which hold every TOML value and, unlike TOML's
+/// i64, any u64 (so that an absurd population reaches the library's range check).
+type Table = Map<String, Value>;
 
 /// One `[[methods]]` entry.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -77,13 +81,12 @@ impl MethodSpec {
             table.insert(key.clone(), resolve(task, seed, r, key, value)?);
         }
         let run_seed = seed::derive(seed, &[Stream::Run as u64, r as u64]);
-        let config: MethodConfig = Value::Table(table).try_into().with_context(|| {
+        let config: MethodConfig = serde_json::from_value(Value::Object(table)).with_context(|| {
             format!(
                 "method = {:?}: a key it does not have, a required one missing, or a value of the wrong type",
                 self.method_name()
             )
         })?;
-        // Set after parsing: TOML's integers are i64, the seed a u64.
         let config = config.with_seed(run_seed);
         // Build once to run every check of the library (K <= N, sigma > 0, lengths...).
         config.clone().build()?;
@@ -95,7 +98,8 @@ impl MethodSpec {
     pub fn fill_defaults(&mut self, task: &Task, seed: u64) -> Result<()> {
         // Seed 0: the run seeds are derived, not written (and TOML holds no u64).
         let built = self.config(task, seed, 0)?.with_seed(0);
-        let Value::Table(full) = Value::try_from(&built).context("writing the method's config")?
+        let Value::Object(full) =
+            serde_json::to_value(&built).context("writing the method's config")?
         else {
             bail!("a method config is not a table");
         };
@@ -112,7 +116,7 @@ impl MethodSpec {
 /// resolved, arrays checked against the task's number of parameters.
 fn resolve(task: &Task, seed: u64, r: usize, key: &str, value: &Value) -> Result<Value> {
     let dim = task.dim();
-    let floats = |v: Vec<f64>| Value::Array(v.into_iter().map(Value::Float).collect());
+    let floats = |v: Vec<f64>| Value::Array(v.into_iter().map(Value::from).collect());
     let parameter_box = |what: &str| {
         task.parameter_box().with_context(|| {
             format!(
@@ -133,16 +137,13 @@ fn resolve(task: &Task, seed: u64, r: usize, key: &str, value: &Value) -> Result
             }
             value.clone()
         }
-        Value::Table(t)
+        Value::Object(t)
             if t.len() == 1
                 && (t.contains_key("box_fraction") || t.contains_key("box_squared")) =>
         {
             let (lo, hi) = parameter_box(key)?;
             let (name, factor) = t.iter().next().expect("one entry");
-            let Some(f) = factor
-                .as_float()
-                .or_else(|| factor.as_integer().map(|i| i as f64))
-            else {
+            let Some(f) = factor.as_f64() else {
                 bail!("{key}.{name} = {factor}: give a number");
             };
             let width = lo.iter().zip(&hi).map(|(l, h)| h - l);
@@ -168,9 +169,7 @@ fn resolve(task: &Task, seed: u64, r: usize, key: &str, value: &Value) -> Result
             )
         }
         // A number for the initial mean sets every parameter (the library takes an array).
-        Value::Float(_) | Value::Integer(_) if key == "initial_mean" => {
-            Value::Array(vec![value.clone(); dim])
-        }
+        Value::Number(_) if key == "initial_mean" => Value::Array(vec![value.clone(); dim]),
         other => other.clone(),
     })
 }

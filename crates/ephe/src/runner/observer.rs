@@ -123,8 +123,7 @@ impl<O: serde::de::DeserializeOwned> Checkpoint<O> {
     /// Reads a checkpoint written by [`Checkpointer`]. Check the optimizer with its
     /// `validate()` before use.
     pub fn load(path: &Path) -> Result<Checkpoint<O>> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| io_error(&format!("reading the checkpoint {}", path.display()), e))?;
+        let text = crate::files::read_file_bounded(path, crate::files::MAX_STATE_BYTES)?;
         serde_json::from_str(&text).map_err(|e| {
             Error::InvalidState(format!("{} is not a checkpoint: {e}", path.display()))
         })
@@ -155,26 +154,6 @@ impl Checkpointer {
     }
 }
 
-/// Writes `bytes` to `path` through a synced temporary file and a rename.
-pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path.file_name().unwrap_or_default().to_string_lossy();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
-}
-
 impl<O: Optimizer + Serialize + ?Sized> Observer<O> for Checkpointer {
     fn observe(&mut self, _: &Report, optimizer: &O, progress: &Progress) -> Result<Control> {
         if progress.generations.is_multiple_of(self.every) {
@@ -188,12 +167,8 @@ impl<O: Optimizer + Serialize + ?Sized> Observer<O> for Checkpointer {
                 progress,
             })
             .map_err(|e| Error::Observer(format!("serialising the checkpoint: {e}")))?;
-            write_atomically(&self.path, text.as_bytes()).map_err(|e| {
-                io_error(
-                    &format!("writing the checkpoint {}", self.path.display()),
-                    e,
-                )
-            })?;
+            crate::files::write_atomically(&self.path, text.as_bytes(), true)
+                .map_err(|e| Error::Observer(format!("the checkpoint: {e}")))?;
         }
         Ok(Control::Continue)
     }
