@@ -1,5 +1,5 @@
 //! `ephe._ephe.run`: the loop of `ephe.optimize`, which is the Rust
-//! [`Runner`](ephe::runner::Runner) on the [`State`] a Python optimizer wraps, with the
+//! [`ephe::runner::Runner`] on the [`State`] a Python optimizer wraps, with the
 //! Python objective behind its [`Objective`](ephe::runner::Objective) and the Python callback
 //! (and the checkpoint) behind an [`Observer`](ephe::runner::Observer).
 //!

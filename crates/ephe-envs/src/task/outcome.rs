@@ -39,7 +39,7 @@ pub struct Episode {
     pub steps: usize,
     /// Why it ended.
     pub end: EndReason,
-    /// Success by the task's rule (see [`Task::episode`]).
+    /// Success by the task's rule (see [`Task::episode`](crate::Task::episode)).
     pub success: bool,
     /// The trajectory, when requested.
     pub trajectory: Option<Trajectory>,
