@@ -50,6 +50,55 @@ pub enum Weights {
     Rank,
 }
 
+/// How EPHE re-estimates sigma (or, with a full covariance, C) from the weighted elite.
+///
+/// With normalised weights w^_k = w_k / sum_j w_j and candidates that carry no information
+/// (returns independent of theta), the paper's estimate around the new mean has expectation
+/// (1 - sum_k w^_k^2) sigma^2: it shrinks sigma by sqrt(1 - 1/mu_eff), mu_eff = 1 / sum w^^2,
+/// every generation whatever the landscape, which is most of EPHE's collapse. The other two
+/// estimates are unbiased under that null [our extension; issue 13].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SigmaEstimate {
+    /// sigma'^2 = sum_k w^_k (theta^k - eta')^2 around the new mean eta' (Eq. 9, second
+    /// line; the paper's).
+    #[default]
+    NewMean,
+    /// sigma'^2 = sum_k w^_k (theta^k - eta')^2 / (1 - sum_k w^_k^2): Eq. 9 corrected for its
+    /// bias. With one effective sample (K = 1, or every weight on one candidate) there is no
+    /// correction, and the uncorrected estimate (then the floor) is used.
+    Unbiased,
+    /// sigma'^2 = sum_k w^_k (theta^k - eta)^2 around the old mean eta (the candidates' own
+    /// centre), as CMA-ES's rank-mu update.
+    OldMean,
+}
+
+impl SigmaEstimate {
+    /// True for the paper's estimate (so configs that keep it are written as before).
+    pub fn is_paper(&self) -> bool {
+        *self == SigmaEstimate::NewMean
+    }
+
+    /// The centre the deviations are taken around: the new mean or the old one.
+    pub(crate) fn centre<'a>(self, old: &'a [f64], new: &'a [f64]) -> &'a [f64] {
+        match self {
+            SigmaEstimate::OldMean => old,
+            _ => new,
+        }
+    }
+
+    /// The factor the weighted second moment is divided by, beyond the weights' sum:
+    /// 1 - sum w^^2 for the unbiased estimate (1 with one effective sample), else 1.
+    pub(crate) fn correction(self, weights: &[f64], weight_sum: f64) -> f64 {
+        if self != SigmaEstimate::Unbiased {
+            return 1.0;
+        }
+        let concentration: f64 = weights.iter().map(|w| (w / weight_sum).powi(2)).sum();
+        let c = 1.0 - concentration;
+        if c > 1e-12 { c } else { 1.0 }
+    }
+}
+
 /// The settings of EPHE; [`build`](EpheConfig::build) validates them and gives diagonal
 /// EPHE, [`build_full`](EpheConfig::build_full) the full-covariance variant
 /// ([`EpheFull`](crate::EpheFull), `method = "ephe_full"`) from the same settings.
@@ -74,6 +123,9 @@ pub struct EpheConfig {
     /// the state invalid; the paper has none.
     #[serde(default = "default_std_floor")]
     pub std_floor: f64,
+    /// How sigma is re-estimated (default: the paper's, around the new mean).
+    #[serde(default, skip_serializing_if = "SigmaEstimate::is_paper")]
+    pub sigma_estimate: SigmaEstimate,
     /// Seed of the candidate sampling streams.
     #[serde(default)]
     pub seed: u64,
@@ -107,6 +159,7 @@ impl EpheConfig {
             initial_std: initial_std.into(),
             weights: Weights::Raw,
             std_floor: default_std_floor(),
+            sigma_estimate: SigmaEstimate::NewMean,
             seed: 0,
             minimize: false,
             bounds: None,
@@ -128,6 +181,12 @@ impl EpheConfig {
     /// Sets the weighting.
     pub fn weights(mut self, w: Weights) -> Self {
         self.weights = w;
+        self
+    }
+
+    /// Sets how sigma is re-estimated.
+    pub fn sigma_estimate(mut self, estimate: SigmaEstimate) -> Self {
+        self.sigma_estimate = estimate;
         self
     }
 
@@ -284,16 +343,20 @@ impl Optimizer for Ephe {
         let dim = self.mean.len();
         let mean = weighted_mean(candidates, elite, &weights, weight_sum);
         // Eq. (9), second line, around the new mean eta_i:
-        // sigma_i = sqrt(sum_k R_k (theta_i^k - eta_i)^2 / sum_k R_k).
+        // sigma_i = sqrt(sum_k R_k (theta_i^k - eta_i)^2 / sum_k R_k); or around the old mean,
+        // or divided by 1 - sum w^^2 (see SigmaEstimate).
+        let estimate = self.config.sigma_estimate;
+        let centre = estimate.centre(&self.mean, &mean);
         let mut std = vec![0.0; dim];
         for (&n, &w) in elite.iter().zip(&weights) {
-            for ((v, &t), &m) in std.iter_mut().zip(candidates.get(n)).zip(&mean) {
+            for ((v, &t), &m) in std.iter_mut().zip(candidates.get(n)).zip(centre) {
                 *v += w * (t - m) * (t - m);
             }
         }
         let floor = self.config.std_floor;
+        let correction = estimate.correction(&weights, weight_sum);
         std.iter_mut()
-            .for_each(|v| *v = (*v / weight_sum).sqrt().max(floor));
+            .for_each(|v| *v = (*v / weight_sum / correction).sqrt().max(floor));
         check_update("ephe", &mean, &std)?;
         let report = Report {
             generation: self.generation,

@@ -296,11 +296,15 @@ impl Optimizer for EpheFull {
         // Eq. (9), first line, as in diagonal EPHE.
         let mean = weighted_mean(candidates, elite, &weights, weight_sum);
         // Eq. (9)'s second line generalised to the full matrix, around the new mean:
-        // C_ij = sum_k R_k (theta_i^k - eta_i)(theta_j^k - eta_j) / sum_k R_k.
+        // C_ij = sum_k R_k (theta_i^k - eta_i)(theta_j^k - eta_j) / sum_k R_k; or around the
+        // old mean, or divided by 1 - sum w^^2 (see SigmaEstimate).
+        let estimate = self.state.config.sigma_estimate;
+        let centre = estimate.centre(&self.state.mean, &mean);
+        let correction = estimate.correction(&weights, weight_sum);
         let mut c = vec![0.0; dim * dim];
         let mut d = vec![0.0; dim];
         for (&n, &w) in elite.iter().zip(&weights) {
-            for ((di, &t), &m) in d.iter_mut().zip(candidates.get(n)).zip(&mean) {
+            for ((di, &t), &m) in d.iter_mut().zip(candidates.get(n)).zip(centre) {
                 *di = t - m;
             }
             for i in 0..dim {
@@ -311,7 +315,7 @@ impl Optimizer for EpheFull {
         }
         for i in 0..dim {
             for j in 0..=i {
-                let v = c[i * dim + j] / weight_sum;
+                let v = c[i * dim + j] / weight_sum / correction;
                 c[i * dim + j] = v;
                 c[j * dim + i] = v;
             }

@@ -63,7 +63,7 @@ pub mod state;
 
 pub use crate::bounds::Bounds;
 pub use crate::cmaes::{Cmaes, CmaesConfig};
-pub use crate::ephe::{Ephe, EpheConfig, Weights};
+pub use crate::ephe::{Ephe, EpheConfig, SigmaEstimate, Weights};
 pub use crate::ephe_full::EpheFull;
 pub use crate::error::{Error, Result};
 pub use crate::fd::{FdConfig, FiniteDifference};

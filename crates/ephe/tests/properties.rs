@@ -260,3 +260,43 @@ fn run_stops_at_the_target() {
     assert!(out.reports.len() < 100);
     assert!(out.reports.last().unwrap().returns.max >= 0.99);
 }
+
+#[test]
+fn unbiased_sigma_estimates_keep_sigma_under_uninformative_returns() {
+    // Returns independent of theta (a fixed random order): the paper's estimate has
+    // expectation (1 - sum w^^2) sigma^2, the two others sigma^2. Rank weights make sum w^^2
+    // fixed: w_k = ln(10.5) - ln k, k = 1..10.
+    use ephe::{SigmaEstimate, Weights};
+    let w: Vec<f64> = (1..=10).map(|k| 10.5f64.ln() - (k as f64).ln()).collect();
+    let total: f64 = w.iter().sum();
+    let shrink = 1.0 - w.iter().map(|v| (v / total).powi(2)).sum::<f64>();
+    let trials = 3000;
+    for (estimate, expected) in [
+        (SigmaEstimate::NewMean, shrink),
+        (SigmaEstimate::Unbiased, 1.0),
+        (SigmaEstimate::OldMean, 1.0),
+    ] {
+        let mut mean_var = 0.0;
+        for t in 0..trials {
+            let mut opt = EpheConfig::new(vec![0.0; 4], 1.0)
+                .weights(Weights::Rank)
+                .sigma_estimate(estimate)
+                .seed(t)
+                .build()
+                .unwrap();
+            opt.ask();
+            // A return order unrelated to the candidates.
+            let returns: Vec<f64> = (0..20)
+                .map(|i| ((i * 7 + t as usize * 3) % 20) as f64)
+                .collect();
+            opt.tell(&returns).unwrap();
+            mean_var += opt.std().unwrap().iter().map(|s| s * s).sum::<f64>() / 4.0;
+        }
+        mean_var /= trials as f64;
+        // 12,000 variance estimates: the standard error is well below 1 %.
+        assert!(
+            (mean_var / expected - 1.0).abs() < 0.03,
+            "{estimate:?}: E[sigma'^2] = {mean_var}, expected {expected}"
+        );
+    }
+}

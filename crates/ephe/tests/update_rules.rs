@@ -256,3 +256,62 @@ fn ephe_rank_weights_match_eq9_with_log_rank_weights_by_hand() {
     neg.tell(&[-100.0, -1.0, -1e9, -5.0]).unwrap();
     assert_eq!(neg.mean(), opt.mean());
 }
+
+#[test]
+fn ephe_sigma_estimates_match_their_equations_by_hand() {
+    use ephe::SigmaEstimate;
+    // The raw case above: elite candidates (3, 0) with w 3 and (2, 4) with w 2, so
+    // w^ = (0.6, 0.4), sum w^^2 = 0.52; new mean (2.6, 1.6), old mean (0, 0).
+    let run = |estimate: SigmaEstimate| {
+        let opt = EpheConfig::new(vec![0.0, 0.0], 1.0)
+            .population(4)
+            .elite(2)
+            .sigma_estimate(estimate)
+            .build()
+            .unwrap();
+        let mut opt = with_pending(&opt, &[&[1.0, 2.0], &[3.0, 0.0], &[0.0, 0.0], &[2.0, 4.0]]);
+        opt.tell(&[1.0, 3.0, 0.5, 2.0]).unwrap();
+        (opt.mean().to_vec(), opt.std().unwrap().to_vec())
+    };
+    // Unbiased: (0.24, 3.84) / (1 - 0.52).
+    let (mean, std) = run(SigmaEstimate::Unbiased);
+    assert_close(&mean, &[2.6, 1.6], TOL);
+    assert_close(
+        &std,
+        &[(0.24f64 / 0.48).sqrt(), (3.84f64 / 0.48).sqrt()],
+        TOL,
+    );
+    // Around the old mean: 0.6 (3^2, 0^2) + 0.4 (2^2, 4^2) = (7.0, 6.4).
+    let (mean, std) = run(SigmaEstimate::OldMean);
+    assert_close(&mean, &[2.6, 1.6], TOL);
+    assert_close(&std, &[7.0f64.sqrt(), 6.4f64.sqrt()], TOL);
+    // The paper's, the default.
+    let (_, std) = run(SigmaEstimate::NewMean);
+    assert_close(&std, &[0.24f64.sqrt(), 3.84f64.sqrt()], TOL);
+    // Full covariance: the same corrections on every entry, the diagonal as above.
+    let full = |estimate: SigmaEstimate| {
+        let opt = EpheConfig::new(vec![0.0, 0.0], 1.0)
+            .population(4)
+            .elite(2)
+            .sigma_estimate(estimate)
+            .build_full()
+            .unwrap();
+        let mut v = serde_json::to_value(&opt).unwrap();
+        v["pending"] =
+            serde_json::json!({"dim": 2, "data": [1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 2.0, 4.0]});
+        let mut opt: ephe::EpheFull = serde_json::from_value(v).unwrap();
+        opt.tell(&[1.0, 3.0, 0.5, 2.0]).unwrap();
+        opt.covariance().to_vec()
+    };
+    let ridge = 1e-24; // std_floor^2, added to the diagonal before the factorisation
+    // New mean: C_01 = 0.6 (0.4)(-1.6) + 0.4 (-0.6)(2.4) = -0.96.
+    let c = full(SigmaEstimate::Unbiased);
+    assert_close(
+        &c,
+        &[0.5 + ridge, -0.96 / 0.48, -0.96 / 0.48, 8.0 + ridge],
+        TOL,
+    );
+    // Old mean: C_01 = 0.6 (3)(0) + 0.4 (2)(4) = 3.2.
+    let c = full(SigmaEstimate::OldMean);
+    assert_close(&c, &[7.0 + ridge, 3.2, 3.2, 6.4 + ridge], TOL);
+}
