@@ -70,7 +70,8 @@ pub(crate) fn save_text(path: &Path, text: &str) -> PyResult<()> {
 
 /// Reads a state file's text, refusing files larger than the CLI reads.
 fn read_state(path: &Path) -> PyResult<String> {
-    ephe::files::read_file_bounded(path, ephe::files::MAX_STATE_BYTES).map_err(error)
+    ephe::files::read_file_bounded(path, ephe::files::MAX_STATE_BYTES)
+        .map_err(|e| error(format!("reading the state file {}: {e}", path.display())))
 }
 
 #[pymethods]
