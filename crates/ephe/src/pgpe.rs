@@ -120,22 +120,7 @@ impl PgpeConfig {
         self
     }
 
-    /// Sets the seed.
-    pub fn seed(mut self, seed: u64) -> Self {
-        self.seed = seed;
-        self
-    }
-
-    /// Tell costs (minimised) instead of returns (maximised).
-    pub fn minimize(mut self, minimize: bool) -> Self {
-        self.minimize = minimize;
-        self
-    }
-    /// Keeps every candidate in the box (see [`crate::bounds`]).
-    pub fn bounds(mut self, bounds: crate::bounds::Bounds) -> Self {
-        self.bounds = Some(bounds);
-        self
-    }
+    crate::param::common_setters!();
 
     /// Checks every setting and builds the optimizer.
     pub fn build(self) -> Result<Pgpe> {
