@@ -100,11 +100,30 @@ pub struct MethodFlags {
 }
 
 impl MethodFlags {
+    /// Applies the `--set KEY=VALUE` settings on top of the others.
+    fn apply_set(&self, obj: &mut Map<String, Value>) -> Result<()> {
+        for item in &self.set {
+            let Some((key, text)) = item.split_once('=') else {
+                bail!("--set {item:?}: write KEY=VALUE, e.g. --set std_floor=1e-6");
+            };
+            let value = serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.into()));
+            obj.insert(key.trim().to_string(), value);
+        }
+        Ok(())
+    }
+
     /// The config the flags or the file describe, checked by building it.
     pub fn config(&self) -> Result<MethodConfig> {
         let config: MethodConfig = if let Some(path) = &self.config {
             let text = read_file_bounded(path, MAX_INPUT_BYTES)?;
-            toml::from_str(&text).with_context(|| format!("in {}", path.display()))?
+            let Value::Object(mut obj) =
+                toml::from_str::<Value>(&text).with_context(|| format!("in {}", path.display()))?
+            else {
+                bail!("{} is not a table of settings", path.display());
+            };
+            self.apply_set(&mut obj)?;
+            serde_json::from_value(Value::Object(obj))
+                .with_context(|| format!("in {}", path.display()))?
         } else {
             let Some(method) = &self.method else {
                 bail!(
@@ -145,14 +164,7 @@ impl MethodFlags {
             if self.minimize {
                 obj.insert("minimize".into(), true.into());
             }
-            for item in &self.set {
-                let Some((key, text)) = item.split_once('=') else {
-                    bail!("--set {item:?}: write KEY=VALUE, e.g. --set std_floor=1e-6");
-                };
-                let value =
-                    serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.into()));
-                obj.insert(key.trim().to_string(), value);
-            }
+            self.apply_set(&mut obj)?;
             serde_json::from_value(Value::Object(obj)).context(
                 "the flags do not make a valid method config (a flag given to a method that does not have it, or a required one missing)",
             )?
