@@ -2,9 +2,11 @@
 //! a clean failure (exit code 1, or clap's 2 for a malformed command line; never a panic or
 //! a signal), with a message, and leaves every file of the run byte-identical.
 
+mod common;
+use common::*;
+
 use serde_json::{Value, json};
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output, Stdio};
 
 fn run(args: &[String], stdin: Option<&str>) -> Output {
@@ -24,38 +26,6 @@ fn run(args: &[String], stdin: Option<&str>) -> Output {
         let _ = child.stdin.take().unwrap().write_all(text.as_bytes());
     }
     child.wait_with_output().unwrap()
-}
-
-/// Every file under `dir` and its bytes, but lock files: `<state>.lock` is created by the
-/// first command on a state and stays, holding no data (it is empty whenever no command
-/// runs, which is checked here).
-fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_file() {
-            let bytes = std::fs::read(&p).unwrap();
-            if p.extension().is_some_and(|x| x == "lock") {
-                assert!(bytes.is_empty(), "{} holds {bytes:?}", p.display());
-                continue;
-            }
-            out.insert(p.clone(), bytes);
-        } else if p.is_dir() {
-            out.extend(snapshot(&p));
-        }
-    }
-    out
-}
-
-/// The files whose bytes differ between two snapshots (added, removed or changed).
-fn changed(a: &BTreeMap<PathBuf, Vec<u8>>, b: &BTreeMap<PathBuf, Vec<u8>>) -> Vec<PathBuf> {
-    a.keys()
-        .chain(b.keys())
-        .filter(|k| a.get(*k) != b.get(*k))
-        .cloned()
-        .collect::<std::collections::BTreeSet<_>>()
-        .into_iter()
-        .collect()
 }
 
 struct Battery {

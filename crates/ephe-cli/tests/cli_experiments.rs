@@ -1,18 +1,10 @@
 //! End to end: `ephe run` on tiny experiments in a temporary directory.
 
+mod common;
+use common::*;
+
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn ephe(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ephe"))
-        .args(args)
-        .output()
-        .expect("the ephe binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use std::process::Output;
 
 /// A robot experiment with every kind of setting and every figure, 2 runs of 3 iterations.
 const TINY: &str = r#"

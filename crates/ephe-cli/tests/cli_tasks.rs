@@ -1,14 +1,9 @@
 //! End to end: `ephe evaluate` and `ephe simulate` through the real binary.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+use common::*;
 
-fn ephe(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ephe"))
-        .args(args)
-        .output()
-        .expect("the ephe binary runs")
-}
+use std::path::{Path, PathBuf};
 
 fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../ephe-envs/tests/fixtures/robot_standing.json")
@@ -18,10 +13,6 @@ fn write(dir: &Path, name: &str, text: &str) -> String {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
     p.to_str().unwrap().to_owned()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 #[test]
