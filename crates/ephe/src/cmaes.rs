@@ -237,26 +237,7 @@ struct Eigen {
     scales: Vec<f64>,
 }
 
-impl PartialEq for Cmaes {
-    /// Two optimizers are equal when their checkpoints are (the derived caches aside).
-    fn eq(&self, other: &Self) -> bool {
-        self.state == other.state
-    }
-}
-
-impl TryFrom<CmaesState> for Cmaes {
-    type Error = Error;
-    fn try_from(state: CmaesState) -> Result<Cmaes> {
-        Cmaes::from_parts(state)
-    }
-}
-
-impl Serialize for Cmaes {
-    /// As its [`CmaesState`].
-    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
-        self.state.serialize(s)
-    }
-}
+crate::optimizer::checkpointed_as!(Cmaes, CmaesState);
 
 impl Cmaes {
     /// The configuration it was built from.

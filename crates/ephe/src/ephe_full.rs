@@ -81,26 +81,7 @@ pub struct EpheFullState {
     pub pending: Option<Candidates>,
 }
 
-impl PartialEq for EpheFull {
-    /// Two optimizers are equal when their checkpoints are.
-    fn eq(&self, other: &Self) -> bool {
-        self.state == other.state
-    }
-}
-
-impl TryFrom<EpheFullState> for EpheFull {
-    type Error = Error;
-    fn try_from(state: EpheFullState) -> Result<EpheFull> {
-        EpheFull::from_parts(state)
-    }
-}
-
-impl Serialize for EpheFull {
-    /// As its [`EpheFullState`].
-    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
-        self.state.serialize(s)
-    }
-}
+crate::optimizer::checkpointed_as!(EpheFull, EpheFullState);
 
 impl EpheConfig {
     /// Checks every setting (as [`build`](EpheConfig::build)) and builds EPHE with a full

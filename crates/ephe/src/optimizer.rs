@@ -217,6 +217,38 @@ pub(crate) fn scaled_mean(values: impl Iterator<Item = f64> + Clone) -> f64 {
     (sum / count as f64) / s
 }
 
+/// For an optimizer that keeps a `state: $state` of what cannot be derived and derives the
+/// rest in `from_parts`: equality, serialisation and (checked) deserialisation through the
+/// state alone.
+macro_rules! checkpointed_as {
+    ($ty:ident, $state:ident) => {
+        impl PartialEq for $ty {
+            /// Two optimizers are equal when their checkpoints are (derived data aside).
+            fn eq(&self, other: &Self) -> bool {
+                self.state == other.state
+            }
+        }
+
+        impl TryFrom<$state> for $ty {
+            type Error = Error;
+            fn try_from(state: $state) -> Result<$ty> {
+                $ty::from_parts(state)
+            }
+        }
+
+        impl Serialize for $ty {
+            /// As its state.
+            fn serialize<S: serde::Serializer>(
+                &self,
+                s: S,
+            ) -> std::result::Result<S::Ok, S::Error> {
+                self.state.serialize(s)
+            }
+        }
+    };
+}
+pub(crate) use checkpointed_as;
+
 /// Checks a `tell` against the pending candidates: there must be some, the returns must
 /// match them in number and all be finite.
 pub(crate) fn check_tell<'a>(
