@@ -120,12 +120,12 @@ pub(crate) fn apply(bounds: Option<&Bounds>, start: &[f64], candidates: &mut Can
 
 /// Checks a loaded state's pending candidates against the config's bounds.
 pub(crate) fn check_pending(
-    bounds: Option<&Bounds>,
+    bounds: &Bounds,
     start: &[f64],
     pending: Option<&Candidates>,
 ) -> Result<()> {
-    if let (Some(b), Some(c)) = (bounds, pending)
-        && !b.resolve(start)?.holds(c)
+    if let Some(c) = pending
+        && !bounds.resolve(start)?.holds(c)
     {
         return Err(Error::InvalidState(
             "a pending candidate lies outside the bounds".into(),

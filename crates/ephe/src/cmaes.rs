@@ -303,11 +303,11 @@ impl Cmaes {
             &state.mean,
             Some(&std),
             state.pending.as_ref(),
-        )?;
-        crate::bounds::check_pending(
-            state.config.bounds.as_ref(),
-            &state.config.initial_mean,
-            state.pending.as_ref(),
+            state
+                .config
+                .bounds
+                .as_ref()
+                .map(|b| (b, state.config.initial_mean.as_slice())),
         )?;
         if let Some(i) = crate::optimizer::unsampleable(&state.mean, spread) {
             return bad(&format!(

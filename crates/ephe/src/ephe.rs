@@ -253,11 +253,10 @@ impl Ephe {
             &self.mean,
             Some(&self.std),
             self.pending.as_ref(),
-        )?;
-        crate::bounds::check_pending(
-            self.config.bounds.as_ref(),
-            &self.config.initial_mean,
-            self.pending.as_ref(),
+            self.config
+                .bounds
+                .as_ref()
+                .map(|b| (b, self.config.initial_mean.as_slice())),
         )
     }
 }

@@ -148,11 +148,11 @@ impl EpheFull {
             &state.mean,
             Some(&std),
             state.pending.as_ref(),
-        )?;
-        crate::bounds::check_pending(
-            state.config.bounds.as_ref(),
-            &state.config.initial_mean,
-            state.pending.as_ref(),
+            state
+                .config
+                .bounds
+                .as_ref()
+                .map(|b| (b, state.config.initial_mean.as_slice())),
         )?;
         let opt = EpheFull {
             state,

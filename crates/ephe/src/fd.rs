@@ -146,11 +146,10 @@ impl FiniteDifference {
             &self.theta,
             None,
             self.pending.as_ref(),
-        )?;
-        crate::bounds::check_pending(
-            self.config.bounds.as_ref(),
-            &self.config.initial_mean,
-            self.pending.as_ref(),
+            self.config
+                .bounds
+                .as_ref()
+                .map(|b| (b, self.config.initial_mean.as_slice())),
         )?;
         match unsampleable(&self.theta, self.half_width.iter().copied()) {
             None => Ok(()),

@@ -313,7 +313,8 @@ pub(crate) fn unsampleable(mean: &[f64], spread: impl Iterator<Item = f64>) -> O
 
 /// Checks a deserialised optimizer state: a generation counter that can advance, vectors
 /// of the right length, a finite mean, positive finite stds from which sampling cannot
-/// overflow, finite pending candidates of the right shape.
+/// overflow, finite pending candidates of the right shape, inside the config's bounds
+/// (`bounds`: the bounds and the initial mean they were checked against).
 pub(crate) fn check_state(
     dim: usize,
     population: usize,
@@ -321,6 +322,7 @@ pub(crate) fn check_state(
     mean: &[f64],
     std: Option<&[f64]>,
     pending: Option<&Candidates>,
+    bounds: Option<(&crate::bounds::Bounds, &[f64])>,
 ) -> Result<()> {
     let bad = |what: String| Err(Error::InvalidState(what));
     if generation == u64::MAX {
@@ -349,6 +351,9 @@ pub(crate) fn check_state(
         if c.iter().flatten().any(|v| !v.is_finite()) {
             return bad("a pending candidate holds a number that is not finite".into());
         }
+    }
+    if let Some((b, start)) = bounds {
+        crate::bounds::check_pending(b, start, pending)?;
     }
     Ok(())
 }
