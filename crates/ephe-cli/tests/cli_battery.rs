@@ -75,21 +75,7 @@ fn at_least_250_bad_inputs_fail_cleanly_and_change_nothing() {
         let o = run(&a, None);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     };
-    init(
-        &[
-            "--method",
-            "ephe",
-            "--initial-mean",
-            "[0, 0]",
-            "--initial-std",
-            "1",
-            "--population",
-            "3",
-            "--elite",
-            "2",
-        ],
-        &state,
-    );
+    init(EPHE_N3, &state);
     assert!(
         run(&strs(&["ask", "--state", &state]), None)
             .status

@@ -54,19 +54,6 @@ fn state_reads_back(state: &Path) -> Value {
     v
 }
 
-const EPHE_N3: &[&str] = &[
-    "--method",
-    "ephe",
-    "--initial-mean",
-    "[0, 0]",
-    "--initial-std",
-    "1",
-    "--population",
-    "3",
-    "--elite",
-    "2",
-];
-
 #[test]
 fn returns_of_1e308_are_told_and_the_state_reads_back() {
     let tmp = tempfile::tempdir().unwrap();

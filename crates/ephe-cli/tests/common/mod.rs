@@ -6,6 +6,20 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
+/// The method flags of a small EPHE run: 2 parameters, N = 3, K = 2.
+pub const EPHE_N3: &[&str] = &[
+    "--method",
+    "ephe",
+    "--initial-mean",
+    "[0, 0]",
+    "--initial-std",
+    "1",
+    "--population",
+    "3",
+    "--elite",
+    "2",
+];
+
 /// The `ephe` binary under test.
 pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_ephe"))
