@@ -9,10 +9,12 @@ actor is replaced and the episode rerun with the same seed.
 
 from __future__ import annotations
 
+import atexit
 import math
 import os
 import secrets
 import sys
+import tempfile
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -67,16 +69,69 @@ def import_ray(local: bool) -> Any:
     return ray
 
 
+#: The token file init_local made (its path, and its private directory), or None.
+_token: tuple[Path, Path] | None = None
+
+
+def _new_token_file(parent: str | os.PathLike[str] | None = None) -> Path:
+    """Writes a fresh token to ``<new private directory>/auth_token`` and returns its path.
+
+    The directory comes from ``mkdtemp`` (mode 0700, a name nobody can guess), and the file
+    is created with ``O_EXCL | O_NOFOLLOW`` (mode 0600), so neither a planted symlink nor a
+    pre-created, readable file can receive the token. :func:`_remove_token_file` deletes
+    both (at :func:`shutdown_local`, at the next :func:`init_local`, at the latest at exit).
+
+    Args:
+        parent: where the directory goes (created if missing; default: the system's
+            temporary directory).
+    """
+    global _token
+    if parent is not None:
+        Path(parent).mkdir(parents=True, exist_ok=True)
+    folder = Path(tempfile.mkdtemp(prefix="ephe-ray-", dir=parent))
+    path = folder / "auth_token"
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0)
+    fd = os.open(path, flags, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(secrets.token_hex(32))
+    _token = (path, folder)
+    return path
+
+
+def _remove_token_file() -> None:
+    """Deletes the token file of :func:`_new_token_file` and its directory, if still there,
+    and unsets ``RAY_AUTH_TOKEN_PATH`` if it names that file."""
+    global _token
+    if _token is None:
+        return
+    path, folder = _token
+    _token = None
+    if os.environ.get("RAY_AUTH_TOKEN_PATH") == str(path):
+        del os.environ["RAY_AUTH_TOKEN_PATH"]
+    for remove, target in ((os.unlink, path), (os.rmdir, folder)):
+        try:
+            remove(target)  # neither follows a link
+        except OSError:
+            pass
+
+
+# Registered before ray is imported (it imports lazily), so that at exit it runs after
+# ray's own shutdown handler: a session that was never shut down leaves no token behind.
+atexit.register(_remove_token_file)
+
+
 def init_local(num_cpus: int | None = None, temp_dir: str | os.PathLike[str] | None = None) -> Any:
     """Starts a private, loopback-only Ray cluster in this process (``ray.init``).
 
     No dashboard, every listener on 127.0.0.1, and the token of Ray's authentication in a
-    file of the session (``RAY_AUTH_TOKEN_PATH``, unless set) instead of ``~/.ray``. Stop it
-    with ``ray.shutdown()``.
+    file of the session (``RAY_AUTH_TOKEN_PATH``, unless set) instead of ``~/.ray``: a new
+    private directory (0700) holding the file (0600), deleted by :func:`shutdown_local`
+    (after ``ray.shutdown()`` alone, at the next ``init_local`` or at exit).
 
     Args:
         num_cpus: CPUs the cluster offers (default: the machine's).
-        temp_dir: Ray's session folder (default: Ray's, under /tmp/ray).
+        temp_dir: Ray's session folder (default: Ray's, under /tmp/ray); the token's
+            directory goes there too (default: the system's temporary directory).
 
     Returns:
         The ``ray`` module.
@@ -84,14 +139,10 @@ def init_local(num_cpus: int | None = None, temp_dir: str | os.PathLike[str] | N
     ray = import_ray(local=True)
     if ray.is_initialized():
         return ray
-    if "RAY_AUTH_TOKEN_PATH" not in os.environ:
-        base = Path(temp_dir) if temp_dir is not None else Path("/tmp") / "ephe-ray"
-        base.mkdir(parents=True, exist_ok=True)
-        token = base / f"auth_token.{os.getpid()}"
-        fd = os.open(token, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w") as f:
-            f.write(secrets.token_hex(32))
-        os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)
+    current = os.environ.get("RAY_AUTH_TOKEN_PATH")
+    if current is None or (_token is not None and current == str(_token[0])):
+        _remove_token_file()  # a previous session's, if any
+        os.environ["RAY_AUTH_TOKEN_PATH"] = str(_new_token_file(temp_dir))
     ray.init(
         num_cpus=num_cpus,
         include_dashboard=False,
@@ -100,6 +151,16 @@ def init_local(num_cpus: int | None = None, temp_dir: str | os.PathLike[str] | N
         log_to_driver=True,
     )
     return ray
+
+
+def shutdown_local() -> None:
+    """Stops the Ray of :func:`init_local` (``ray.shutdown()``) and deletes its token file
+    and the file's directory."""
+    ray = import_ray(local=False)
+    try:
+        ray.shutdown()
+    finally:
+        _remove_token_file()
 
 
 def _moments(batch: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
