@@ -16,6 +16,15 @@
 //! can see end of file and exit on its own (running its `finally` and `atexit` handlers);
 //! one still running after the grace period gets SIGTERM, and after another grace period
 //! SIGKILL. A hung evaluator that is being replaced gets SIGTERM, then SIGKILL.
+//!
+//! Each evaluator runs in a process group of its own, and the signals go to the whole
+//! group, so the processes it started (a simulator, a `sh -c` pipeline) end with it, at
+//! every shutdown and at every timeout restart. A process that leaves the group on purpose
+//! (`setsid`, a daemon) escapes; that is documented in docs/protocol.md.
+//!
+//! Nothing blocks the loop: requests are written by a thread per evaluator, so an evaluator
+//! that does not read its stdin is caught by `--timeout` however large the request, and
+//! replies are read by a thread per evaluator, a line at most [`MAX_REPLY_BYTES`] long.
 
 use crate::protocol::{Journal, State, told_record};
 use anyhow::{Context, Result, bail};
@@ -72,53 +81,97 @@ impl DriveOptions {
     }
 }
 
-/// A line from a worker's stdout (None at end of file), tagged with the worker and the
-/// incarnation of its process, so that lines of a killed process are ignored.
-type Event = (usize, u64, Option<String>);
+/// The longest reply line read from an evaluator (as other inputs): a longer one is a
+/// protocol error, so a reply without a newline cannot exhaust the memory.
+pub const MAX_REPLY_BYTES: usize = 64 << 20;
+
+/// The longest `reason` of an invalid episode kept in the journal and in messages.
+pub const MAX_REASON_BYTES: usize = 4096;
+
+/// What a worker's reader thread saw on its stdout.
+#[derive(Debug)]
+enum Received {
+    /// A whole line, without its newline.
+    Line(String),
+    /// A line longer than [`MAX_REPLY_BYTES`]; the reader stops.
+    TooLong,
+    /// End of file (the process closed its stdout or exited).
+    End,
+}
+
+/// A worker's stdout event, tagged with the worker and the incarnation of its process, so
+/// that lines of a killed process are ignored.
+type Event = (usize, u64, Received);
 
 struct Worker {
     child: Child,
-    /// None once closed (at shutdown).
-    stdin: Option<ChildStdin>,
+    /// The writer thread's queue of request lines; None once closed (at shutdown), which
+    /// closes the evaluator's stdin when the thread has written what it holds.
+    requests: Option<Sender<String>>,
     epoch: u64,
     /// (request index, when sent).
     busy: Option<(usize, Instant)>,
 }
 
 impl Worker {
-    /// Sends one request line.
-    fn send(&mut self, line: &str) -> std::io::Result<()> {
-        let stdin = self
-            .stdin
-            .as_mut()
-            .ok_or_else(|| std::io::Error::other("stdin closed"))?;
-        writeln!(stdin, "{line}").and_then(|()| stdin.flush())
+    /// Queues one request line for the writer thread (never blocks).
+    fn send(&mut self, line: String) -> std::io::Result<()> {
+        self.requests
+            .as_ref()
+            .ok_or_else(|| std::io::Error::other("stdin closed"))?
+            .send(line)
+            .map_err(|_| std::io::Error::other("its stdin is closed"))
     }
-}
 
-/// Asks a process to terminate (SIGTERM on Unix; elsewhere there is no such request, and
-/// the kill that follows the grace period ends it).
-fn terminate(child: &Child) {
-    #[cfg(unix)]
-    if let Ok(pid) = i32::try_from(child.id()) {
-        let _ = nix::sys::signal::kill(
-            nix::unistd::Pid::from_raw(pid),
-            nix::sys::signal::Signal::SIGTERM,
-        );
-    }
-    #[cfg(not(unix))]
-    let _ = child;
-}
-
-/// Waits until every child has exited or `deadline` passes; true when all have exited.
-fn wait_all(children: &mut [&mut Child], deadline: Instant) -> bool {
-    loop {
-        let mut running = 0;
-        for c in children.iter_mut() {
-            if matches!(c.try_wait(), Ok(None)) {
-                running += 1;
-            }
+    /// True while the evaluator's process group has a member (the evaluator or a process
+    /// it started); without process groups, while the evaluator runs.
+    fn group_alive(&mut self) -> bool {
+        let leader_running = matches!(self.child.try_wait(), Ok(None));
+        #[cfg(unix)]
+        {
+            leader_running || signal_group(&self.child, None)
         }
+        #[cfg(not(unix))]
+        leader_running
+    }
+}
+
+/// Sends `signal` (None: only checks) to the process group led by `child`; true when the
+/// group still has a member. The group's id is the evaluator's pid, which stays reserved
+/// while any member lives.
+#[cfg(unix)]
+fn signal_group(child: &Child, signal: Option<nix::sys::signal::Signal>) -> bool {
+    match i32::try_from(child.id()) {
+        Ok(pid) => nix::sys::signal::killpg(nix::unistd::Pid::from_raw(pid), signal).is_ok(),
+        Err(_) => false,
+    }
+}
+
+/// Asks an evaluator and its group to terminate (SIGTERM on Unix; elsewhere there is no
+/// such request, and the kill that follows the grace period ends it).
+fn terminate(worker: &mut Worker) {
+    #[cfg(unix)]
+    signal_group(&worker.child, Some(nix::sys::signal::Signal::SIGTERM));
+    #[cfg(not(unix))]
+    let _ = worker;
+}
+
+/// Kills an evaluator and its group.
+fn kill(worker: &mut Worker) {
+    #[cfg(unix)]
+    signal_group(&worker.child, Some(nix::sys::signal::Signal::SIGKILL));
+    let _ = worker.child.kill();
+}
+
+/// Waits until every worker's group is empty or `deadline` passes (reaping the
+/// evaluators, whose exit frees their group); true when all are.
+fn wait_all(workers: &mut [Worker], deadline: Instant) -> bool {
+    loop {
+        let running = workers
+            .iter_mut()
+            .map(|w| w.group_alive())
+            .filter(|&a| a)
+            .count();
         if running == 0 {
             return true;
         }
@@ -130,25 +183,21 @@ fn wait_all(children: &mut [&mut Child], deadline: Instant) -> bool {
 }
 
 /// Ends evaluators politely: close their stdin (end of file), wait `grace`; SIGTERM the
-/// ones still running, wait `grace`; SIGKILL the rest. Reaps every one.
+/// groups still running, wait `grace`; SIGKILL the rest. Reaps every evaluator.
 fn shut_down(workers: &mut [Worker], grace: Duration, close_stdin: bool) {
     if close_stdin {
-        workers.iter_mut().for_each(|w| drop(w.stdin.take()));
-        let mut children: Vec<&mut Child> = workers.iter_mut().map(|w| &mut w.child).collect();
-        if wait_all(&mut children, Instant::now() + grace) {
+        workers.iter_mut().for_each(|w| drop(w.requests.take()));
+        if wait_all(workers, Instant::now() + grace) {
             return;
         }
     }
     for w in workers.iter_mut() {
-        if matches!(w.child.try_wait(), Ok(None)) {
-            terminate(&w.child);
+        if w.group_alive() {
+            terminate(w);
         }
     }
-    let mut children: Vec<&mut Child> = workers.iter_mut().map(|w| &mut w.child).collect();
-    if !wait_all(&mut children, Instant::now() + grace) {
-        for c in children.iter_mut() {
-            let _ = c.kill();
-        }
+    if !wait_all(workers, Instant::now() + grace) {
+        workers.iter_mut().for_each(kill);
     }
     for w in workers.iter_mut() {
         let _ = w.child.wait();
@@ -168,35 +217,83 @@ impl Drop for Pool {
 }
 
 fn spawn(command: &[String], index: usize, epoch: u64, events: &Sender<Event>) -> Result<Worker> {
-    let mut child = Command::new(&command[0])
-        .args(&command[1..])
+    let mut cmd = Command::new(&command[0]);
+    cmd.args(&command[1..])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
+        .stderr(Stdio::inherit());
+    // A group of its own, so that signals reach what the evaluator starts.
+    #[cfg(unix)]
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+    let mut child = cmd
         .spawn()
         .with_context(|| format!("starting the evaluator {:?}", command.join(" ")))?;
     let stdin = child.stdin.take().context("the evaluator's stdin")?;
     let stdout = child.stdout.take().context("the evaluator's stdout")?;
+    let (requests, queued) = channel::<String>();
+    std::thread::spawn(move || write_requests(stdin, &queued));
     let tx = events.clone();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines() {
-            match line {
-                Ok(l) => {
-                    if tx.send((index, epoch, Some(l))).is_err() {
-                        return;
-                    }
-                }
-                Err(_) => break,
-            }
-        }
-        let _ = tx.send((index, epoch, None));
-    });
+    std::thread::spawn(move || read_replies(stdout, index, epoch, &tx));
     Ok(Worker {
         child,
-        stdin: Some(stdin),
+        requests: Some(requests),
         epoch,
         busy: None,
     })
+}
+
+/// The writer thread: writes each queued request line; ends (closing the evaluator's
+/// stdin) when the queue closes or a write fails (the evaluator is gone).
+fn write_requests(mut stdin: ChildStdin, queued: &Receiver<String>) {
+    for line in queued {
+        let written = stdin
+            .write_all(line.as_bytes())
+            .and_then(|()| stdin.write_all(b"\n"))
+            .and_then(|()| stdin.flush());
+        if written.is_err() {
+            return;
+        }
+    }
+}
+
+/// The reader thread: sends each line of the evaluator's stdout, at most
+/// [`MAX_REPLY_BYTES`] long (bytes that are not UTF-8 are replaced, and the reply then
+/// fails to parse), then [`Received::End`].
+fn read_replies(stdout: impl std::io::Read, index: usize, epoch: u64, tx: &Sender<Event>) {
+    let mut reader = BufReader::with_capacity(1 << 16, stdout);
+    loop {
+        let mut line = Vec::new();
+        let limit = MAX_REPLY_BYTES as u64 + 1;
+        let event = match std::io::Read::take(&mut reader, limit).read_until(b'\n', &mut line) {
+            Ok(0) | Err(_) => Received::End,
+            Ok(_) if line.last() == Some(&b'\n') => {
+                line.pop();
+                if line.last() == Some(&b'\r') {
+                    line.pop();
+                }
+                Received::Line(String::from_utf8_lossy(&line).into_owned())
+            }
+            Ok(n) if n as u64 == limit => Received::TooLong,
+            // The last line, without a newline, at end of file.
+            Ok(_) => Received::Line(String::from_utf8_lossy(&line).into_owned()),
+        };
+        let last = !matches!(event, Received::Line(_));
+        if tx.send((index, epoch, event)).is_err() || last {
+            return;
+        }
+    }
+}
+
+/// `reason` cut to [`MAX_REASON_BYTES`] (at a character boundary), saying how long it was.
+pub fn truncate_reason(reason: &str) -> String {
+    if reason.len() <= MAX_REASON_BYTES {
+        return reason.to_string();
+    }
+    let mut end = MAX_REASON_BYTES;
+    while !reason.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}... (cut; {} bytes in all)", &reason[..end], reason.len())
 }
 
 /// A parsed reply.
@@ -209,14 +306,30 @@ pub enum Reply {
 }
 
 /// Parses an evaluator's reply line to candidate `id`; anything else is an error quoting
-/// the line and the expected forms.
+/// the line and the expected forms. A return that is not a finite number (`NaN`,
+/// `Infinity` or `-Infinity` as Python's `json` writes them, or `null`) is an invalid
+/// episode, as in every front end's loop.
 pub fn parse_reply(line: &str, id: usize) -> Result<Reply> {
     let what = || {
         format!(
-            "the evaluator replied {line:?} to candidate {id}; expected {{\"id\": {id}, \"return\": <finite number>}} or {{\"id\": {id}, \"invalid\": true, \"reason\": \"...\"}}"
+            "the evaluator replied {:?} to candidate {id}; expected {{\"id\": {id}, \"return\": <finite number>}} or {{\"id\": {id}, \"invalid\": true, \"reason\": \"...\"}}",
+            truncate_reason(line)
         )
     };
-    let v: Value = serde_json::from_str(line).with_context(what)?;
+    let v: Value = match serde_json::from_str(line) {
+        Ok(v) => v,
+        Err(e) => {
+            // Python's json writes NaN and the infinities as bare words.
+            let patched = line
+                .replace("-Infinity", "null")
+                .replace("Infinity", "null")
+                .replace("NaN", "null");
+            match serde_json::from_str(&patched) {
+                Ok(v) if patched != line => v,
+                _ => return Err(e).with_context(what),
+            }
+        }
+    };
     let Some(obj) = v.as_object() else {
         bail!(what())
     };
@@ -228,20 +341,47 @@ pub fn parse_reply(line: &str, id: usize) -> Result<Reply> {
             .get("reason")
             .and_then(Value::as_str)
             .unwrap_or("no reason given");
-        return Ok(Reply::Invalid(reason.to_string()));
+        return Ok(Reply::Invalid(truncate_reason(reason)));
     }
-    match obj.get("return").and_then(Value::as_f64) {
-        Some(r) if r.is_finite() => Ok(Reply::Return(r)),
-        _ => bail!(what()),
+    match obj.get("return") {
+        Some(Value::Null) => Ok(Reply::Invalid(
+            "the return is not a finite number (NaN, an infinity or null)".into(),
+        )),
+        Some(v) => match v.as_f64() {
+            Some(r) if r.is_finite() => Ok(Reply::Return(r)),
+            _ => bail!(what()),
+        },
+        None => bail!(what()),
     }
 }
 
 /// Runs `options.generations` generations on the state file with the library's loop
 /// (`ephe::runner`), evaluating with the evaluator processes; the state is saved after
-/// each generation, then its told record is journaled.
-pub fn drive(state_path: &Path, options: &DriveOptions) -> Result<()> {
+/// each generation, then its told record is journaled. `new_run` is a run that starts
+/// here (the file does not exist yet): it is written with its first generation, and a
+/// drive that fails before that removes the journal it started, so it leaves no file.
+pub fn drive(state_path: &Path, new_run: Option<State>, options: &DriveOptions) -> Result<()> {
+    let journal = crate::protocol::journal_path(state_path);
+    let new_files = new_run.is_some() && !journal.exists();
+    let committed = std::cell::Cell::new(0u64);
+    let result = drive_generations(state_path, new_run, options, &committed);
+    if result.is_err() && new_files && committed.get() == 0 {
+        let _ = std::fs::remove_file(&journal);
+    }
+    result
+}
+
+fn drive_generations(
+    state_path: &Path,
+    new_run: Option<State>,
+    options: &DriveOptions,
+    committed: &std::cell::Cell<u64>,
+) -> Result<()> {
     options.check()?;
-    let mut state = crate::protocol::load(state_path)?;
+    let mut state = match new_run {
+        Some(state) => state,
+        None => crate::protocol::load(state_path)?,
+    };
     let (tx, rx) = channel::<Event>();
     let mut evaluators = Evaluators {
         pool: Pool {
@@ -270,7 +410,7 @@ pub fn drive(state_path: &Path, options: &DriveOptions) -> Result<()> {
         .max_invalid(options.max_invalid)
         .stop(rules)
         .observe(|report: &Report, state: &State, _: &Progress| {
-            commit(state_path, report, state, &mut told)
+            commit(state_path, report, state, &mut told, committed)
                 .map(|()| Control::Continue)
                 .map_err(|e| ephe::Error::Observer(format!("{e:#}")))
         })
@@ -297,7 +437,13 @@ pub fn drive(state_path: &Path, options: &DriveOptions) -> Result<()> {
 /// After a told generation: print its line (before the state is written, so a closed
 /// stdout stops the run before it commits a generation that nobody saw), write the state,
 /// journal the told record.
-fn commit(state_path: &Path, report: &Report, state: &State, told: &mut Journal) -> Result<()> {
+fn commit(
+    state_path: &Path,
+    report: &Report,
+    state: &State,
+    told: &mut Journal,
+    committed: &std::cell::Cell<u64>,
+) -> Result<()> {
     crate::io::print_line(
         &json!({
             "generation": report.generation,
@@ -309,6 +455,7 @@ fn commit(state_path: &Path, report: &Report, state: &State, told: &mut Journal)
         .to_string(),
     )?;
     crate::protocol::save(state, state_path)?;
+    committed.set(committed.get() + 1);
     told.append(&told_record(report)).with_context(|| {
         format!(
             "generation {} was told and saved in {}, but its told record could not be journaled",
@@ -399,7 +546,7 @@ impl Evaluators<'_> {
                     "seed": c.seed,
                     "params": params[k],
                 });
-                match self.pool.workers[w].send(&request.to_string()) {
+                match self.pool.workers[w].send(request.to_string()) {
                     Ok(()) => self.pool.workers[w].busy = Some((k, Instant::now())),
                     Err(e) => {
                         queue.push_front(k);
@@ -419,17 +566,25 @@ impl Evaluators<'_> {
                     if epoch != self.pool.workers[w].epoch {
                         continue; // a line from a process already replaced
                     }
+                    if matches!(line, Received::TooLong) {
+                        bail!(
+                            "evaluator {w} printed a line longer than {MAX_REPLY_BYTES} bytes; a reply is one JSON object on one line"
+                        );
+                    }
                     let Some((k, sent)) = self.pool.workers[w].busy else {
                         match line {
-                            Some(l) => bail!("evaluator {w} printed {l:?} without being asked"),
-                            None => {
+                            Received::Line(l) => bail!(
+                                "evaluator {w} printed {:?} without being asked",
+                                truncate_reason(&l)
+                            ),
+                            _ => {
                                 self.restart(w, format!("evaluator {w} exited while idle"))?;
                                 continue;
                             }
                         }
                     };
                     let id = contexts[k].sample;
-                    let Some(line) = line else {
+                    let Received::Line(line) = line else {
                         self.journal.append(&record(k, json!({"crashed": true})))?;
                         queue.push_front(k);
                         self.pool.workers[w].busy = None;

@@ -151,6 +151,16 @@ fn parse_task(s: &str) -> Result<TaskKind, String> {
 }
 
 fn main() {
+    // A closed stdout (`>&-`) would let the next file opened take fd 1 and receive the
+    // output: refuse to run before anything is opened (docs/protocol.md).
+    #[cfg(unix)]
+    if nix::fcntl::fcntl(std::io::stdout(), nix::fcntl::FcntlArg::F_GETFD).is_err() {
+        let _ = writeln!(
+            std::io::stderr(),
+            "error: stdout is closed; ephe prints its results there: redirect it (e.g. > out.json or > /dev/null) instead of closing it"
+        );
+        std::process::exit(1);
+    }
     plot::register_font();
     if let Err(e) = dispatch(Cli::parse()) {
         // A closed stderr must not turn the error into a panic.
@@ -266,20 +276,24 @@ fn demo(generations: u64, seed: u64) -> Result<()> {
         max_generations: generations,
         ..RunOptions::default()
     };
-    println!("generation  mean_return  max_return  mean_std");
+    io::print_line("generation  mean_return  max_return  mean_std")?;
     let objective = |t: &[f64], _| {
         let d2: f64 = t.iter().zip(&target).map(|(x, c)| (x - c).powi(2)).sum();
         (-d2 / 10.0).exp()
     };
+    // The first failed line (a closed pipe, a full disk) ends the demo with its error.
+    let mut printed: Result<()> = Ok(());
     ephe::run(&mut opt, objective, &options, |r, _| {
-        println!(
-            "{:>10}  {:>11.6}  {:>10.6}  {:>8.2e}",
-            r.generation,
-            r.returns.mean,
-            r.returns.max,
-            r.mean_std()
-        );
+        if printed.is_ok() {
+            printed = io::print_line(&format!(
+                "{:>10}  {:>11.6}  {:>10.6}  {:>8.2e}",
+                r.generation,
+                r.returns.mean,
+                r.returns.max,
+                r.mean_std()
+            ));
+        }
     })?;
-    println!("final mean: {:?}", opt.mean());
-    Ok(())
+    printed?;
+    io::print_line(&format!("final mean: {:?}", opt.mean()))
 }

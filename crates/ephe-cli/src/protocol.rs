@@ -99,6 +99,13 @@ pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
     if !state.exists() && !journal.exists() {
         return Ok(None);
     }
+    // Only regular files are moved: never a directory or a device under a journal's name.
+    if std::fs::symlink_metadata(&journal).is_ok_and(|m| !m.is_file()) {
+        bail!(
+            "{} is not a journal file (a directory, a device or a link); move it yourself",
+            journal.display()
+        );
+    }
     let name = state.file_name().unwrap_or_default().to_string_lossy();
     let target = (1u32..)
         .map(|k| state.with_file_name(format!("{name}.replaced-{k}")))

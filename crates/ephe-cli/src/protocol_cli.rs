@@ -2,7 +2,6 @@
 
 use crate::drive::{DriveOptions, drive};
 use crate::io::{MAX_INPUT_BYTES, print_line, read_bounded, read_file_bounded};
-use crate::lock::StateLock;
 use crate::protocol::{State, set_aside, status, tell_command};
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -23,9 +22,30 @@ pub struct StateFlags {
 }
 
 impl StateFlags {
-    /// Takes the state's lock for the rest of the command.
-    fn lock(&self) -> Result<StateLock> {
-        crate::lock::acquire(&self.state, self.wait)
+    /// The state's path, resolved once (links followed, the directory canonical), so the
+    /// lock and the write reach one file by whatever name it is given
+    /// ([`ephe::files::resolve`]).
+    fn path(&self) -> Result<PathBuf> {
+        Ok(ephe::files::resolve(&self.state)?)
+    }
+}
+
+/// Checks that `path` (resolved) is an existing regular file before anything is created
+/// beside it (its lock file): a command on a missing state, a directory or a device
+/// creates nothing.
+pub fn existing_state(path: &Path) -> Result<()> {
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_file() => Ok(()),
+        Ok(_) => bail!(
+            "{} is not a state file (it is a directory or a device); give the path of a file written by `ephe init`",
+            path.display()
+        ),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => bail!(
+            "{} does not exist; create a run there with `ephe init --state {} --method ...`",
+            path.display(),
+            path.display()
+        ),
+        Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
     }
 }
 
@@ -180,15 +200,27 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
     let state = &flags.state;
     // Everything that does not need the state is checked before its lock is taken.
     let config = method.config()?;
-    let _lock = flags.lock()?;
-    if state.exists() && !force {
-        bail!(
-            "{} exists; it holds a run in progress. Choose another path, or pass --force to start a new run there (the old state and journal are kept under new names)",
-            state.display()
-        );
+    let path = flags.path()?;
+    let _lock = crate::lock::acquire(&path, flags.wait)?;
+    if std::fs::symlink_metadata(&path).is_ok() {
+        if !force {
+            bail!(
+                "{} exists; it holds a run in progress. Choose another path, or pass --force to start a new run there (the old state and journal are kept under new names)",
+                state.display()
+            );
+        }
+        // Only a run is set aside: never a directory, a device or another file.
+        existing_state(&path)?;
+        crate::protocol::load(&path).with_context(|| {
+            format!(
+                "--force sets aside only a state file, and {} is not one; move it yourself",
+                path.display()
+            )
+        })?;
     }
     let s = State::new(config, method.episode_seed)?;
     print_line(&serde_json::to_string_pretty(&status(&s))?)?;
+    let state = &path;
     if let Some(old) = set_aside(state)? {
         eprintln!(
             "the previous run is kept as {} (and its journal beside it)",
@@ -200,13 +232,15 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
 
 /// `ephe ask`: prints the pending candidates (drawing them first if needed).
 pub fn ask(flags: &StateFlags) -> Result<()> {
-    let _lock = flags.lock()?;
-    let mut s = crate::protocol::load(&flags.state)?;
+    let path = flags.path()?;
+    existing_state(&path)?;
+    let _lock = crate::lock::acquire(&path, flags.wait)?;
+    let mut s = crate::protocol::load(&path)?;
     let had_pending = ephe::Optimizer::pending(&s.optimizer).is_some();
     let out = s.ask();
     print_line(&serde_json::to_string_pretty(&out)?)?;
     if !had_pending {
-        crate::protocol::save_redrawable(&s, &flags.state)?;
+        crate::protocol::save_redrawable(&s, &path)?;
     }
     Ok(())
 }
@@ -223,14 +257,18 @@ pub fn tell(flags: &StateFlags, returns: &Path) -> Result<()> {
         read_file_bounded(returns, MAX_INPUT_BYTES)
             .with_context(|| format!("reading the returns from {}", returns.display()))?
     };
-    let _lock = flags.lock()?;
-    tell_command(&flags.state, &text).map(drop)
+    let path = flags.path()?;
+    existing_state(&path)?;
+    let _lock = crate::lock::acquire(&path, flags.wait)?;
+    tell_command(&path, &text).map(drop)
 }
 
 /// `ephe status`.
 pub fn show_status(flags: &StateFlags) -> Result<()> {
-    let _lock = crate::lock::acquire_for_reading(&flags.state, flags.wait)?;
-    let s = crate::protocol::load(&flags.state)?;
+    let path = flags.path()?;
+    existing_state(&path)?;
+    let _lock = crate::lock::acquire_for_reading(&path, flags.wait)?;
+    let s = crate::protocol::load(&path)?;
     print_line(&serde_json::to_string_pretty(&status(&s))?)
 }
 
@@ -294,23 +332,29 @@ pub fn drive_command(flags: &DriveFlags) -> Result<()> {
     } else {
         None
     };
-    let _lock = crate::lock::acquire(&flags.state, flags.wait)?;
-    if !flags.state.exists() {
+    let path = ephe::files::resolve(&flags.state)?;
+    let exists = std::fs::symlink_metadata(&path).is_ok();
+    if exists {
+        existing_state(&path)?;
+    }
+    let _lock = crate::lock::acquire(&path, flags.wait)?;
+    let state = if !exists {
         let Some(config) = config else {
             bail!(
                 "{} does not exist; give the method flags (--method ... or --config) to start a run there",
                 flags.state.display()
             );
         };
-        crate::protocol::save(
-            &State::new(config, flags.method.episode_seed)?,
-            &flags.state,
-        )?;
+        // A new run is written with its first generation: a drive that fails before
+        // that leaves no file behind.
+        Some(State::new(config, flags.method.episode_seed)?)
     } else if has_method {
         bail!(
             "{} exists, so its method is already set; drop the method flags to continue it, or choose a new --state",
             flags.state.display()
         );
-    }
-    drive(&flags.state, &options)
+    } else {
+        None
+    };
+    drive(&path, state, &options)
 }

@@ -158,7 +158,7 @@ fn edited_states_that_would_sample_infinity_are_refused_unchanged() {
             "[0, 0]",
             "--initial-std",
         ];
-        args.push(if method == "pgpe" { "1e307" } else { "1" });
+        args.push(if method == "pgpe" { "1e306" } else { "1" });
         if method == "pgpe" {
             args.extend(["--learning-rate-mean", "0.1", "--learning-rate-std", "0.1"]);
         }

@@ -99,6 +99,7 @@ impl Baseline {
 
 /// The reward history the baseline is computed from.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct History {
     /// Generations seen.
     pub generations: u64,

@@ -35,7 +35,7 @@
 
 use crate::error::{Error, Result};
 use crate::optimizer::{
-    Details, Optimizer, Report, ReturnStats, check_state, check_tell, oriented, ranking,
+    Details, Dropped, Optimizer, Report, ReturnStats, check_state, check_tell, oriented, ranking,
 };
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
@@ -143,6 +143,10 @@ impl CmaesConfig {
             generation: 0,
             pending: None,
             config: self,
+            basis: Dropped,
+            scales: Dropped,
+            std: Dropped,
+            params: Dropped,
         })
     }
 
@@ -271,6 +275,7 @@ pub struct Cmaes {
 
 /// What a CMA-ES checkpoint holds: everything that cannot be derived.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CmaesState {
     /// The config it was built from.
     pub config: CmaesConfig,
@@ -289,6 +294,19 @@ pub struct CmaesState {
     pub generation: u64,
     /// The candidates handed out and not yet told.
     pub pending: Option<Candidates>,
+    /// Derived values older versions stored (B, D, the stds, the strategy parameters):
+    /// read and dropped.
+    #[serde(default, skip_serializing)]
+    pub basis: Dropped,
+    /// See `basis`.
+    #[serde(default, skip_serializing)]
+    pub scales: Dropped,
+    /// See `basis`.
+    #[serde(default, skip_serializing)]
+    pub std: Dropped,
+    /// See `basis`.
+    #[serde(default, skip_serializing)]
+    pub params: Dropped,
 }
 
 /// C = B D^2 B'.
@@ -355,6 +373,11 @@ impl Cmaes {
         }
         if (0..n).any(|i| c[i * n + i] <= 0.0) {
             return bad("the covariance's diagonal must be > 0");
+        }
+        // A C that is not positive definite has no real B D (its negative eigenvalues
+        // would be clamped to 0 and the search would silently lose directions).
+        if DMatrix::from_column_slice(n, n, c).cholesky().is_none() {
+            return bad("the covariance is not positive definite");
         }
         let std: Vec<f64> = (0..n).map(|i| state.sigma * c[i * n + i].sqrt()).collect();
         // |(B D z)_i| <= sqrt(n C_ii) |z|_max, so this bounds every coordinate's draw.
@@ -602,11 +625,17 @@ impl Optimizer for Cmaes {
             path_c,
             generation: st.generation + 1,
             pending: None,
+            basis: Dropped,
+            scales: Dropped,
+            std: Dropped,
+            params: Dropped,
         })
-        .map_err(|_| Error::Diverged {
-            method: "cmaes",
-            index: 0,
-            hint: "sigma, the mean or the covariance overflowed; rescale the parameters",
+        .map_err(|e| match e {
+            // Name the real cause (an overflow, C no longer positive definite, ...).
+            Error::InvalidState(cause) => Error::InvalidState(format!(
+                "{cause}; this update was refused and the optimizer is unchanged (rescale the parameters or lower initial_std)"
+            )),
+            other => other,
         })?;
         let report = Report {
             generation: st.generation,

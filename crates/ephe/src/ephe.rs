@@ -223,8 +223,20 @@ impl EpheConfig {
 
     crate::param::common_setters!();
 
-    /// Checks every setting and builds the optimizer.
+    /// Checks every setting and builds the optimizer. The built optimizer passes the
+    /// same checks as a loaded one ([`Ephe::validate`]), so whatever is built can be saved
+    /// and read back (an initial std so large that sampling overflows is refused here).
+    ///
+    /// # Errors
+    /// A setting out of range, named with what to change.
     pub fn build(self) -> Result<Ephe> {
+        let built = self.assemble()?;
+        built.validate().map_err(crate::error::as_setting)?;
+        Ok(built)
+    }
+
+    /// Builds the optimizer from checked settings, without the state checks.
+    fn assemble(self) -> Result<Ephe> {
         if self.population == 0 {
             return Err(Error::EmptyPopulation);
         }
@@ -270,6 +282,7 @@ impl EpheConfig {
 
 /// The EPHE optimizer; build it from an [`EpheConfig`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Ephe {
     config: EpheConfig,
     mean: Vec<f64>,
@@ -299,7 +312,7 @@ impl Ephe {
 
     /// Checks a deserialised state (a checkpoint) for consistency.
     pub fn validate(&self) -> Result<()> {
-        let rebuilt = self.config.clone().build()?;
+        let rebuilt = self.config.clone().assemble()?;
         match (&self.history, &self.config.baseline) {
             (Some(_), None) => {
                 return Err(Error::InvalidState(

@@ -42,7 +42,7 @@
 use crate::ephe::{EpheConfig, elite_weights, relative_weight_sum, weighted_mean};
 use crate::error::{Error, Result};
 use crate::optimizer::{
-    Details, Optimizer, Report, ReturnStats, check_state, check_tell, oriented, ranking,
+    Details, Dropped, Optimizer, Report, ReturnStats, check_state, check_tell, oriented, ranking,
 };
 use crate::param::Candidates;
 use crate::seed::{self, Stream};
@@ -67,6 +67,7 @@ pub struct EpheFull {
 
 /// What a full-covariance EPHE checkpoint holds: everything that cannot be derived.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EpheFullState {
     /// The config it was built from.
     pub config: EpheConfig,
@@ -79,6 +80,12 @@ pub struct EpheFullState {
     pub generation: u64,
     /// The candidates handed out and not yet told.
     pub pending: Option<Candidates>,
+    /// The Cholesky factor older versions stored (derived from C): read and dropped.
+    #[serde(default, skip_serializing)]
+    pub cholesky: Dropped,
+    /// The stds older versions stored (derived from C): read and dropped.
+    #[serde(default, skip_serializing)]
+    pub std: Dropped,
 }
 
 crate::optimizer::checkpointed_as!(EpheFull, EpheFullState);
@@ -106,6 +113,8 @@ impl EpheConfig {
             covariance,
             generation: 0,
             pending: None,
+            cholesky: Dropped,
+            std: Dropped,
         })
     }
 }
@@ -331,6 +340,8 @@ impl Optimizer for EpheFull {
                 covariance,
                 generation: self.state.generation + 1,
                 pending: None,
+                cholesky: Dropped,
+                std: Dropped,
             },
             cholesky,
             std,

@@ -205,3 +205,14 @@ pub enum Error {
 
 /// Shorthand for results of this crate.
 pub type Result<T> = std::result::Result<T, Error>;
+
+/// A state check failed on a freshly built optimizer: the fault is in the settings, so it
+/// is reported as one (what `build` says, and what a loaded state would say).
+pub(crate) fn as_setting(e: Error) -> Error {
+    match e {
+        Error::InvalidState(m) => Error::InvalidSetting(format!(
+            "{m}; lower initial_std (or the perturbation) or rescale the parameters"
+        )),
+        other => other,
+    }
+}

@@ -90,8 +90,20 @@ impl FdConfig {
 
     crate::param::common_setters!();
 
-    /// Checks every setting and builds the optimizer.
+    /// Checks every setting and builds the optimizer. The built optimizer passes the
+    /// same checks as a loaded one ([`FiniteDifference::validate`]), so whatever is built can be saved
+    /// and read back (an initial std so large that sampling overflows is refused here).
+    ///
+    /// # Errors
+    /// A setting out of range, named with what to change.
     pub fn build(self) -> Result<FiniteDifference> {
+        let built = self.assemble()?;
+        built.validate().map_err(crate::error::as_setting)?;
+        Ok(built)
+    }
+
+    /// Builds the optimizer from checked settings, without the state checks.
+    fn assemble(self) -> Result<FiniteDifference> {
         if self.population == 0 {
             return Err(Error::EmptyPopulation);
         }
@@ -116,6 +128,7 @@ impl FdConfig {
 
 /// The finite-difference optimizer; build it from an [`FdConfig`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FiniteDifference {
     config: FdConfig,
     theta: Vec<f64>,
@@ -133,7 +146,7 @@ impl FiniteDifference {
 
     /// Checks a deserialised state (a checkpoint) for consistency.
     pub fn validate(&self) -> Result<()> {
-        let rebuilt = self.config.clone().build()?;
+        let rebuilt = self.config.clone().assemble()?;
         if rebuilt.half_width != self.half_width || rebuilt.learning_rate != self.learning_rate {
             return Err(Error::InvalidState(
                 "perturbation or learning rate differs from the config".into(),

@@ -24,24 +24,52 @@ fn io_error(what: String, e: std::io::Error) -> Error {
     Error::File(format!("{what}: {e}"))
 }
 
+/// The marker in the names of this module's temporary files:
+/// `.<name>.ephe-tmp.<pid>.<random>` beside `<name>`.
+const TEMP_MARKER: &str = ".ephe-tmp.";
+
 /// Writes `bytes` to `path` atomically: a temporary file in the same directory, written,
 /// synced when `durable`, then renamed over `path`, so a crash never leaves a torn file.
 /// Without `durable` the rename is still atomic for a killed process, at a fraction of the
 /// cost (for files whose loss only costs a recomputation).
+///
+/// The file keeps the mode of the file it replaces; a new file gets 0666 less the umask
+/// (0644 under the usual 022, 0600 under 077). A temporary file left by a write of `path`
+/// whose process has died (killed mid-write) is removed here (on Linux, where a process's
+/// liveness can be read from /proc).
+///
+/// # Errors
+/// [`Error::File`] naming the step that failed (the directory, the temporary file, the
+/// write or the rename); `path` is then unchanged.
 pub fn write_atomically(path: &Path, bytes: &[u8], durable: bool) -> Result<()> {
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).map_err(|e| io_error(format!("creating {}", dir.display()), e))?;
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)
-        .map_err(|e| io_error(format!("creating a temporary file in {}", dir.display()), e))?;
-    // Temporary files are created private (0600); results are meant to be shared.
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    remove_stale_temporaries(dir, &name);
+    let prefix = format!(".{name}{TEMP_MARKER}{}.", std::process::id());
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix);
     #[cfg(unix)]
-    {
+    let existing_mode = {
+        use std::os::unix::fs::PermissionsExt;
+        // Created 0666 less the umask, like any new file (tempfile's default is 0600).
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+        std::fs::metadata(path)
+            .ok()
+            .filter(std::fs::Metadata::is_file)
+            .map(|m| m.permissions().mode() & 0o7777)
+    };
+    let mut tmp = builder
+        .tempfile_in(dir)
+        .map_err(|e| io_error(format!("creating a temporary file in {}", dir.display()), e))?;
+    #[cfg(unix)]
+    if let Some(mode) = existing_mode {
         use std::os::unix::fs::PermissionsExt;
         tmp.as_file()
-            .set_permissions(std::fs::Permissions::from_mode(0o644))
+            .set_permissions(std::fs::Permissions::from_mode(mode))
             .map_err(|e| io_error(format!("setting permissions of {}", path.display()), e))?;
     }
     tmp.write_all(bytes)
@@ -60,6 +88,79 @@ pub fn write_atomically(path: &Path, bytes: &[u8], durable: bool) -> Result<()> 
         )
     })?;
     Ok(())
+}
+
+/// Removes the temporary files of earlier writes of `name` in `dir` whose writing process
+/// is gone (a write killed between creating and renaming its file). Best effort: a file
+/// that cannot be removed stays, and nothing is removed where liveness cannot be read.
+fn remove_stale_temporaries(dir: &Path, name: &str) {
+    if !cfg!(target_os = "linux") {
+        return;
+    }
+    let prefix = format!(".{name}{TEMP_MARKER}");
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let file_name = entry.file_name();
+        let Some(rest) = file_name.to_str().and_then(|n| n.strip_prefix(&prefix)) else {
+            continue;
+        };
+        let Some(pid) = rest.split('.').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        let alive = Path::new("/proc").join(pid.to_string()).exists();
+        if !alive && entry.file_type().is_ok_and(|t| t.is_file()) {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
+/// Resolves the path of a state file once, so that its lock and its writes go to the same
+/// file whatever name it is reached by: symbolic links are followed to their target (which
+/// is then written through, the link staying a link), and the directory is made absolute
+/// and canonical. A path that does not exist yet resolves within its canonical directory.
+///
+/// # Errors
+/// [`Error::File`] when the directory does not exist, the path names no file (`/`, `..`),
+/// or a chain of links is longer than 40.
+pub fn resolve(path: &Path) -> Result<PathBuf> {
+    let mut p = path.to_path_buf();
+    for _ in 0..40 {
+        match std::fs::symlink_metadata(&p) {
+            Ok(m) if m.file_type().is_symlink() => {
+                let target = std::fs::read_link(&p)
+                    .map_err(|e| io_error(format!("reading the link {}", p.display()), e))?;
+                p = match p.parent() {
+                    Some(dir) if target.is_relative() => dir.join(target),
+                    _ => target,
+                };
+            }
+            _ => {
+                let Some(name) = p.file_name() else {
+                    return Err(Error::File(format!(
+                        "{} does not name a file; give the path of a state file",
+                        path.display()
+                    )));
+                };
+                let dir = p
+                    .parent()
+                    .filter(|d| !d.as_os_str().is_empty())
+                    .unwrap_or(Path::new("."));
+                let dir = std::fs::canonicalize(dir).map_err(|e| {
+                    io_error(
+                        format!("the directory {} of {}", dir.display(), path.display()),
+                        e,
+                    )
+                })?;
+                return Ok(dir.join(name));
+            }
+        }
+    }
+    Err(Error::File(format!(
+        "{}: more than 40 symbolic links in a chain",
+        path.display()
+    )))
 }
 
 /// Reads at most `limit` bytes of UTF-8 text from `reader`; more is an error naming
@@ -118,8 +219,9 @@ impl StateLock {
                 .lock()
                 .map_err(|e| io_error(format!("waiting for the lock on {}", state.display()), e))?,
             Err(TryLockError::WouldBlock) => {
+                // The holder's id: a few digits; an edited lock file cannot flood memory.
                 let mut holder = String::new();
-                let _ = file.read_to_string(&mut holder);
+                let _ = (&mut file).take(32).read_to_string(&mut holder);
                 return Err(Error::InUse {
                     path: state.display().to_string(),
                     holder: holder.trim().parse().ok(),

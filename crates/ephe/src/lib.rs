@@ -62,6 +62,7 @@ pub mod restart;
 pub mod runner;
 pub mod seed;
 pub mod state;
+pub mod strict_json;
 
 pub use crate::bounds::Bounds;
 pub use crate::cmaes::{Cmaes, CmaesConfig};

@@ -173,6 +173,18 @@ impl AnyOptimizer {
         dispatch!(self, o => o.validate())
     }
 
+    /// The config the optimizer was built from.
+    pub fn config(&self) -> MethodConfig {
+        match self {
+            AnyOptimizer::Ephe(o) => MethodConfig::Ephe(o.config().clone()),
+            AnyOptimizer::EpheFull(o) => MethodConfig::EpheFull(o.config().clone()),
+            AnyOptimizer::Pgpe(o) => MethodConfig::Pgpe(o.config().clone()),
+            AnyOptimizer::Fd(o) => MethodConfig::Fd(o.config().clone()),
+            AnyOptimizer::Cmaes(o) => MethodConfig::Cmaes(o.config().clone()),
+            AnyOptimizer::Restarts(o) => MethodConfig::Restarts(o.config().clone()),
+        }
+    }
+
     /// The method's short name.
     pub fn name(&self) -> &'static str {
         match self {

@@ -383,3 +383,21 @@ pub(crate) fn check_diverged(
         }),
     }
 }
+
+/// A key that older versions wrote and this one derives (a Cholesky factor, B and D, the
+/// stds): read, checked for nothing, and dropped, so that old checkpoints still load while
+/// every other unknown key is refused. Never written; every two are equal.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Dropped;
+
+impl PartialEq for Dropped {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl<'de> Deserialize<'de> for Dropped {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        serde::de::IgnoredAny::deserialize(d).map(|_| Dropped)
+    }
+}

@@ -122,8 +122,20 @@ impl PgpeConfig {
 
     crate::param::common_setters!();
 
-    /// Checks every setting and builds the optimizer.
+    /// Checks every setting and builds the optimizer. The built optimizer passes the
+    /// same checks as a loaded one ([`Pgpe::validate`]), so whatever is built can be saved
+    /// and read back (an initial std so large that sampling overflows is refused here).
+    ///
+    /// # Errors
+    /// A setting out of range, named with what to change.
     pub fn build(self) -> Result<Pgpe> {
+        let built = self.assemble()?;
+        built.validate().map_err(crate::error::as_setting)?;
+        Ok(built)
+    }
+
+    /// Builds the optimizer from checked settings, without the state checks.
+    fn assemble(self) -> Result<Pgpe> {
         if self.population == 0 {
             return Err(Error::EmptyPopulation);
         }
@@ -169,6 +181,7 @@ impl PgpeConfig {
 
 /// The PGPE optimizer; build it from a [`PgpeConfig`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Pgpe {
     config: PgpeConfig,
     mean: Vec<f64>,
@@ -187,7 +200,7 @@ impl Pgpe {
 
     /// Checks a deserialised state (a checkpoint) for consistency.
     pub fn validate(&self) -> Result<()> {
-        let rebuilt = self.config.clone().build()?;
+        let rebuilt = self.config.clone().assemble()?;
         if rebuilt.lr_mean != self.lr_mean || rebuilt.lr_std != self.lr_std {
             return Err(Error::InvalidState(
                 "learning rates differ from the config".into(),

@@ -14,11 +14,16 @@
 //! BBOB-2009 function testbed"): restarts alternate between a large regime (the IPOP
 //! sequence: the k-th large run has population `population_factor`^k N, the initial std)
 //! and a small regime, chosen whenever the episodes spent in small runs are fewer than
-//! those spent in large ones (the first run counts for neither). A small run draws
-//! U ~ U(0, 1) from the stream `[Restart, k, 1]` of the base seed and has population
-//! N max(1, round((lambda_l / (2 N))^(U^2))), lambda_l the last large population (or
-//! `population_factor` N before any), and initial std 10^(-2 U) times the base's. Rounding
-//! the population to a multiple of N keeps the batch size [our adaptation].
+//! those spent in large ones (the first run counts for neither). A small run draws two
+//! independent uniforms, U1 from the stream `[Restart, k, 1]` of the base seed and U2 from
+//! `[Restart, k, 2]`, and has population N max(1, round((lambda_l / (2 N))^(U1^2))),
+//! lambda_l the last large population (or `population_factor` N before any), and initial
+//! std 10^(-2 U2) times the base's (Hansen 2009; pycma's `fmin` draws them with two calls
+//! of `np.random.uniform()`). Rounding the population to a multiple of N keeps the batch
+//! size [our adaptation]. A small run ends, as in pycma (`maxiter = 0.5 sum(large_i) /
+//! popsize`), once it has spent half the episodes of the large regime so far. Every run's
+//! `min_std_ratio` is measured against its own initial std, so a small run that starts at
+//! a hundredth of the base's std is not restarted at once.
 //!
 //! **What is deployed.** Runs are compared by their best generation: the mean training
 //! return of the candidates of a generation, the only figure every episode counts in
@@ -80,8 +85,8 @@ pub struct RestartsConfig {
     #[serde(default = "default_max_restarts")]
     pub max_restarts: u32,
     /// Restart when the largest std has shrunk below this fraction of the largest initial
-    /// std (default 1e-2; for CMA-ES the std is sigma sqrt(C_ii); finite differences,
-    /// which keep no std, use their step scales). 0 turns the trigger off.
+    /// std of the run (default 1e-2; for CMA-ES the std is sigma sqrt(C_ii)). 0 turns the
+    /// trigger off; it must be 0 for finite differences, whose perturbation never shrinks.
     #[serde(default = "default_min_std_ratio")]
     pub min_std_ratio: f64,
     /// Restart when a run's best generation mean return has not improved for this many of
@@ -199,12 +204,17 @@ impl RestartsConfig {
         if self.tol_fun_generations == 0 {
             return bad("restarts: tol_fun_generations must be at least 1".into());
         }
+        // Finite differences keep a fixed perturbation: a std ratio could never fire.
+        if matches!(*self.base, MethodConfig::Fd(_)) && self.min_std_ratio > 0.0 {
+            return bad("restarts: finite differences keep a fixed perturbation, so min_std_ratio can never fire; set min_std_ratio = 0 (patience and tol_fun work)".into());
+        }
         Ok(())
     }
 }
 
 /// What is kept of the run in progress.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct RunRecord {
     /// Its best generation mean return (None before its first generation).
     best_score: Option<f64>,
@@ -212,6 +222,13 @@ struct RunRecord {
     stale: u64,
     /// The best return of each of its recent generations (at most `tol_fun_generations`).
     recent_best: Vec<f64>,
+    /// Its episodes so far (for BIPOP's cap on a small run; 0 in older states).
+    #[serde(default)]
+    episodes: u64,
+    /// Its largest initial std (or step scale), which `min_std_ratio` is measured against;
+    /// None in older states, which measured every run against the base's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    initial_scale: Option<f64>,
 }
 
 impl RunRecord {
@@ -220,12 +237,23 @@ impl RunRecord {
             best_score: None,
             stale: 0,
             recent_best: Vec::new(),
+            episodes: 0,
+            initial_scale: None,
+        }
+    }
+
+    /// The record of a run that starts with `scale` as its largest std.
+    fn starting_at(scale: Option<f64>) -> Self {
+        RunRecord {
+            initial_scale: scale,
+            ..RunRecord::fresh()
         }
     }
 }
 
 /// BIPOP's bookkeeping (all zero without BIPOP, and in states written before it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Regimes {
     /// Large runs started so far.
     pub large_runs: u32,
@@ -237,15 +265,20 @@ pub struct Regimes {
     pub in_small_run: bool,
 }
 
-/// BIPOP's U ~ U(0, 1) for restart `k` of a base config with sampling seed `seed`: the
-/// first draw of the stream `[Restart, k, 1]`.
-pub fn small_regime_draw(seed: u64, k: u32) -> f64 {
+/// BIPOP's uniforms for restart `k` of a base config with sampling seed `seed`: U1 (the
+/// population's exponent), the first draw of the stream `[Restart, k, 1]`, and U2 (the
+/// step size's), the first draw of `[Restart, k, 2]`; independent streams.
+pub fn small_regime_draws(seed: u64, k: u32) -> (f64, f64) {
     use rand::RngExt;
-    seed::rng(seed, &[seed::Stream::Restart as u64, k as u64, 1]).random::<f64>()
+    let draw = |which: u64| {
+        seed::rng(seed, &[seed::Stream::Restart as u64, k as u64, which]).random::<f64>()
+    };
+    (draw(1), draw(2))
 }
 
 /// A finished run that was the best so far.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 struct FinishedRun {
     /// Its best generation mean return.
     score: f64,
@@ -255,6 +288,7 @@ struct FinishedRun {
 
 /// A restarting optimizer; build it from a [`RestartsConfig`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Restarts {
     config: RestartsConfig,
     /// The run in progress.
@@ -277,6 +311,15 @@ pub struct Restarts {
     /// BIPOP's regimes.
     #[serde(default)]
     regimes: Regimes,
+}
+
+/// True for a base whose update needs positive returns: EPHE with the paper's raw weights.
+fn needs_positive_returns(base: &MethodConfig) -> bool {
+    match base {
+        MethodConfig::Ephe(c) => c.weights == crate::Weights::Raw && c.baseline.is_none(),
+        MethodConfig::EpheFull(c) => c.weights == crate::Weights::Raw,
+        _ => false,
+    }
 }
 
 /// The largest std of an optimizer, or its largest step scale when it has no std.
@@ -366,6 +409,8 @@ impl Restarts {
         if r.best_score.is_some_and(|s| !s.is_finite())
             || r.recent_best.len() > self.config.tol_fun_generations
             || r.recent_best.iter().any(|v| !v.is_finite())
+            || r.initial_scale
+                .is_some_and(|s| !(s.is_finite() && s >= 0.0))
         {
             return bad("the run's record (best score, recent best returns) is malformed");
         }
@@ -395,9 +440,17 @@ impl Restarts {
     /// Whether a trigger fires for the current run after a generation with `returns`.
     fn triggered(&self, returns: &[f64]) -> bool {
         let c = &self.config;
+        // Each run against its own start (older states: against the base's).
+        let start = self.run.initial_scale.unwrap_or(self.initial_scale);
         if c.min_std_ratio > 0.0
             && let Some(scale) = scale_of(&self.current)
-            && scale < c.min_std_ratio * self.initial_scale
+            && scale < c.min_std_ratio * start
+        {
+            return true;
+        }
+        // BIPOP: a small run may spend half the episodes of the large regime so far.
+        if self.regimes.in_small_run
+            && self.run.episodes as f64 >= 0.5 * self.regimes.large_budget as f64
         {
             return true;
         }
@@ -442,10 +495,10 @@ impl Restarts {
         let small = self.config.bipop && r.small_budget < r.large_budget;
         let (factor, std_scale) = if small {
             // BIPOP's small regime (see the module doc).
-            let u = small_regime_draw(self.config.base.seed(), next);
+            let (u1, u2) = small_regime_draws(self.config.base.seed(), next);
             let last_large = pf.checked_pow(r.large_runs.max(1)).unwrap_or(u64::MAX) as f64;
-            let multiple = (0.5 * last_large).powf(u * u).round().max(1.0);
-            (Some(multiple as usize), 10f64.powf(-2.0 * u))
+            let multiple = (0.5 * last_large).powf(u1 * u1).round().max(1.0);
+            (Some(multiple as usize), 10f64.powf(-2.0 * u2))
         } else {
             let k = if self.config.bipop {
                 r.large_runs + 1
@@ -474,9 +527,9 @@ impl Restarts {
         if !self.earlier_run_is_best() && finished.score.is_finite() {
             self.best = Some(finished);
         }
+        self.run = RunRecord::starting_at(scale_of(&optimizer));
         *self.current = optimizer;
         self.restarts = next;
-        self.run = RunRecord::fresh();
         self.regimes.in_small_run = small;
         if !small && self.config.bipop {
             self.regimes.large_runs += 1;
@@ -539,10 +592,21 @@ impl Optimizer for Restarts {
     }
 
     /// Stores the batch's returns; after the generation's last batch, tells them to the
-    /// current run and restarts it when a trigger fires.
+    /// current run and restarts it when a trigger fires. Each batch is checked by the base
+    /// method's rules when it is told, so an error names a return of this batch, which can
+    /// be corrected: EPHE with raw weights needs every return > 0 here (which returns make
+    /// the elite is known only once the generation is whole).
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
         let batch = check_tell(self.generation, self.pending.as_ref(), returns)?;
         let oriented_returns = oriented(returns, self.config.base.minimizes());
+        if needs_positive_returns(&self.config.base)
+            && let Some(index) = oriented_returns.iter().position(|&r| r <= 0.0)
+        {
+            return Err(Error::NonPositiveReturn {
+                index,
+                value: returns[index],
+            });
+        }
         let stats = ReturnStats::of(&oriented_returns);
         let best_candidate = batch.get(stats.best).to_vec();
         let mut all = self.told.clone();
@@ -560,6 +624,7 @@ impl Optimizer for Restarts {
                 r.large_budget = r.large_budget.saturating_add(spent);
             }
         }
+        next.run.episodes = next.run.episodes.saturating_add(returns.len() as u64);
         let mut updated = false;
         if all.len() == self.current.population() {
             // The run's generation is complete: the base method's update.

@@ -33,6 +33,7 @@ const FORMAT_1: &str = "ephe-state/1";
 /// The best episode seen so far: the highest return, or with `minimize` the lowest cost,
 /// as told.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Best {
     /// Its return.
     #[serde(rename = "return")]
@@ -113,7 +114,7 @@ impl State {
     /// Parses and checks a state file's text (see [`validate`](State::validate)).
     pub fn from_json(text: &str) -> Result<State> {
         let mut value: Value =
-            serde_json::from_str(text).map_err(|e| Error::NotAStateFile(e.to_string()))?;
+            crate::strict_json::parse(text).map_err(|e| Error::NotAStateFile(e.to_string()))?;
         upgrade(&mut value);
         let state: State =
             serde_json::from_value(value).map_err(|e| Error::NotAStateFile(e.to_string()))?;
@@ -137,6 +138,16 @@ impl State {
                 "the config is for {} but the optimizer is {}",
                 self.config.name(),
                 self.optimizer.name()
+            ));
+        }
+        let own = self.optimizer.config();
+        if self.config != own {
+            let field = first_difference(
+                &serde_json::to_value(&self.config).unwrap_or_default(),
+                &serde_json::to_value(&own).unwrap_or_default(),
+            );
+            return bad(format!(
+                "the top-level config differs from the optimizer's own config at {field}; they must be the same"
             ));
         }
         let (generation, dim) = (self.optimizer.generation(), self.optimizer.dim());
@@ -225,6 +236,44 @@ impl State {
     }
 }
 
+/// The path (`config.elite`, `config.bounds.lower[2]`) of the first place where two JSON
+/// values differ, for a message.
+fn first_difference(a: &Value, b: &Value) -> String {
+    fn walk(a: &Value, b: &Value, path: &mut String) -> bool {
+        match (a, b) {
+            (Value::Object(x), Value::Object(y)) => {
+                let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+                keys.into_iter().any(|k| {
+                    let len = path.len();
+                    path.push('.');
+                    path.push_str(k);
+                    let null = Value::Null;
+                    let differs = walk(x.get(k).unwrap_or(&null), y.get(k).unwrap_or(&null), path);
+                    if !differs {
+                        path.truncate(len);
+                    }
+                    differs
+                })
+            }
+            (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+                x.iter().zip(y).enumerate().any(|(i, (u, v))| {
+                    let len = path.len();
+                    path.push_str(&format!("[{i}]"));
+                    let differs = walk(u, v, path);
+                    if !differs {
+                        path.truncate(len);
+                    }
+                    differs
+                })
+            }
+            _ => a != b,
+        }
+    }
+    let mut path = String::from("config");
+    walk(a, b, &mut path);
+    path
+}
+
 /// A state is an optimizer: its tell also keeps the best episode and the last report, so
 /// the library's loop can run on it and checkpoint it as a state file.
 impl Optimizer for State {
@@ -291,7 +340,7 @@ macro_rules! bad {
 /// `{"generation": g, "returns": [...]}` where the returns are numbers in order or
 /// `{"id": i, "return": r}` objects in any order. Returns the returns in candidate order.
 pub fn parse_returns(text: &str, generation: u64, count: usize) -> Result<Vec<f64>> {
-    let value: Value = serde_json::from_str(text).map_err(|e| {
+    let value: Value = crate::strict_json::parse(text).map_err(|e| {
         Error::BadReturns(format!(
             "the returns are not valid JSON ({e}); give an array of numbers or {{\"generation\": g, \"returns\": [...]}}"
         ))
@@ -342,6 +391,14 @@ pub fn parse_returns(text: &str, generation: u64, count: usize) -> Result<Vec<f6
     if list.iter().all(Value::is_object) {
         let mut out: Vec<Option<f64>> = vec![None; count];
         for item in list {
+            if let Some(key) = item
+                .as_object()
+                .and_then(|o| o.keys().find(|k| *k != "id" && *k != "return"))
+            {
+                bad!(
+                    "unknown key {key:?} in {item}; a return by id is {{\"id\": i, \"return\": r}}"
+                );
+            }
             let Some(id) = item.get("id").and_then(Value::as_u64) else {
                 bad!("{item} has no candidate \"id\"");
             };

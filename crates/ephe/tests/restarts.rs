@@ -256,7 +256,9 @@ fn bad_settings_and_edited_states_are_errors() {
 
 /// BIPOP: the first restart is large (IPOP's 2 N), the next one small while the small
 /// budget is below the large one, with the population and std of the module doc's
-/// formula for the documented draw U.
+/// formula for the documented independent draws U1 and U2. Every small run ends either
+/// because its own std shrank (measured against its own start, not the base's) or at
+/// its budget cap, half the large regime's episodes.
 #[test]
 fn bipop_alternates_large_and_small_runs_by_budget() {
     let sigma0 = 2.0;
@@ -272,26 +274,55 @@ fn bipop_alternates_large_and_small_runs_by_budget() {
     let mut seen_small = false;
     let mut last_large = 2 * n;
     let mut restarts = 0;
+    let max_std = |o: &Restarts| {
+        o.current()
+            .std()
+            .unwrap()
+            .iter()
+            .fold(0.0f64, |m, &s| m.max(s))
+    };
+    // The small run in progress: its start std, its episodes, the large budget.
+    let mut small: Option<(f64, u64, u64)> = None;
+    let mut small_ends = 0;
     for _ in 0..3000 {
         let costs: Vec<f64> = opt.ask().iter().map(rastrigin).collect();
         let before = opt.regimes();
+        let scale_before = max_std(&opt);
         opt.tell(&costs).unwrap();
+        if let Some((_, episodes, _)) = &mut small {
+            *episodes += n as u64;
+        }
         if opt.restarts() == restarts {
             continue;
+        }
+        if let Some((start, episodes, large_budget)) = small.take() {
+            // One update changes the std by far less than 2x here.
+            let by_std = scale_before < 2.0 * 0.05 * start;
+            let by_cap = episodes as f64 >= 0.5 * large_budget as f64;
+            assert!(
+                by_std || by_cap,
+                "a small run starting at std {start} ended at {scale_before} after {episodes} episodes (large budget {large_budget})"
+            );
+            small_ends += 1;
         }
         restarts = opt.restarts();
         let r = opt.regimes();
         if r.in_small_run {
             // Chosen because the small budget was below the large one.
             assert!(before.small_budget < before.large_budget);
-            let u = ephe::restart::small_regime_draw(7, restarts);
-            let multiple = (0.5 * (last_large / n) as f64).powf(u * u).round().max(1.0);
+            let (u1, u2) = ephe::restart::small_regime_draws(7, restarts);
+            assert_ne!(u1, u2, "independent streams");
+            let multiple = (0.5 * (last_large / n) as f64)
+                .powf(u1 * u1)
+                .round()
+                .max(1.0);
             assert_eq!(opt.run_population(), n * multiple as usize);
             let std0 = opt.current().std().unwrap()[0];
             assert!(
-                (std0 - sigma0 * 10f64.powf(-2.0 * u)).abs() < 1e-12,
+                (std0 - sigma0 * 10f64.powf(-2.0 * u2)).abs() < 1e-12,
                 "{std0}"
             );
+            small = Some((max_std(&opt), 0, r.large_budget));
             seen_small = true;
         } else {
             assert!(before.small_budget >= before.large_budget);
@@ -300,7 +331,10 @@ fn bipop_alternates_large_and_small_runs_by_budget() {
             last_large = opt.run_population();
         }
     }
-    assert!(restarts >= 3 && seen_small, "{restarts} restarts");
+    assert!(
+        restarts >= 3 && seen_small && small_ends >= 1,
+        "{restarts} restarts"
+    );
     // The bookkeeping is part of the checkpoint, and checked.
     let text = serde_json::to_string(&opt).unwrap();
     let back: Restarts = serde_json::from_str(&text).unwrap();

@@ -96,7 +96,8 @@ pub fn run_spec(spec: &ExperimentSpec, args: &RunArgs) -> Result<Option<Finished
     let checkpoints = dir.join(".checkpoint");
     let marker = checkpoints.join("config-sha256");
     if args.resume {
-        match std::fs::read_to_string(&marker) {
+        // A hash is 64 hex digits; a larger file is not ours (bounded, like every read).
+        match ephe::files::read_file_bounded(&marker, 4096) {
             Ok(h) if h.trim() == hash => {}
             Ok(h) => bail!(
                 "cannot resume {}: its checkpoints come from config {} but the file now gives {hash}; \

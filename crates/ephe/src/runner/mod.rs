@@ -92,6 +92,14 @@ where
         episodes += todo.len() as u64;
         let mut again = Vec::new();
         for (&i, outcome) in todo.iter().zip(outcomes) {
+            // One rule for every front end: a return that is not finite (NaN, an
+            // infinity) is an invalid episode, retried with the next attempt's seed.
+            let outcome = match outcome {
+                Outcome::Return(r) if !r.is_finite() => {
+                    Outcome::Invalid(format!("the return is {r}, not a finite number"))
+                }
+                other => other,
+            };
             match outcome {
                 Outcome::Return(r) => returns[i] = Some(r),
                 Outcome::Invalid(reason) => {
@@ -195,6 +203,7 @@ impl<'a, O: Optimizer + ?Sized> Runner<'a, O> {
     /// Runs generations until a stopping rule fires or an observer stops the run.
     pub fn run<J: Objective + ?Sized>(mut self, objective: &mut J) -> Result<RunOutcome> {
         self.rules.validate()?;
+        self.progress.validate()?;
         let r = &self.rules;
         if r.max_generations.is_none() && r.max_episodes.is_none() && r.max_time.is_none() {
             return Err(Error::NoBudget);

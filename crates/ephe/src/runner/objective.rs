@@ -37,7 +37,8 @@ pub struct EvalContext {
 /// The result of one evaluation.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Outcome {
-    /// The episode's return (it must be finite to be told).
+    /// The episode's return. One that is not finite (NaN, an infinity) is treated as
+    /// [`Outcome::Invalid`]: evaluated again with the next attempt's seed, never told.
     Return(f64),
     /// The episode does not count (the robot fell off the table, the simulator failed): it
     /// is evaluated again with the next attempt's seed and never told.

@@ -127,10 +127,12 @@ impl<O: serde::de::DeserializeOwned> Checkpoint<O> {
         let not_one = |e: serde_json::Error| {
             Error::InvalidState(format!("{} is not a checkpoint: {e}", path.display()))
         };
-        let mut value: serde_json::Value = serde_json::from_str(&text).map_err(not_one)?;
+        let mut value: serde_json::Value = crate::strict_json::parse(&text).map_err(not_one)?;
         // Checkpoints written before CMA-ES's `active` setting resume as they were written.
         crate::state::upgrade(&mut value);
-        serde_json::from_value(value).map_err(not_one)
+        let checkpoint: Checkpoint<O> = serde_json::from_value(value).map_err(not_one)?;
+        checkpoint.progress.validate()?;
+        Ok(checkpoint)
     }
 }
 

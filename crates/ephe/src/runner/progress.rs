@@ -2,6 +2,7 @@
 //! the best return so far. It is part of a checkpoint, so a resumed run stops where an
 //! uninterrupted one does.
 
+use crate::error::{Error, Result};
 use crate::optimizer::Report;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -71,6 +72,51 @@ impl Progress {
     /// Time since this process started the run.
     pub fn elapsed(&self) -> Duration {
         self.started.elapsed()
+    }
+
+    /// Checks counters read from a checkpoint: a best generation no later than the last,
+    /// no more invalid episodes than episodes (and at least one episode per generation),
+    /// a finite best return with its parameters, and a TolFun history no longer than the
+    /// run. A resumed run trusts these, so an edited checkpoint must not reach the loop.
+    ///
+    /// # Errors
+    /// [`Error::InvalidState`] naming the inconsistent counter.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |what: String| Err(Error::InvalidState(format!("the run's progress: {what}")));
+        if self.best_generation > self.generations {
+            return bad(format!(
+                "the best return was found at generation {} but only {} were told",
+                self.best_generation, self.generations
+            ));
+        }
+        if self.invalid_episodes > self.episodes || self.episodes < self.generations {
+            return bad(format!(
+                "{} episodes ({} invalid) cannot make {} generations",
+                self.episodes, self.invalid_episodes, self.generations
+            ));
+        }
+        if self.best_return.is_some_and(|b| !b.is_finite())
+            || self.best_return.is_some() != self.best_params.is_some()
+            || self
+                .best_params
+                .as_ref()
+                .is_some_and(|p| p.iter().any(|v| !v.is_finite()))
+            || (self.best_return.is_none() && self.generations > 0)
+        {
+            return bad("the best return and its parameters must be finite and given together once a generation is told".into());
+        }
+        if self.recent_best.len() as u64 > self.generations
+            || self.recent_best.len() > super::stop::TOL_FUN_HISTORY
+            || self.recent_best.iter().any(|v| !v.is_finite())
+        {
+            return bad(format!(
+                "the history of best returns holds {} values for {} generations (at most {})",
+                self.recent_best.len(),
+                self.generations,
+                super::stop::TOL_FUN_HISTORY
+            ));
+        }
+        Ok(())
     }
 
     /// Counts a told generation.

@@ -190,7 +190,7 @@ impl StopRules {
         }
         if self
             .patience
-            .is_some_and(|g| p.generations - p.best_generation >= g)
+            .is_some_and(|g| p.generations.saturating_sub(p.best_generation) >= g)
         {
             return Some(StopReason::NoImprovement);
         }
