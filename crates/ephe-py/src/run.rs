@@ -18,7 +18,7 @@
 //!   raised from `run`, as it is.
 
 use crate::error;
-use crate::state::{PyState, report_dict, save_text};
+use crate::state::{PyState, report_dict};
 use ephe::runner::{Control, EvalContext, Outcome, Progress, Runner, StopRules};
 use ephe::state::State;
 use ephe::{Error, Report};
@@ -258,11 +258,26 @@ pub fn run(
         tol_x,
         max_condition,
     };
+    // The checkpoint's lock is held for the whole run (an `ephe ask` on it meanwhile is
+    // refused as in use), after checking that the file has not changed since the state was
+    // read from it.
+    let checkpoint = checkpoint
+        .map(|p| ephe::files::resolve(&p).map_err(error))
+        .transpose()?;
+    let _checkpoint_lock = match &checkpoint {
+        Some(path) => {
+            let this = state.bind(py).borrow();
+            py.detach(|| this.claim(path, false))?
+        }
+        None => None,
+    };
+    let checkpoint_path = checkpoint.clone();
     let mut inner = state.bind(py).borrow().inner().clone();
     let root = inner.episode_seed;
     let target = state.clone_ref(py);
-    let (inner, outcome, mut failure) = py.detach(move || {
+    let (inner, outcome, mut failure, last_text) = py.detach(move || {
         let failure = RefCell::new(Failure::default());
+        let last_text = RefCell::new(None::<String>);
         let mut objective = |params: &[&[f64]], contexts: &[EvalContext]| {
             Python::attach(|py| {
                 evaluate(
@@ -277,9 +292,11 @@ pub fn run(
         };
         let observer = |report: &Report, state: &State, _: &Progress| -> ephe::Result<Control> {
             let stop = |e: PyErr| failure.borrow_mut().stop(e);
-            if let Some(path) = &checkpoint {
+            if let Some(path) = &checkpoint_path {
                 let text = state.to_json()?;
-                save_text(path, &text).map_err(stop)?;
+                ephe::files::write_atomically(path, text.as_bytes(), true)
+                    .map_err(|e| stop(error(e)))?;
+                *last_text.borrow_mut() = Some(text);
             }
             Python::attach(|py| notify(py, callback.as_ref(), &target, report, state)).map_err(stop)
         };
@@ -289,13 +306,18 @@ pub fn run(
             .max_invalid(max_invalid)
             .observe(observer)
             .run(&mut objective);
-        (inner, outcome, failure.into_inner())
+        (inner, outcome, failure.into_inner(), last_text.into_inner())
     });
-    state
-        .bind(py)
-        .try_borrow_mut()
-        .map_err(|e| error(format!("the optimizer is in use: {e}")))?
-        .set_inner(inner);
+    {
+        let mut target = state
+            .bind(py)
+            .try_borrow_mut()
+            .map_err(|e| error(format!("the optimizer is in use: {e}")))?;
+        target.set_inner(inner);
+        if let (Some(path), Some(text)) = (checkpoint, last_text) {
+            target.saved(path, &text);
+        }
+    }
     let out = match outcome {
         Ok(out) => out,
         Err(e) => {

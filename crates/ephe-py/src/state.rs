@@ -9,6 +9,7 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// A run: the optimizer with its config, the root of the episode seeds, the best episode so
 /// far and the last report. Its JSON is the state file of `ephe init | ask | tell | status |
@@ -17,6 +18,51 @@ use std::path::{Path, PathBuf};
 #[derive(Clone)]
 pub struct PyState {
     inner: State,
+    /// The file it was read from or last saved to, and its text's fingerprint then: a
+    /// save to that file refuses one that changed meanwhile (another process's tell).
+    origin: Option<Origin>,
+    /// The state's lock, held from `open` until `release` (shared by the run's views).
+    lock: Option<Arc<HeldLock>>,
+}
+
+/// A state file as it was when this state last read or wrote it.
+#[derive(Clone, Debug, PartialEq)]
+struct Origin {
+    /// The resolved path ([`ephe::files::resolve`]).
+    path: PathBuf,
+    /// A fingerprint of its text.
+    fingerprint: u64,
+}
+
+/// The lock on a state file and the resolved path it is for.
+#[derive(Debug)]
+pub(crate) struct HeldLock {
+    path: PathBuf,
+    _lock: ephe::files::StateLock,
+}
+
+/// The fingerprint of a state file's text (change detection, not security).
+fn fingerprint(text: &str) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    text.hash(&mut h);
+    h.finish()
+}
+
+/// Resolves a state path as the CLI does (links followed, the directory canonical).
+fn resolved(path: &Path) -> PyResult<PathBuf> {
+    ephe::files::resolve(path).map_err(error)
+}
+
+/// Takes the lock on a resolved state path without waiting (or with `wait`), with the
+/// hint the CLI gives.
+fn lock(path: &Path, wait: bool) -> PyResult<ephe::files::StateLock> {
+    ephe::files::StateLock::acquire(path, wait).map_err(|e| match e {
+        ephe::Error::InUse { .. } => error(format!(
+            "{e}; wait for it to finish (or open it with wait=True)"
+        )),
+        other => error(other),
+    })
 }
 
 impl PyState {
@@ -28,6 +74,52 @@ impl PyState {
     /// Replaces the Rust state (what `ephe.optimize`'s loop hands back).
     pub(crate) fn set_inner(&mut self, state: State) {
         self.inner = state;
+    }
+
+    fn fresh(inner: State) -> Self {
+        PyState {
+            inner,
+            origin: None,
+            lock: None,
+        }
+    }
+
+    /// Prepares writing the state file at `path` (resolved) for a whole run or one save:
+    /// the lock (None when this state already holds the lock of that file, from `open`),
+    /// after checking that the file has not changed since this state read or wrote it
+    /// (unless `overwrite`).
+    pub(crate) fn claim(
+        &self,
+        path: &Path,
+        overwrite: bool,
+    ) -> PyResult<Option<ephe::files::StateLock>> {
+        let held = self.lock.as_ref().is_some_and(|l| l.path == path);
+        let lock = if held { None } else { Some(lock(path, false)?) };
+        if let Some(origin) = self
+            .origin
+            .as_ref()
+            .filter(|o| o.path == path && !overwrite)
+        {
+            let now = match std::fs::metadata(path) {
+                Ok(_) => Some(fingerprint(&read_state(path)?)),
+                Err(_) => None,
+            };
+            if now != Some(origin.fingerprint) {
+                return Err(error(format!(
+                    "{} changed since this state was read or saved (another process told or replaced it); load it again to go on from there, or pass overwrite=True to replace it with this state",
+                    path.display()
+                )));
+            }
+        }
+        Ok(lock)
+    }
+
+    /// Records that `text` is now the file at `path` (resolved).
+    pub(crate) fn saved(&mut self, path: PathBuf, text: &str) {
+        self.origin = Some(Origin {
+            path,
+            fingerprint: fingerprint(text),
+        });
     }
 }
 
@@ -57,17 +149,6 @@ pub(crate) fn report_dict<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'p
     Ok(d)
 }
 
-/// Writes a state file's text at `path` as `save` does: the directory must exist, the CLI's
-/// lock is taken (without waiting), then the text is written atomically and durably
-/// ([`ephe::files`], the same code the CLI runs). Needs no GIL.
-pub(crate) fn save_text(path: &Path, text: &str) -> PyResult<()> {
-    let _lock = ephe::files::StateLock::acquire(path, false).map_err(|e| match e {
-        ephe::Error::InUse { .. } => error(format!("{e}; wait for it to finish and save again")),
-        other => error(other),
-    })?;
-    ephe::files::write_atomically(path, text.as_bytes(), true).map_err(error)
-}
-
 /// Reads a state file's text, refusing files larger than the CLI reads.
 fn read_state(path: &Path) -> PyResult<String> {
     ephe::files::read_file_bounded(path, ephe::files::MAX_STATE_BYTES)
@@ -90,15 +171,13 @@ impl PyState {
             ))
         })?;
         let inner = State::new(config, episode_seed).map_err(error)?;
-        Ok(PyState { inner })
+        Ok(PyState::fresh(inner))
     }
 
     /// Parses and checks a state file's text (what `to_json` and `ephe init` write).
     #[staticmethod]
     fn from_json(text: &str) -> PyResult<Self> {
-        State::from_json(text)
-            .map(|inner| PyState { inner })
-            .map_err(error)
+        State::from_json(text).map(PyState::fresh).map_err(error)
     }
 
     /// The state file's text: compact JSON and a newline, exactly as the CLI writes it.
@@ -109,28 +188,96 @@ impl PyState {
     /// Reads and checks the state file at `path`.
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
-        let text = py.detach(|| read_state(&path))?;
-        State::from_json(&text)
-            .map(|inner| PyState { inner })
-            .map_err(|e| error(format!("in the state file {}: {e}", path.display())))
+        let resolved = resolved(&path)?;
+        let text = py.detach(|| read_state(&resolved))?;
+        let mut state = State::from_json(&text)
+            .map(PyState::fresh)
+            .map_err(|e| error(format!("in the state file {}: {e}", path.display())))?;
+        state.saved(resolved, &text);
+        Ok(state)
     }
 
-    /// Writes the state file at `path` atomically (temporary file, fsync, rename), holding
-    /// the CLI's lock `<path>.lock` meanwhile; fails at once if an `ephe` command holds it.
-    fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
+    /// Takes the state file's lock (failing at once if an `ephe` command or another
+    /// process holds it, or with `wait`, waiting for it), then reads it; the lock is held
+    /// until `release`, so no other process can tell in between.
+    #[staticmethod]
+    #[pyo3(signature = (path, wait = false))]
+    fn open(py: Python<'_>, path: PathBuf, wait: bool) -> PyResult<Self> {
+        let resolved = resolved(&path)?;
+        if !resolved.is_file() {
+            return Err(error(format!(
+                "{} is not a state file (missing, a directory or a device); create one with ephe.EPHE(...).save(path) or `ephe init`",
+                path.display()
+            )));
+        }
+        let (held, text) = py.detach(|| -> PyResult<_> {
+            let held = lock(&resolved, wait)?;
+            Ok((held, read_state(&resolved)?))
+        })?;
+        let mut state = State::from_json(&text)
+            .map(PyState::fresh)
+            .map_err(|e| error(format!("in the state file {}: {e}", path.display())))?;
+        state.saved(resolved.clone(), &text);
+        state.lock = Some(Arc::new(HeldLock {
+            path: resolved,
+            _lock: held,
+        }));
+        Ok(state)
+    }
+
+    /// Releases the lock taken by `open` (nothing without one).
+    fn release(&mut self) {
+        self.lock = None;
+    }
+
+    /// True while this state holds its file's lock (from `open`).
+    #[getter]
+    fn locked(&self) -> bool {
+        self.lock.is_some()
+    }
+
+    /// The resolved path of the file this state was read from or last saved to.
+    #[getter]
+    fn path(&self) -> Option<PathBuf> {
+        self.origin.as_ref().map(|o| o.path.clone())
+    }
+
+    /// Writes the state file at `path` (default: the file it was read from) atomically
+    /// (temporary file, fsync, rename), holding the CLI's lock `<path>.lock` meanwhile
+    /// (or the lock `open` took); fails at once if an `ephe` command holds it, and refuses
+    /// a file that changed since this state read or saved it unless `overwrite`.
+    #[pyo3(signature = (path = None, overwrite = false))]
+    fn save(&mut self, py: Python<'_>, path: Option<PathBuf>, overwrite: bool) -> PyResult<()> {
+        let path = match path {
+            Some(p) => resolved(&p)?,
+            None => self.path().ok_or_else(|| {
+                error("this state was not read from a file: give the path to save it to")
+            })?,
+        };
         let text = self.to_json()?;
-        py.detach(|| save_text(&path, &text))
+        let this = &*self;
+        py.detach(|| -> PyResult<()> {
+            let _lock = this.claim(&path, overwrite)?;
+            ephe::files::write_atomically(&path, text.as_bytes(), true).map_err(error)
+        })?;
+        self.saved(path, &text);
+        Ok(())
     }
 
     /// The pending candidates as a new (N, dim) float64 array (a copy), drawing them when
     /// none are pending. Until `tell`, every call gives the same values.
     fn ask<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let candidates = self.inner.optimizer.ask();
-        let (n, dim) = (candidates.len(), candidates.dim());
-        let mut data = Vec::with_capacity(n * dim);
-        for row in candidates.iter() {
-            data.extend_from_slice(row);
-        }
+        let optimizer = &mut self.inner.optimizer;
+        // Sampling (an eigendecomposition for CMA-ES) runs without the GIL.
+        let (n, dim, data) = py.detach(|| {
+            let candidates = optimizer.ask();
+            let (n, dim) = (candidates.len(), candidates.dim());
+            let mut data = Vec::with_capacity(n * dim);
+            for row in candidates.iter() {
+                data.extend_from_slice(row);
+            }
+            (n, dim, data)
+        });
         let array = Array2::from_shape_vec((n, dim), data)
             .map_err(|e| error(format!("candidate matrix: {e}")))?;
         Ok(array.into_pyarray(py))
@@ -162,10 +309,13 @@ impl PyState {
         py: Python<'py>,
         returns: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
+        // A copy, so the update can run without the GIL while Python code may run.
         let returns = returns
             .as_slice()
-            .map_err(|e| error(format!("the returns must be a contiguous array: {e}")))?;
-        let report = self.inner.tell(returns).map_err(error)?;
+            .map_err(|e| error(format!("the returns must be a contiguous array: {e}")))?
+            .to_vec();
+        let inner = &mut self.inner;
+        let report = py.detach(|| inner.tell(&returns)).map_err(error)?;
         report_dict(py, &report)
     }
 
@@ -175,9 +325,12 @@ impl PyState {
         self.inner.episode_seed(generation, id, attempt)
     }
 
-    /// A copy of this state.
+    /// A copy of this state (which does not hold the original's lock).
     fn copy(&self) -> Self {
-        self.clone()
+        PyState {
+            lock: None,
+            ..self.clone()
+        }
     }
 
     /// True when both states are the same, value for value.

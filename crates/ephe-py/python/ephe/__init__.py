@@ -41,6 +41,7 @@ from ._optimizers import (
     Restarts,
     from_json,
     load,
+    open,
 )
 
 __all__ = [
@@ -57,6 +58,7 @@ __all__ = [
     "__version__",
     "from_json",
     "load",
+    "open",
     "optimize",
     "tasks",
 ]

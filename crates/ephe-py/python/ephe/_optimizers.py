@@ -219,15 +219,45 @@ class Optimizer:
         """
         return cls._check_class(Optimizer._wrap(_ephe.State.from_json(text)))
 
-    def save(self, path: str | os.PathLike[str]) -> None:
+    def save(self, path: str | os.PathLike[str] | None = None, *, overwrite: bool = False) -> None:
         """Writes the state file at ``path`` atomically and durably (a temporary file in the
-        same directory, fsync, rename), holding the CLI's lock ``<path>.lock`` meanwhile.
+        same directory, fsync, rename), holding the CLI's lock ``<path>.lock`` meanwhile
+        (or the lock :func:`ephe.open` holds).
+
+        A symbolic link is written through to its target (the link stays), so every name
+        of a state file reaches the same file and the same lock.
 
         Args:
-            path: the state file; ``ephe status --state path`` reads it. Fails with
+            path: the state file; ``ephe status --state path`` reads it. Default: the file
+                this optimizer was loaded from (or last saved to). Fails with
                 :class:`EpheError` if an ``ephe`` command is working on it.
+            overwrite: replace the file even if it changed since this optimizer loaded or
+                saved it. Without it such a save is refused, so a concurrent ``ephe tell``
+                is never silently undone (load again to continue from it).
         """
-        self._state.save(os.fspath(path))
+        self._state.save(None if path is None else os.fspath(path), overwrite)
+
+    @property
+    def path(self) -> str | None:
+        """The resolved path of the state file this optimizer was loaded from or last saved
+        to, or None."""
+        p = self._state.path
+        return None if p is None else os.fspath(p)
+
+    @property
+    def locked(self) -> bool:
+        """True while this optimizer holds its state file's lock (from :func:`ephe.open`)."""
+        return self._state.locked
+
+    def release(self) -> None:
+        """Releases the lock :func:`ephe.open` took (nothing without one)."""
+        self._state.release()
+
+    def __enter__(self) -> Optimizer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Optimizer:
@@ -613,3 +643,20 @@ def load(path: str | os.PathLike[str]) -> Optimizer:
         path: a state file (from :meth:`Optimizer.save` or the CLI).
     """
     return Optimizer.load(path)
+
+
+def open(path: str | os.PathLike[str], *, wait: bool = False) -> Optimizer:  # noqa: A001
+    """Takes the state file's lock and reads it; the lock is held until the ``with`` block
+    ends (or :meth:`Optimizer.release`), so no ``ephe`` command or other process can tell
+    in between::
+
+        with ephe.open("run.json") as opt:
+            returns = evaluate(opt.ask())
+            opt.tell(returns)
+            opt.save()
+
+    Args:
+        path: a state file (from :meth:`Optimizer.save` or the CLI).
+        wait: when another process holds the lock, wait for it instead of failing.
+    """
+    return Optimizer._wrap(_ephe.State.open(os.fspath(path), wait))

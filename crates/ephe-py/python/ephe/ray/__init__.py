@@ -24,7 +24,7 @@ any retries::
 
 from __future__ import annotations
 
-from ._pool import ActorPool, Outcome, PoolError, import_ray, init_local
+from ._pool import ActorPool, Outcome, PoolError, import_ray, init_local, shutdown_local
 from ._run import EVAL_GENERATION, KILL_ENV, RayResult, optimize, sidecar_path
 
 __all__ = [
@@ -37,5 +37,6 @@ __all__ = [
     "import_ray",
     "init_local",
     "optimize",
+    "shutdown_local",
     "sidecar_path",
 ]

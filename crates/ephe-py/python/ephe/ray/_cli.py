@@ -254,4 +254,4 @@ def _main(a: argparse.Namespace) -> int:
         return 0
     finally:
         if started:
-            ray.shutdown()
+            _pool.shutdown_local()  # also deletes the session's token file
