@@ -151,10 +151,10 @@ fn parse_task(s: &str) -> Result<TaskKind, String> {
 }
 
 fn main() {
-    // A closed stdout (`>&-`) would let the next file opened take fd 1 and receive the
-    // output: refuse to run before anything is opened (docs/protocol.md).
+    // A closed stdout (`>&-`): Rust's runtime reopens it as /dev/null, so the output
+    // would vanish and a tell would commit unseen. Refuse to run (docs/protocol.md).
     #[cfg(unix)]
-    if nix::fcntl::fcntl(std::io::stdout(), nix::fcntl::FcntlArg::F_GETFD).is_err() {
+    if stdout_was_closed() {
         let _ = writeln!(
             std::io::stderr(),
             "error: stdout is closed; ephe prints its results there: redirect it (e.g. > out.json or > /dev/null) instead of closing it"
@@ -167,6 +167,26 @@ fn main() {
         let _ = writeln!(std::io::stderr(), "error: {e:#}");
         std::process::exit(1);
     }
+}
+
+/// True when fd 1 is the /dev/null that Rust's runtime opens (read-write) in place of a
+/// closed stdout; a shell's `> /dev/null` opens it write-only.
+#[cfg(unix)]
+fn stdout_was_closed() -> bool {
+    use nix::fcntl::{FcntlArg, OFlag, fcntl};
+    let stdout = std::io::stdout();
+    let Ok(flags) = fcntl(&stdout, FcntlArg::F_GETFL) else {
+        return true; // still closed
+    };
+    let read_write = OFlag::from_bits_truncate(flags) & OFlag::O_ACCMODE == OFlag::O_RDWR;
+    let is_null = match (
+        nix::sys::stat::fstat(&stdout),
+        nix::sys::stat::stat("/dev/null"),
+    ) {
+        (Ok(out), Ok(null)) => out.st_rdev == null.st_rdev && out.st_ino == null.st_ino,
+        _ => false,
+    };
+    read_write && is_null
 }
 
 fn dispatch(cli: Cli) -> Result<()> {

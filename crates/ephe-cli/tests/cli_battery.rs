@@ -775,3 +775,274 @@ fn at_least_250_bad_inputs_fail_cleanly_and_change_nothing() {
     assert!(b.count >= 250, "only {} bad inputs", b.count);
     eprintln!("{} bad inputs failed cleanly", b.count);
 }
+
+/// Runs `ephe` through `sh -c` (for a closed stdout or a pipe), returning its output.
+fn shell(script: &str) -> Output {
+    Command::new("sh")
+        .arg("-c")
+        .arg(script)
+        .env("EPHE", env!("CARGO_BIN_EXE_ephe"))
+        .output()
+        .unwrap()
+}
+
+/// Issue 17's clean failures: what was accepted and could not be read back, or changed a
+/// file, or read without a bound, now fails cleanly and changes nothing.
+#[test]
+fn round_two_bad_inputs_fail_cleanly_and_change_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut b = Battery {
+        dir: tmp.path().to_path_buf(),
+        count: 0,
+    };
+    let state = b.s("run.json");
+    let fresh = b.s("fresh.json");
+    let ok = |args: &[&str]| {
+        let o = run(&strs(args), None);
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    let mut init = strs(&["init", "--state", &state]);
+    init.extend(strs(EPHE_N3));
+    assert!(run(&init, None).status.success());
+    ok(&["ask", "--state", &state]);
+
+    // 1. A std or perturbation with which sampling overflows: init writes nothing.
+    for extra in [
+        vec![
+            "--method",
+            "ephe",
+            "--initial-mean",
+            "[0, 0]",
+            "--initial-std",
+            "1e308",
+        ],
+        vec![
+            "--method",
+            "ephe",
+            "--initial-mean",
+            "[0, 0]",
+            "--initial-std",
+            "2e307",
+        ],
+        vec![
+            "--method",
+            "ephe_full",
+            "--initial-mean",
+            "[0, 0]",
+            "--initial-std",
+            "1e308",
+        ],
+        vec![
+            "--method",
+            "pgpe",
+            "--initial-mean",
+            "[0, 0]",
+            "--initial-std",
+            "1e308",
+            "--learning-rate-mean",
+            "0.1",
+            "--learning-rate-std",
+            "0.1",
+        ],
+        vec![
+            "--method",
+            "fd",
+            "--initial-mean",
+            "[0, 0]",
+            "--perturbation",
+            "1e308",
+            "--learning-rate",
+            "0.1",
+        ],
+        vec![
+            "--method",
+            "cmaes",
+            "--initial-mean",
+            "[0, 0]",
+            "--initial-std",
+            "1e308",
+        ],
+    ] {
+        let mut a = strs(&["init", "--state", &fresh]);
+        a.extend(strs(&extra));
+        b.fails(&a, None);
+        let mut d = strs(&["drive", "--state", &fresh, "--generations", "1"]);
+        d.extend(strs(&extra));
+        d.extend(strs(&["--", "true"]));
+        b.fails(&d, None);
+    }
+
+    // 7. Strictness: edited states and returns that say two things, or unknown fields.
+    let text = std::fs::read_to_string(&state).unwrap();
+    let v: Value = serde_json::from_str(&text).unwrap();
+    let edits: Vec<(&str, Value)> = vec![
+        ("config disagrees", {
+            let mut e = v.clone();
+            e["config"]["elite"] = json!(1);
+            e
+        }),
+        ("config seed disagrees", {
+            let mut e = v.clone();
+            e["config"]["seed"] = json!(99);
+            e
+        }),
+        ("unknown optimizer field", {
+            let mut e = v.clone();
+            e["optimizer"]["sigma_boost"] = json!(2.0);
+            e
+        }),
+        ("unknown best field", {
+            let mut e = v.clone();
+            e["best"]["note"] = json!("x");
+            e
+        }),
+    ];
+    for (i, (_, edited)) in edits.iter().enumerate() {
+        let p = b.s(&format!("edit{i}.json"));
+        std::fs::write(&p, edited.to_string()).unwrap();
+        for cmd in ["ask", "status"] {
+            b.fails(&strs(&[cmd, "--state", &p]), None);
+        }
+        b.fails(
+            &strs(&["tell", "--state", &p, "--returns", "-"]),
+            Some("[1, 2, 3]"),
+        );
+    }
+    // A key given twice in the state file: the text is edited, not the value.
+    let twice = text.replacen(
+        "\"episode_seed\":0",
+        "\"episode_seed\":0,\"episode_seed\":5",
+        1,
+    );
+    assert_ne!(twice, text);
+    let p = b.s("twice.json");
+    std::fs::write(&p, &twice).unwrap();
+    b.fails(&strs(&["status", "--state", &p]), None);
+    b.fails(&strs(&["ask", "--state", &p]), None);
+    for returns in [
+        r#"{"generation": 1, "returns": [{"id": 0, "return": 1, "weight": 2}, {"id": 1, "return": 1}, {"id": 2, "return": 1}]}"#,
+        r#"{"generation": 1, "generation": 1, "returns": [1, 2, 3]}"#,
+        r#"{"generation": 1, "returns": [{"id": 0, "return": 1, "return": 5}, {"id": 1, "return": 1}, {"id": 2, "return": 1}]}"#,
+    ] {
+        b.fails(
+            &strs(&["tell", "--state", &state, "--returns", "-"]),
+            Some(returns),
+        );
+    }
+
+    // 5. init --force moves only a state file: not a directory, nor another file.
+    let dir = b.s("a-directory");
+    std::fs::create_dir(&dir).unwrap();
+    std::fs::write(b.dir.join("a-directory/keep"), "x").unwrap();
+    let notes = b.s("notes.txt");
+    std::fs::write(&notes, "my notes").unwrap();
+    for target in [&dir, &notes] {
+        let mut a = strs(&["init", "--state", target, "--force"]);
+        a.extend(strs(EPHE_N3));
+        b.fails(&a, None);
+    }
+    let journal_dir = b.s("run2.json");
+    std::fs::copy(&state, &journal_dir).unwrap();
+    std::fs::create_dir(b.s("run2.json.journal.jsonl")).unwrap();
+    std::fs::write(b.dir.join("run2.json.journal.jsonl/keep"), "x").unwrap();
+    let mut a = strs(&["init", "--state", &journal_dir, "--force"]);
+    a.extend(strs(EPHE_N3));
+    b.fails(&a, None);
+
+    // 13. Read-only and existing-state commands on a non-state path create nothing.
+    for cmd in ["status", "ask"] {
+        b.fails(&strs(&[cmd, "--state", &dir]), None);
+        b.fails(&strs(&[cmd, "--state", &b.s("missing.json")]), None);
+    }
+    b.fails(
+        &strs(&["tell", "--state", &dir, "--returns", "-"]),
+        Some("[1, 2, 3]"),
+    );
+    let dev_lock = std::path::Path::new("/dev/null.lock");
+    let had_dev_lock = dev_lock.exists();
+    b.fails(&strs(&["status", "--state", "/dev/null"]), None);
+    b.fails(&strs(&["ask", "--state", "/dev/null"]), None);
+    assert!(had_dev_lock || !dev_lock.exists(), "created /dev/null.lock");
+
+    // 4. drive that fails before its first generation leaves no new file.
+    let script = b.s("not-executable.sh");
+    std::fs::write(&script, "#!/bin/sh\n").unwrap();
+    for evaluator in ["/nonexistent/evaluator", dir.as_str(), script.as_str()] {
+        let mut d = strs(&["drive", "--state", &fresh, "--generations", "1"]);
+        d.extend(strs(EPHE_N3));
+        d.extend(strs(&["--max-restarts", "0", "--", evaluator]));
+        b.fails(&d, None);
+    }
+    // An evaluator that exits at once (every restart used up) also leaves nothing.
+    let mut d = strs(&[
+        "drive",
+        "--state",
+        &fresh,
+        "--generations",
+        "1",
+        "--max-restarts",
+        "1",
+    ]);
+    d.extend(strs(EPHE_N3));
+    d.extend(strs(&["--", "true"]));
+    b.fails(&d, None);
+
+    // 11. A resume marker that is not a hash is read with a bound.
+    let results = b.s("results");
+    let exp = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../experiments/fig2_cartpole.toml");
+    let marker_dir = b.dir.join("results/fig2_cartpole/.checkpoint");
+    std::fs::create_dir_all(&marker_dir).unwrap();
+    std::fs::write(marker_dir.join("config-sha256"), "0".repeat(10 << 20)).unwrap();
+    b.fails(
+        &strs(&["run", exp.to_str().unwrap(), "--out", &results, "--resume"]),
+        None,
+    );
+    let o = run(
+        &strs(&["run", exp.to_str().unwrap(), "--out", &results, "--resume"]),
+        None,
+    );
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("larger than 4096 bytes"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
+    // 12. A closed stdout: exit 1, nothing committed; demo never panics on its output.
+    let before = snapshot(&b.dir);
+    for script in [
+        format!("\"$EPHE\" tell --state {state} --returns - >&- <<EOF\n[1, 2, 3]\nEOF"),
+        format!("\"$EPHE\" ask --state {state} >&-"),
+        format!("\"$EPHE\" status --state {state} >&-"),
+    ] {
+        let o = shell(&script);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{script}: {err}");
+        assert!(err.contains("stdout is closed"), "{err}");
+        b.count += 1;
+    }
+    assert!(changed(&before, &snapshot(&b.dir)).is_empty());
+    for script in [
+        "\"$EPHE\" demo > /dev/full",
+        "\"$EPHE\" demo --generations 200 | head -1",
+    ] {
+        let o = shell(&format!("{script}; echo \"exit $?\" >&2"));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!err.contains("panicked"), "{script}: {err}");
+        b.count += 1;
+    }
+    let o = shell("\"$EPHE\" demo > /dev/full");
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
+    assert!(b.count >= 49, "only {} bad inputs", b.count);
+    eprintln!("{} round-two bad inputs failed cleanly", b.count);
+}

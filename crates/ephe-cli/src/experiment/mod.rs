@@ -105,6 +105,10 @@ pub fn run_spec(spec: &ExperimentSpec, args: &RunArgs) -> Result<Option<Finished
                 dir.display(),
                 h.trim()
             ),
+            Err(e) if marker.exists() => bail!(
+                "cannot resume {}: its checkpoint marker cannot be read ({e}); rerun without --resume",
+                dir.display()
+            ),
             Err(_) => bail!(
                 "cannot resume {}: no checkpoint found in {}; rerun without --resume",
                 dir.display(),
