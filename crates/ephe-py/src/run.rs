@@ -8,7 +8,8 @@
 //! of `ephe ask` and `ephe drive`.
 //!
 //! How Python answers map to the runner:
-//! - a number is [`Outcome::Return`];
+//! - a number is [`Outcome::Return`] (the runner makes one that is not finite, NaN or an
+//!   infinity, an invalid episode);
 //! - `None`, or an exception (a subclass of `Exception`), is [`Outcome::Invalid`], with
 //!   "returned None" or "Type: message" as the reason (a batched objective that raises makes
 //!   all its rows invalid);
@@ -29,7 +30,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyList};
 use std::cell::RefCell;
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 /// What Python said that the runner's errors cannot carry.
@@ -170,20 +171,27 @@ fn evaluate(
 }
 
 /// After a generation: the Python optimizer gets the state as it is now (so that the
-/// callback, `end_generation` and the objective see the told generations), then the
-/// callback, if any, the report as a dict; a true answer stops the run.
+/// callback, `end_generation` and the objective see the told generations) and, when the
+/// checkpoint was just written, that file as its origin (`saved`: the path and the text),
+/// then the callback, if any, the report as a dict; a true answer stops the run.
 fn notify(
     py: Python<'_>,
     callback: Option<&Py<PyAny>>,
     target: &Py<PyState>,
     report: &Report,
     state: &State,
+    saved: Option<(&Path, &str)>,
 ) -> PyResult<Control> {
-    target
-        .bind(py)
-        .try_borrow_mut()
-        .map_err(|e| error(format!("the optimizer is in use: {e}")))?
-        .set_inner(state.clone());
+    {
+        let mut target = target
+            .bind(py)
+            .try_borrow_mut()
+            .map_err(|e| error(format!("the optimizer is in use: {e}")))?;
+        target.set_inner(state.clone());
+        if let Some((path, text)) = saved {
+            target.saved(path.to_path_buf(), text);
+        }
+    }
     let Some(callback) = callback else {
         return Ok(Control::Continue);
     };
@@ -210,7 +218,8 @@ fn notify(
 ///
 /// After each generation the Python `state` is set to the runner's (the run works on a
 /// copy: the Python object is not borrowed while Python code runs), the checkpoint is
-/// written (the state file, atomically under the CLI's lock, as `State.save`), and
+/// written (the state file, atomically, as `State.save`; its lock is held for the whole
+/// run, after checking that the file did not change since `state` read it), and
 /// `callback(report_dict) -> bool` is called; True stops the run. `max_time` is in seconds. On an error the state is left as the runner leaves it
 /// (the failed generation pending).
 #[pyfunction]
@@ -264,10 +273,10 @@ pub fn run(
     let checkpoint = checkpoint
         .map(|p| ephe::files::resolve(&p).map_err(error))
         .transpose()?;
-    let _checkpoint_lock = match &checkpoint {
+    let _checkpoint_claim = match &checkpoint {
         Some(path) => {
-            let this = state.bind(py).borrow();
-            py.detach(|| this.claim(path, false))?
+            let claimant = state.bind(py).borrow().claimant();
+            Some(py.detach(|| claimant.claim(path, false))?)
         }
         None => None,
     };
@@ -292,13 +301,22 @@ pub fn run(
         };
         let observer = |report: &Report, state: &State, _: &Progress| -> ephe::Result<Control> {
             let stop = |e: PyErr| failure.borrow_mut().stop(e);
-            if let Some(path) = &checkpoint_path {
-                let text = state.to_json()?;
-                ephe::files::write_atomically(path, text.as_bytes(), true)
-                    .map_err(|e| stop(error(e)))?;
+            let written = match &checkpoint_path {
+                Some(path) => {
+                    let text = state.to_json()?;
+                    ephe::files::write_atomically(path, text.as_bytes(), true)
+                        .map_err(|e| stop(error(e)))?;
+                    Some((path.as_path(), text))
+                }
+                None => None,
+            };
+            let saved = written.as_ref().map(|(p, t)| (*p, t.as_str()));
+            let control =
+                Python::attach(|py| notify(py, callback.as_ref(), &target, report, state, saved));
+            if let Some((_, text)) = written {
                 *last_text.borrow_mut() = Some(text);
             }
-            Python::attach(|py| notify(py, callback.as_ref(), &target, report, state)).map_err(stop)
+            control.map_err(stop)
         };
         let outcome = Runner::new(&mut inner)
             .episode_seed(root)

@@ -41,6 +41,53 @@ pub(crate) struct HeldLock {
     _lock: ephe::files::StateLock,
 }
 
+/// A state's origin and lock, for a write without the GIL (see [`Claimant::claim`]).
+pub(crate) struct Claimant {
+    origin: Option<Origin>,
+    lock: Option<Arc<HeldLock>>,
+}
+
+/// The lock a write holds: its own, or a share of the one `open` took (so that a
+/// `release` meanwhile, from a callback of `ephe.optimize`, does not drop it under the run).
+pub(crate) struct Claim {
+    _own: Option<ephe::files::StateLock>,
+    _shared: Option<Arc<HeldLock>>,
+}
+
+impl Claimant {
+    /// Prepares writing the state file at `path` (resolved) for a whole run or one save:
+    /// takes the lock (or shares the one this state holds on that file, from `open`), then
+    /// checks that the file has not changed since this state read or wrote it (unless
+    /// `overwrite`).
+    pub(crate) fn claim(&self, path: &Path, overwrite: bool) -> PyResult<Claim> {
+        let shared = self.lock.as_ref().filter(|l| l.path == path).cloned();
+        let own = match shared {
+            Some(_) => None,
+            None => Some(lock(path, false, "wait for it to finish and save again")?),
+        };
+        if let Some(origin) = self
+            .origin
+            .as_ref()
+            .filter(|o| o.path == path && !overwrite)
+        {
+            let now = match std::fs::metadata(path) {
+                Ok(_) => Some(fingerprint(&read_state(path)?)),
+                Err(_) => None,
+            };
+            if now != Some(origin.fingerprint) {
+                return Err(error(format!(
+                    "{} changed since this state was read or saved (another process told or replaced it); load it again to go on from there, or pass overwrite=True to replace it with this state",
+                    path.display()
+                )));
+            }
+        }
+        Ok(Claim {
+            _own: own,
+            _shared: shared,
+        })
+    }
+}
+
 /// The fingerprint of a state file's text (change detection, not security).
 fn fingerprint(text: &str) -> u64 {
     use std::hash::{Hash, Hasher};
@@ -54,13 +101,15 @@ fn resolved(path: &Path) -> PyResult<PathBuf> {
     ephe::files::resolve(path).map_err(error)
 }
 
-/// Takes the lock on a resolved state path without waiting (or with `wait`), with the
-/// hint the CLI gives.
-fn lock(path: &Path, wait: bool) -> PyResult<ephe::files::StateLock> {
+/// Takes the lock on a resolved state path without waiting (or with `wait`); when it is
+/// in use, says what to do: `hint` (another process), or release it (this process holds
+/// it, through another optimizer, so waiting in this thread would wait for ever).
+fn lock(path: &Path, wait: bool, hint: &str) -> PyResult<ephe::files::StateLock> {
     ephe::files::StateLock::acquire(path, wait).map_err(|e| match e {
-        ephe::Error::InUse { .. } => error(format!(
-            "{e}; wait for it to finish (or open it with wait=True)"
+        ephe::Error::InUse { holder, .. } if holder == Some(std::process::id()) => error(format!(
+            "{e}, this one: another optimizer holds it (an ephe.open block, or ephe.optimize writing this checkpoint); release it first, or use that optimizer"
         )),
+        ephe::Error::InUse { .. } => error(format!("{e}; {hint}")),
         other => error(other),
     })
 }
@@ -84,34 +133,13 @@ impl PyState {
         }
     }
 
-    /// Prepares writing the state file at `path` (resolved) for a whole run or one save:
-    /// the lock (None when this state already holds the lock of that file, from `open`),
-    /// after checking that the file has not changed since this state read or wrote it
-    /// (unless `overwrite`).
-    pub(crate) fn claim(
-        &self,
-        path: &Path,
-        overwrite: bool,
-    ) -> PyResult<Option<ephe::files::StateLock>> {
-        let held = self.lock.as_ref().is_some_and(|l| l.path == path);
-        let lock = if held { None } else { Some(lock(path, false)?) };
-        if let Some(origin) = self
-            .origin
-            .as_ref()
-            .filter(|o| o.path == path && !overwrite)
-        {
-            let now = match std::fs::metadata(path) {
-                Ok(_) => Some(fingerprint(&read_state(path)?)),
-                Err(_) => None,
-            };
-            if now != Some(origin.fingerprint) {
-                return Err(error(format!(
-                    "{} changed since this state was read or saved (another process told or replaced it); load it again to go on from there, or pass overwrite=True to replace it with this state",
-                    path.display()
-                )));
-            }
+    /// What a write to a state file needs to know of this state (its origin and its lock),
+    /// taken out of the Python object so that the write can run without the GIL.
+    pub(crate) fn claimant(&self) -> Claimant {
+        Claimant {
+            origin: self.origin.clone(),
+            lock: self.lock.clone(),
         }
-        Ok(lock)
     }
 
     /// Records that `text` is now the file at `path` (resolved).
@@ -211,7 +239,11 @@ impl PyState {
             )));
         }
         let (held, text) = py.detach(|| -> PyResult<_> {
-            let held = lock(&resolved, wait)?;
+            let held = lock(
+                &resolved,
+                wait,
+                "wait for it to finish (or open it with wait=True)",
+            )?;
             Ok((held, read_state(&resolved)?))
         })?;
         let mut state = State::from_json(&text)
@@ -255,9 +287,9 @@ impl PyState {
             })?,
         };
         let text = self.to_json()?;
-        let this = &*self;
+        let claimant = self.claimant();
         py.detach(|| -> PyResult<()> {
-            let _lock = this.claim(&path, overwrite)?;
+            let _claim = claimant.claim(&path, overwrite)?;
             ephe::files::write_atomically(&path, text.as_bytes(), true).map_err(error)
         })?;
         self.saved(path, &text);

@@ -187,8 +187,10 @@ def test_state_text_errors() -> None:
 def test_load_and_save_errors(tmp_path: Path) -> None:
     with pytest.raises(ephe.EpheError, match="reading the state file"):
         ephe.load(tmp_path / "missing.json")
-    with pytest.raises(ephe.EpheError, match="does not exist"):
+    # The path is resolved first (ephe::files::resolve): its directory must exist.
+    with pytest.raises(ephe.EpheError, match=r"the directory .*/no/dir of .*No such file"):
         fresh().save(tmp_path / "no" / "dir" / "run.json")
+    assert not (tmp_path / "no").exists()
 
 
 def test_save_is_refused_while_an_ephe_command_holds_the_lock(tmp_path: Path) -> None:

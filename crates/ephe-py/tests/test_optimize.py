@@ -144,8 +144,8 @@ def test_results_carry_the_best_and_the_mean() -> None:
 def test_bad_answers_are_errors_not_invalid_episodes() -> None:
     with pytest.raises(ephe.EpheError, match="the objective returned 'x' for candidate 0"):
         ephe.optimize(lambda p, s: "x", make())
-    with pytest.raises(ephe.EpheError, match="return of candidate 0 is NaN"):
-        ephe.optimize(lambda p, s: float("nan"), make())
+    # A NaN return is no longer such an error: it is an invalid episode, retried
+    # (test_nothing_lost.py).
     for bad in ({"generations": -1}, {"max_invalid": -1}, {"target": float("inf")}):
         with pytest.raises(ephe.EpheError):
             ephe.optimize(value, make(), **bad)

@@ -131,8 +131,9 @@ def optimize(
     The loop is the Rust ``ephe::runner::Runner`` on the optimizer's state. Each candidate
     ``i`` of generation ``g`` is evaluated with the episode seed
     ``optimizer.episode_seed(i, attempt, g)``: attempt 0 first; an invalid episode (the
-    objective raised an ``Exception`` or returned None) is evaluated again with attempt 1,
-    2, ... and never told. The seeds are those ``ephe ask`` and ``ephe drive`` hand out.
+    objective raised an ``Exception``, returned None or a number that is not finite: NaN,
+    an infinity) is evaluated again with attempt 1, 2, ... and never told. The seeds are
+    those ``ephe ask`` and ``ephe drive`` hand out.
 
     Every stopping rule is off unless given; they are checked in the order below (the
     budgets before each generation, the rest after it, after the callback) and the first
@@ -170,9 +171,11 @@ def optimize(
         callback: ``callback(report, optimizer)`` after each generation (after the
             checkpoint and ``end_generation``); returning True stops the run (stop
             "observer"). The optimizer is read-only there: changing it raises EpheError.
-        checkpoint: a state file written atomically after each generation under the CLI's
-            lock, as :meth:`Optimizer.save` (read it with :func:`ephe.load` or
-            ``ephe status``/``ephe drive --state``).
+        checkpoint: a state file written atomically after each generation, as
+            :meth:`Optimizer.save` (read it with :func:`ephe.load` or
+            ``ephe status``/``ephe drive --state``). Its lock is held for the whole run,
+            so an ``ephe`` command on it fails as in use until the run returns; a file the
+            optimizer was read from must not have changed since (as for ``save``).
         progress: show a one-line progress display on stderr; None (the default) shows
             it only when stderr is a terminal.
 
@@ -180,8 +183,8 @@ def optimize(
         An :class:`OptimizeResult`.
 
     Raises:
-        EpheError: a candidate invalid more than ``max_invalid`` times, a non-finite or
-            non-numeric return, a batched objective returning the wrong number of
+        EpheError: a candidate invalid more than ``max_invalid`` times, a non-numeric
+            return, a batched objective returning the wrong number of
             returns, a bad stopping rule, no budget, or any error of :meth:`Optimizer.tell`
             or of the checkpoint.
         BaseException: a ``KeyboardInterrupt`` or other exception that is not an

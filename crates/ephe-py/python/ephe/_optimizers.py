@@ -645,7 +645,7 @@ def load(path: str | os.PathLike[str]) -> Optimizer:
     return Optimizer.load(path)
 
 
-def open(path: str | os.PathLike[str], *, wait: bool = False) -> Optimizer:  # noqa: A001
+def open(path: str | os.PathLike[str], *, wait: bool = False) -> Optimizer:
     """Takes the state file's lock and reads it; the lock is held until the ``with`` block
     ends (or :meth:`Optimizer.release`), so no ``ephe`` command or other process can tell
     in between::
