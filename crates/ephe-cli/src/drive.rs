@@ -399,8 +399,11 @@ fn drive_generations(
         evaluators.pool.workers.push(worker);
     }
     let mut told = Journal::open(state_path)?;
+    // The loop resumes from the state's progress (its episodes, invalid episodes and best
+    // return go on); `--generations` counts the generations of this call.
+    let resumed = state.progress.clone().unwrap_or_default();
     let rules = StopRules {
-        max_generations: Some(options.generations),
+        max_generations: Some(resumed.generations.saturating_add(options.generations)),
         target_return: options.target,
         ..StopRules::default()
     };
@@ -409,8 +412,10 @@ fn drive_generations(
         .episode_seed(episode_seed)
         .max_invalid(options.max_invalid)
         .stop(rules)
-        .observe(|report: &Report, state: &State, _: &Progress| {
-            commit(state_path, report, state, &mut told, committed)
+        .resume(resumed)
+        .observe(|report: &Report, state: &State, progress: &Progress| {
+            let state = state.with_progress(progress);
+            commit(state_path, report, &state, &mut told, committed)
                 .map(|()| Control::Continue)
                 .map_err(|e| ephe::Error::Observer(format!("{e:#}")))
         })

@@ -393,3 +393,44 @@ fn set_reaches_any_key_of_the_method_config() {
         );
     }
 }
+
+/// The state file is the loop's checkpoint: it records the progress (generations and
+/// episodes of the loop, invalid episodes, the best return), and a drive of 6 generations
+/// interrupted after 2 and 4 ends with the same state file, byte for byte, as one of 6.
+#[test]
+fn drive_records_its_progress_and_resumes_to_the_same_bytes() {
+    if !python_ok() {
+        panic!("python3 is needed for this test (CI installs it)");
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let invalid = ["--invalid-every", "3"];
+    let whole = drive(tmp.path(), "whole.json", "6", &[], &invalid);
+    assert!(whole.status.success(), "{}", stderr(&whole));
+    drive(tmp.path(), "parts.json", "2", &[], &invalid);
+    let state = tmp.path().join("parts.json");
+    let ev = evaluator();
+    for _ in 0..2 {
+        let o = ephe(&[
+            "drive",
+            "--state",
+            s(&state),
+            "--generations",
+            "2",
+            "--",
+            "python3",
+            &ev,
+            "--invalid-every",
+            "3",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let read = |n: &str| std::fs::read(tmp.path().join(n)).unwrap();
+    assert_eq!(read("whole.json"), read("parts.json"));
+    let v: Value = serde_json::from_slice(&read("whole.json")).unwrap();
+    let p = &v["progress"];
+    assert_eq!(p["generations"], 6, "{p}");
+    let invalid = p["invalid_episodes"].as_u64().unwrap();
+    assert!(invalid > 0, "{p}");
+    assert_eq!(p["episodes"].as_u64().unwrap(), 6 * 20 + invalid, "{p}");
+    assert_eq!(p["best_return"], v["best"]["return"], "{p}");
+}

@@ -148,6 +148,7 @@ impl CmaesConfig {
             std: Dropped,
             params: Dropped,
         })
+        .map_err(crate::error::as_setting)
     }
 
     /// Checks every setting but the stds; returns lambda.

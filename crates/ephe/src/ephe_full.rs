@@ -116,6 +116,7 @@ impl EpheConfig {
             cholesky: Dropped,
             std: Dropped,
         })
+        .map_err(crate::error::as_setting)
     }
 }
 

@@ -167,8 +167,8 @@ impl FiniteDifference {
         match unsampleable(&self.theta, self.half_width.iter().copied()) {
             None => Ok(()),
             Some(i) => Err(Error::InvalidState(format!(
-                "theta[{i}] = {} is too large to be perturbed within the range of f64",
-                self.theta[i]
+                "theta[{i}] = {:e} with perturbation {:e} would be perturbed beyond the range of f64",
+                self.theta[i], self.half_width[i]
             ))),
         }
     }

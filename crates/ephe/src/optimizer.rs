@@ -347,7 +347,7 @@ pub(crate) fn check_state(
         }
         if let Some(i) = unsampleable(mean, s.iter().copied()) {
             return bad(format!(
-                "mean[{i}] = {} with std {} would sample beyond the range of f64",
+                "mean[{i}] = {:e} with std {:e} would sample beyond the range of f64",
                 mean[i], s[i]
             ));
         }

@@ -17,6 +17,7 @@
 //! ```
 
 use crate::error::{Error, Result};
+use crate::runner::Progress;
 use crate::seed;
 use crate::{AnyOptimizer, MethodConfig, Optimizer, Report};
 use serde::{Deserialize, Serialize};
@@ -95,6 +96,17 @@ pub struct State {
     pub best: Option<Best>,
     /// The report of the last generation told.
     pub last_report: Option<Report>,
+    /// The progress of the library's loop that wrote this state (generations and episodes
+    /// used, invalid episodes, the best return, every stop rule's history), so that a run
+    /// resumed from it stops where an uninterrupted one stops. None for a state that only
+    /// `ask` and `tell` wrote, and in older files. It counts the loop's generations: a
+    /// `tell` by hand between two loops is not in it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub progress: Option<Progress>,
+    /// The objective's own state, as the front end that ran it wrote it (the gymnasium
+    /// adapter's observation normaliser): opaque JSON that ephe stores and hands back.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub objective: Option<Value>,
 }
 
 impl State {
@@ -108,6 +120,8 @@ impl State {
             optimizer,
             best: None,
             last_report: None,
+            progress: None,
+            objective: None,
         })
     }
 
@@ -151,6 +165,15 @@ impl State {
             ));
         }
         let (generation, dim) = (self.optimizer.generation(), self.optimizer.dim());
+        if let Some(p) = &self.progress {
+            p.validate()?;
+            if p.generations > generation {
+                return bad(format!(
+                    "the loop's progress counts {} generations but the optimizer is at generation {generation}",
+                    p.generations
+                ));
+            }
+        }
         if let Some(b) = &self.best
             && (b.generation >= generation
                 || b.id >= self.optimizer.population()
@@ -191,6 +214,14 @@ impl State {
     /// appended to the path after that.
     pub fn episode_seed(&self, generation: u64, id: usize, attempt: u32) -> u64 {
         seed::episode(self.episode_seed, generation, id, attempt)
+    }
+
+    /// The state with the loop's `progress` recorded: what a loop's checkpoint writes.
+    pub fn with_progress(&self, progress: &Progress) -> State {
+        State {
+            progress: Some(progress.clone()),
+            ..self.clone()
+        }
     }
 
     /// The pending candidates, drawing them when there are none.
@@ -434,6 +465,7 @@ pub fn status(state: &State) -> Value {
         "std": state.optimizer.std(),
         "best": state.best,
         "last_report": state.last_report,
+        "progress": state.progress,
     })
 }
 

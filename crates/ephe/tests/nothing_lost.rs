@@ -33,7 +33,7 @@ fn whatever_builds_can_be_read_back() {
             // CMA-ES's sigma (the stds' mean) already overflows at 1e308.
             assert!(
                 e.contains("range of f64")
-                    || e.contains("too large to be perturbed")
+                    || e.contains("perturbed beyond the range")
                     || e.contains("sigma must be finite"),
                 "{name} {s}: {e}"
             );
