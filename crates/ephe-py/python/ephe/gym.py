@@ -22,6 +22,10 @@ Needs the optional dependency (``pip install "./crates/ephe-py[gym]"``)::
 
 from __future__ import annotations
 
+import contextlib
+import json
+import os
+import tempfile
 from typing import Any, Callable
 
 import numpy as np
@@ -36,6 +40,7 @@ except ImportError as e:  # pragma: no cover - depends on the environment
     ) from e
 
 from ._convert import float_vector
+from ._ephe import EpheError
 
 
 class RunningNormalizer:
@@ -62,6 +67,8 @@ class RunningNormalizer:
         self.m2 = np.zeros(size)
         self._frozen_mean = np.zeros(size)
         self._frozen_std = np.ones(size)
+        self._frozen_var = np.ones(size)
+        self._frozen_count = 0
         self._pending: list[np.ndarray] = []
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
@@ -101,10 +108,28 @@ class RunningNormalizer:
         """Freezes the current statistics; with at most one observation, the identity."""
         if self.count > 1:
             self._frozen_mean = self.mean.copy()
-            self._frozen_std = np.sqrt(self.m2 / self.count + self.epsilon)
+            self._frozen_var = self.m2 / self.count
+            self._frozen_std = np.sqrt(self._frozen_var + self.epsilon)
         else:
             self._frozen_mean = np.zeros(self.size)
+            self._frozen_var = np.ones(self.size)
             self._frozen_std = np.ones(self.size)
+        self._frozen_count = self.count
+
+    def frozen(self) -> dict[str, Any]:
+        """The statistics :meth:`normalize` uses now, as plain Python values: ``mean``,
+        ``var`` (the population variance, 1 for the identity), ``std``
+        (``sqrt(var + epsilon)``, what observations are divided by), ``count`` (the
+        observations they were computed from), ``clip`` and ``epsilon``. This is what a
+        :class:`Policy` artifact stores."""
+        return {
+            "mean": self._frozen_mean.tolist(),
+            "var": self._frozen_var.tolist(),
+            "std": self._frozen_std.tolist(),
+            "count": self._frozen_count,
+            "clip": self.clip,
+            "epsilon": self.epsilon,
+        }
 
     def state_dict(self) -> dict[str, Any]:
         """The statistics as plain Python values (to checkpoint beside a state file)."""
@@ -246,6 +271,11 @@ class GymObjective:
             **make_kwargs: passed to ``gymnasium.make``.
         """
         self.env = gymnasium.make(env, **make_kwargs) if isinstance(env, str) else env()
+        spec = getattr(self.env, "spec", None)
+        #: The environment's id (None for a factory's environment without a spec).
+        self.env_id: str | None = env if isinstance(env, str) else getattr(spec, "id", None)
+        #: The keywords given to ``gymnasium.make`` (stored in a saved policy).
+        self.make_kwargs: dict[str, Any] = dict(make_kwargs) if isinstance(env, str) else {}
         self.linear = LinearPolicy(self.env.observation_space, self.env.action_space)
         size = self.linear.obs_size
         self.normalizer: RunningNormalizer | None = RunningNormalizer(size) if normalize else None
@@ -259,9 +289,6 @@ class GymObjective:
         """The number of policy parameters."""
         return self.linear.dim
 
-    def _observe(self, obs: Any) -> np.ndarray:
-        return np.asarray(obs, dtype=np.float64).ravel()
-
     def rollout(self, params: Any, seed: int, *, record: bool = True) -> float:
         """The return of one episode from ``env.reset(seed=seed)``.
 
@@ -271,22 +298,14 @@ class GymObjective:
             record: collect the observations for the normaliser's next update.
         """
         w, b = self.linear.weights(params)
-        obs = self._observe(self.env.reset(seed=int(seed) % 2**64)[0])
-        seen = [obs]
-        total = 0.0
-        steps = 0
-        while True:
-            x = obs if self.normalizer is None else self.normalizer.normalize(obs)
-            action = self.linear.act(w, b, x)
-            obs_raw, reward, terminated, truncated, _ = self.env.step(action)
-            total += float(reward)
-            steps += 1
-            obs = self._observe(obs_raw)
-            if terminated or truncated or (self.max_steps is not None and steps >= self.max_steps):
-                break
-            seen.append(obs)
-        if record and self.normalizer is not None:
-            self.normalizer.record(np.stack(seen))
+        norm = self.normalizer
+
+        def act(obs: np.ndarray) -> Any:
+            return self.linear.act(w, b, obs if norm is None else norm.normalize(obs))
+
+        total, seen = _episode(self.env, act, seed, self.max_steps)
+        if record and norm is not None:
+            norm.record(np.stack(seen))
         return total
 
     def __call__(self, params: np.ndarray, seed: int) -> float:
@@ -305,25 +324,381 @@ class GymObjective:
         if self.normalizer is not None:
             self.normalizer.update()
 
-    def policy(self, params: Any) -> Callable[[Any], Any]:
-        """A deterministic ``obs -> action`` function for deployment, with the normaliser's
-        current (frozen) statistics.
+    def policy(self, params: Any) -> Policy:
+        """The deterministic policy for deployment: a callable ``obs -> action`` with these
+        parameters and the normaliser's current (frozen) statistics, which
+        :meth:`Policy.save` writes to one file and :func:`load_policy` reads back.
 
         Args:
             params: the policy parameters, e.g. the optimizer's mean.
         """
-        w, b = self.linear.weights(params)
-        norm = self.normalizer
-
-        def act(obs: Any) -> Any:
-            x = self._observe(obs)
-            return self.linear.act(w, b, x if norm is None else norm.normalize(x))
-
-        return act
+        return Policy(
+            env_id=self.env_id,
+            make_kwargs=self.make_kwargs,
+            observation_space=describe_space(self.env.observation_space),
+            action_space=describe_space(self.env.action_space),
+            params=float_vector(params, "params"),
+            normalizer=None if self.normalizer is None else self.normalizer.frozen(),
+        )
 
     def close(self) -> None:
         """Closes the environment."""
         self.env.close()
 
 
-__all__ = ["GymObjective", "LinearPolicy", "RunningNormalizer"]
+def _observe(obs: Any) -> np.ndarray:
+    """An observation as a flat float64 vector (what the linear policy reads)."""
+    return np.asarray(obs, dtype=np.float64).ravel()
+
+
+def _episode(
+    env: gymnasium.Env[Any, Any],
+    act: Callable[[np.ndarray], Any],
+    seed: int,
+    max_steps: int | None,
+) -> tuple[float, list[np.ndarray]]:
+    """One episode from ``env.reset(seed=seed)`` with ``act`` (on flat float64
+    observations): its undiscounted return and the observations the policy acted on."""
+    obs = _observe(env.reset(seed=int(seed) % 2**64)[0])
+    seen = [obs]
+    total = 0.0
+    steps = 0
+    while True:
+        action = act(obs)
+        obs_raw, reward, terminated, truncated, _ = env.step(action)
+        total += float(reward)
+        steps += 1
+        obs = _observe(obs_raw)
+        if terminated or truncated or (max_steps is not None and steps >= max_steps):
+            break
+        seen.append(obs)
+    return total, seen
+
+
+#: The format tag of a saved policy (:meth:`Policy.save`).
+POLICY_FORMAT = "ephe-policy/1"
+
+
+def _number(x: float) -> float | str:
+    """A float for strict JSON: infinities as the strings "inf" and "-inf"."""
+    if x == np.inf:
+        return "inf"
+    if x == -np.inf:
+        return "-inf"
+    if x != x:
+        raise EpheError("a space bound is NaN; such a space cannot be saved")
+    return float(x)
+
+
+def _bounds(values: Any) -> list[Any]:
+    """A Box bound as strict-JSON values, flattened (integers stay integers)."""
+    a = np.asarray(values).ravel()
+    if np.issubdtype(a.dtype, np.floating):
+        return [_number(v) for v in a.astype(np.float64).tolist()]
+    return a.tolist()
+
+
+def describe_space(space: spaces.Space[Any]) -> dict[str, Any]:
+    """A space as plain JSON values: for a Box ``type``, ``shape``, ``dtype``, ``low`` and
+    ``high`` (flattened; infinities as "inf"/"-inf"), for a Discrete ``type``, ``n`` and
+    ``start``, for any other ``type`` and its ``repr``. Two spaces are the same for a saved
+    policy when their descriptions are equal.
+
+    Args:
+        space: a gymnasium space.
+    """
+    if isinstance(space, spaces.Box):
+        return {
+            "type": "Box",
+            "shape": [int(n) for n in space.shape],
+            "dtype": str(space.dtype),
+            "low": _bounds(space.low),
+            "high": _bounds(space.high),
+        }
+    if isinstance(space, spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
+    return {"type": type(space).__name__, "repr": repr(space)}
+
+
+def _space(d: Any, what: str) -> spaces.Space[Any]:
+    """The gymnasium space a :func:`describe_space` dict describes, or EpheError."""
+    try:
+        if d["type"] == "Box":
+            dtype = np.dtype(d["dtype"])
+            shape = tuple(int(n) for n in d["shape"])
+            low = np.asarray([float(v) for v in d["low"]], dtype=np.float64)
+            high = np.asarray([float(v) for v in d["high"]], dtype=np.float64)
+            box = spaces.Box(
+                low.astype(dtype).reshape(shape), high.astype(dtype).reshape(shape), dtype=dtype
+            )
+            if describe_space(box) != d:
+                raise ValueError("its bounds do not round-trip")
+            return box
+        if d["type"] == "Discrete":
+            return spaces.Discrete(int(d["n"]), start=int(d["start"]))
+    except (KeyError, TypeError, ValueError) as e:
+        raise EpheError(f"the policy's {what} is not a valid space description: {e}") from e
+    raise EpheError(
+        f"the policy's {what} is a {d.get('type')!r} space; a linear policy needs a Box "
+        "observation space and a Box or Discrete action space"
+    )
+
+
+def _short(value: Any) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _differences(mine: dict[str, Any], theirs: dict[str, Any], what: str) -> list[str]:
+    """The fields where two space descriptions differ, as readable phrases."""
+    if mine.get("type") != theirs.get("type"):
+        return [
+            f"{what}: the policy's is a {mine.get('type')}, the environment's a "
+            f"{theirs.get('type')}"
+        ]
+    out = []
+    for key in dict.fromkeys([*mine, *theirs]):
+        a, b = mine.get(key), theirs.get(key)
+        if a != b:
+            out.append(f"{what}.{key}: the policy's is {_short(a)}, the environment's {_short(b)}")
+    return out
+
+
+class Policy:
+    """A trained linear policy with everything deployment needs: the parameters, the
+    normaliser's frozen statistics (or none), the environment's id and its observation and
+    action spaces. Call it as ``policy(obs) -> action``; it computes exactly what the
+    :class:`GymObjective` that trained it computed (the same float64 operations in the
+    same order), so on the same environment and seeds it scores the same returns, bit for
+    bit, in this process or after :meth:`save` and :func:`load_policy` in another.
+
+    Make one with :meth:`GymObjective.policy` or :func:`load_policy`.
+    """
+
+    def __init__(
+        self,
+        *,
+        env_id: str | None,
+        make_kwargs: dict[str, Any],
+        observation_space: dict[str, Any],
+        action_space: dict[str, Any],
+        params: Any,
+        normalizer: dict[str, Any] | None,
+    ) -> None:
+        """A policy from its parts (see :meth:`to_dict` for what each holds)."""
+        self.env_id = env_id
+        self.make_kwargs = dict(make_kwargs)
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self.linear = LinearPolicy(
+            _space(observation_space, "observation_space"), _space(action_space, "action_space")
+        )
+        self.params = float_vector(params, "params").copy()
+        self._w, self._b = self.linear.weights(self.params)
+        self.normalizer = None if normalizer is None else dict(normalizer)
+        if normalizer is not None:
+            size = self.linear.obs_size
+            self._mean = float_vector(normalizer["mean"], "normalizer mean")
+            self._std = float_vector(normalizer["std"], "normalizer std")
+            self._clip = float(normalizer["clip"])
+            if self._mean.shape != (size,) or self._std.shape != (size,):
+                raise EpheError(
+                    f"the normaliser has {self._mean.shape[0]} means and {self._std.shape[0]} "
+                    f"stds for {size} observation components"
+                )
+            if not (self._std > 0).all():
+                raise EpheError("the normaliser's stds must be > 0")
+
+    def __call__(self, obs: Any) -> Any:
+        """The action for one observation (as the environment gives it)."""
+        x = _observe(obs)
+        if self.normalizer is not None:
+            x = np.clip((x - self._mean) / self._std, -self._clip, self._clip)
+        return self.linear.act(self._w, self._b, x)
+
+    def to_dict(self) -> dict[str, Any]:
+        """What :meth:`save` writes: ``format`` ("ephe-policy/1"), ``kind``
+        ("gym-linear"), ``env_id``, ``make_kwargs``, ``observation_space`` and
+        ``action_space`` (:func:`describe_space`), ``policy`` (the linear policy's shape:
+        observation size, rows, bias, and the action rule: "argmax" with the Discrete
+        ``start``, or "clip" to the Box bounds), ``params`` and ``normalizer`` (``mean``,
+        ``var``, ``std``, ``count``, ``clip``, ``epsilon``; null without one)."""
+        lin = self.linear
+        return {
+            "format": POLICY_FORMAT,
+            "kind": "gym-linear",
+            "env_id": self.env_id,
+            "make_kwargs": self.make_kwargs,
+            "observation_space": self.observation_space,
+            "action_space": self.action_space,
+            "policy": {
+                "observation_size": lin.obs_size,
+                "rows": lin.rows,
+                "bias": True,
+                "layout": "one row [W_k, b_k] per action component, row by row",
+                "action": "argmax" if lin.discrete else "clip",
+                "start": lin.start,
+                "clip": None
+                if lin.discrete
+                else {"low": _bounds(lin.low), "high": _bounds(lin.high)},
+            },
+            "params": self.params.tolist(),
+            "normalizer": self.normalizer,
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Writes the policy to one JSON file, atomically (a temporary file in the same
+        directory, synced, then renamed over ``path``).
+
+        Args:
+            path: the file to write.
+
+        Raises:
+            EpheError: ``make_kwargs`` that JSON cannot hold, or a parameter that is not
+                finite.
+        """
+        try:
+            text = json.dumps(self.to_dict(), allow_nan=False) + "\n"
+        except (TypeError, ValueError) as e:
+            raise EpheError(f"cannot save the policy as JSON: {e}") from e
+        path = os.fspath(path)
+        directory = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(prefix=".policy-", suffix=".tmp", dir=directory)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(text)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+
+    def check(self, env: gymnasium.Env[Any, Any] | str) -> None:
+        """Refuses an environment whose observation or action space differs from the
+        policy's.
+
+        Args:
+            env: an environment, or a gymnasium id (made with the policy's ``make_kwargs``
+                and closed again).
+
+        Raises:
+            EpheError: naming every field that differs.
+        """
+        if isinstance(env, str):
+            made = gymnasium.make(env, **self.make_kwargs)
+            try:
+                return self.check(made)
+            finally:
+                made.close()
+        diffs = _differences(
+            self.observation_space, describe_space(env.observation_space), "observation_space"
+        ) + _differences(self.action_space, describe_space(env.action_space), "action_space")
+        if diffs:
+            name = getattr(getattr(env, "spec", None), "id", None) or type(env).__name__
+            raise EpheError(
+                f"this policy (trained on {self.env_id or 'an environment without an id'}) "
+                f"does not fit {name}: " + "; ".join(diffs)
+            )
+        return None
+
+    def evaluate(
+        self,
+        env: gymnasium.Env[Any, Any] | str | None,
+        seeds: Any,
+        *,
+        max_steps: int | None = None,
+    ) -> np.ndarray:
+        """The returns of one episode per seed (``env.reset(seed=seed)``, then the policy
+        until the episode ends), as :meth:`GymObjective.rollout` computes them.
+
+        Args:
+            env: an environment, a gymnasium id, or None for the policy's ``env_id``
+                (made with its ``make_kwargs``, closed afterwards); checked first.
+            seeds: the episode seeds, one episode each.
+            max_steps: stop an episode after this many steps (as ``GymObjective``'s).
+
+        Raises:
+            EpheError: an environment that does not fit (:meth:`check`), or no
+                environment and no ``env_id``.
+        """
+        made = None
+        if env is None:
+            if self.env_id is None:
+                raise EpheError("this policy has no env_id; pass the environment to evaluate")
+            env = self.env_id
+        if isinstance(env, str):
+            env = made = gymnasium.make(env, **self.make_kwargs)
+        try:
+            self.check(env)
+            returns = [_episode(env, self, int(s), max_steps)[0] for s in seeds]
+        finally:
+            if made is not None:
+                made.close()
+        return np.asarray(returns, dtype=np.float64)
+
+    def __repr__(self) -> str:
+        norm = "normalised" if self.normalizer is not None else "raw"
+        return f"Policy({self.env_id!r}, {self.linear.dim} parameters, {norm} observations)"
+
+
+def load_policy(
+    path: str | os.PathLike[str], env: gymnasium.Env[Any, Any] | str | None = None
+) -> Policy:
+    """Reads a policy that :meth:`Policy.save` wrote.
+
+    Args:
+        path: the policy file.
+        env: if given (an environment or an id), the policy is checked against it
+            (:meth:`Policy.check`).
+
+    Raises:
+        EpheError: not a policy file (its ``format`` and ``kind``), an invalid one, or an
+            environment whose spaces differ.
+    """
+    try:
+        with open(os.fspath(path), encoding="utf-8") as f:
+            d = json.load(f)
+    except (OSError, ValueError) as e:
+        raise EpheError(f"cannot read the policy {os.fspath(path)}: {e}") from e
+    if not isinstance(d, dict) or d.get("format") != POLICY_FORMAT:
+        got = d.get("format") if isinstance(d, dict) else type(d).__name__
+        raise EpheError(
+            f"{os.fspath(path)} is not an ephe policy (format {got!r}, expected {POLICY_FORMAT!r})"
+        )
+    if d.get("kind") != "gym-linear":
+        raise EpheError(
+            f"{os.fspath(path)} holds a policy of kind {d.get('kind')!r}; "
+            "ephe.gym reads 'gym-linear'"
+        )
+    try:
+        policy = Policy(
+            env_id=d["env_id"],
+            make_kwargs=d.get("make_kwargs") or {},
+            observation_space=d["observation_space"],
+            action_space=d["action_space"],
+            params=d["params"],
+            normalizer=d["normalizer"],
+        )
+    except (KeyError, TypeError, ValueError) as e:
+        raise EpheError(f"{os.fspath(path)} is not a valid policy: {e!r}") from e
+    if policy.to_dict()["policy"] != d.get("policy"):
+        raise EpheError(
+            f"{os.fspath(path)}: its 'policy' section does not match its spaces "
+            f"({_short(d.get('policy'))}, expected {_short(policy.to_dict()['policy'])})"
+        )
+    if env is not None:
+        policy.check(env)
+    return policy
+
+
+__all__ = [
+    "POLICY_FORMAT",
+    "GymObjective",
+    "LinearPolicy",
+    "Policy",
+    "RunningNormalizer",
+    "describe_space",
+    "load_policy",
+]
