@@ -19,8 +19,8 @@
 //!   raised from `run`, as it is.
 
 use crate::error;
-use crate::state::{PyState, report_dict};
-use ephe::runner::{Control, EvalContext, Outcome, Progress, Runner, StopRules};
+use crate::state::{PyState, report_dict, to_python};
+use ephe::runner::{Control, EvalContext, JsonLines, Outcome, Progress, Runner, StopRules};
 use ephe::state::State;
 use ephe::{Error, Report};
 use numpy::ndarray::Array2;
@@ -226,7 +226,8 @@ fn notify(
 #[pyo3(signature = (
     state, objective, *, batch = false, max_generations = None, max_episodes = None,
     target_return = None, max_time = None, min_std = None, patience = None, tol_fun = None,
-    tol_x = None, max_condition = None, max_invalid = 3, checkpoint = None, callback = None
+    tol_x = None, max_condition = None, max_invalid = 3, checkpoint = None, callback = None,
+    resume = true, log = None, end_generation = None, state_dict = None, load_state_dict = None
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn run(
@@ -246,6 +247,11 @@ pub fn run(
     max_invalid: u32,
     checkpoint: Option<PathBuf>,
     callback: Option<Py<PyAny>>,
+    resume: bool,
+    log: Option<PathBuf>,
+    end_generation: Option<Py<PyAny>>,
+    state_dict: Option<Py<PyAny>>,
+    load_state_dict: Option<Py<PyAny>>,
 ) -> PyResult<Py<PyDict>> {
     let max_time = max_time
         .map(|s| {
@@ -282,11 +288,40 @@ pub fn run(
     };
     let checkpoint_path = checkpoint.clone();
     let mut inner = state.bind(py).borrow().inner().clone();
+    // Resuming: the loop's counters go on from the state's progress, and the objective gets
+    // back the state it had at that checkpoint.
+    let progress = if resume {
+        inner.progress.clone().unwrap_or_default()
+    } else {
+        Progress::default()
+    };
+    if let (true, Some(saved)) = (resume, &inner.objective) {
+        let Some(load) = &load_state_dict else {
+            return Err(error(
+                "the state holds its objective's own state (the `objective` section, e.g. a                  gymnasium normaliser) but this objective has no load_state_dict(); pass the                  kind of objective that wrote it, or resume=False to start the loop afresh",
+            ));
+        };
+        load.bind(py).call1((to_python(py, saved)?,))?;
+    }
+    // The log: appended to, one line per generation, flushed (lines past the state were
+    // dropped by the Python side before).
+    let log_file = log
+        .map(|p| {
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&p)
+                .map_err(|e| error(format!("cannot open the log {}: {e}", p.display())))
+        })
+        .transpose()?;
     let root = inner.episode_seed;
     let target = state.clone_ref(py);
     let (inner, outcome, mut failure, last_text) = py.detach(move || {
         let failure = RefCell::new(Failure::default());
         let last_text = RefCell::new(None::<String>);
+        // The progress and objective state of the last observed generation, for the state
+        // the run leaves.
+        let last = RefCell::new(None::<State>);
         let mut objective = |params: &[&[f64]], contexts: &[EvalContext]| {
             Python::attach(|py| {
                 evaluate(
@@ -299,8 +334,35 @@ pub fn run(
                 )
             })
         };
-        let observer = |report: &Report, state: &State, _: &Progress| -> ephe::Result<Control> {
+        let observer = |report: &Report, state: &State, progress: &Progress| -> ephe::Result<Control> {
             let stop = |e: PyErr| failure.borrow_mut().stop(e);
+            // The objective sees the told generation, ends it (the normaliser's update),
+            // and its state goes into the state file with the loop's progress.
+            let mut state = state.with_progress(progress);
+            state.objective = Python::attach(|py| -> PyResult<_> {
+                target
+                    .bind(py)
+                    .try_borrow_mut()
+                    .map_err(|e| error(format!("the optimizer is in use: {e}")))?
+                    .set_inner(state.clone());
+                if let Some(end) = &end_generation {
+                    end.bind(py).call0()?;
+                }
+                state_dict
+                    .as_ref()
+                    .map(|f| {
+                        let d = f.bind(py).call0()?;
+                        pythonize::depythonize(&d).map_err(|e| {
+                            error(format!(
+                                "the objective's state_dict() is not plain data (dicts, lists,                                  numbers, strings, None): {e}"
+                            ))
+                        })
+                    })
+                    .transpose()
+            })
+            .map_err(stop)?;
+            let state = &state;
+            *last.borrow_mut() = Some(state.clone());
             let written = match &checkpoint_path {
                 Some(path) => {
                     let text = state.to_json()?;
@@ -318,12 +380,20 @@ pub fn run(
             }
             control.map_err(stop)
         };
-        let outcome = Runner::new(&mut inner)
+        let mut runner = Runner::new(&mut inner)
             .episode_seed(root)
             .stop(rules)
             .max_invalid(max_invalid)
-            .observe(observer)
-            .run(&mut objective);
+            .resume(progress);
+        if let Some(file) = log_file {
+            runner = runner.observe(JsonLines(file));
+        }
+        let outcome = runner.observe(observer).run(&mut objective);
+        // The state keeps the last observed generation's progress and objective state.
+        if let Some(last) = last.into_inner() {
+            inner.progress = last.progress;
+            inner.objective = last.objective;
+        }
         (inner, outcome, failure.into_inner(), last_text.into_inner())
     });
     {
@@ -373,5 +443,6 @@ pub fn run(
     d.set_item("message", out.stop.to_string())?;
     d.set_item("episodes", out.progress.episodes)?;
     d.set_item("invalid", out.progress.invalid_episodes)?;
+    d.set_item("generations", out.progress.generations)?;
     Ok(d.unbind())
 }

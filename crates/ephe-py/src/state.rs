@@ -152,7 +152,10 @@ impl PyState {
 }
 
 /// Converts a Rust value to Python objects (dicts, lists, floats) through serde.
-fn to_python<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
+pub(crate) fn to_python<'py, T: serde::Serialize>(
+    py: Python<'py>,
+    value: &T,
+) -> PyResult<Bound<'py, PyAny>> {
     pythonize::pythonize(py, value).map_err(|e| error(format!("cannot convert to Python: {e}")))
 }
 
@@ -449,6 +452,29 @@ impl PyState {
         d.set_item("id", b.id)?;
         d.set_item("params", PyArray1::from_slice(py, &b.params))?;
         Ok(Some(d))
+    }
+
+    /// The loop's progress recorded by `ephe.optimize` or `ephe drive` (generations,
+    /// episodes, invalid_episodes, best_return, best_params, best_generation, recent_best),
+    /// as a dict, or None for a state no loop wrote.
+    #[getter]
+    fn progress<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.inner
+            .progress
+            .as_ref()
+            .map(|p| to_python(py, p))
+            .transpose()
+    }
+
+    /// The objective's own state (what its `state_dict()` returned at the last checkpoint,
+    /// e.g. the gymnasium adapter's normaliser), as plain Python values, or None.
+    #[getter]
+    fn objective<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.inner
+            .objective
+            .as_ref()
+            .map(|v| to_python(py, v))
+            .transpose()
     }
 
     /// What `ephe status` prints, as a dict.

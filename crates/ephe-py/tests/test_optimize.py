@@ -3,6 +3,7 @@ checkpoints, batched objectives."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any, Callable
 
@@ -10,6 +11,15 @@ import ephe
 import numpy as np
 import pytest
 from ephe import tasks
+
+
+def told(opt: ephe.Optimizer) -> dict[str, Any]:
+    """The state without the loop's sections (progress, objective): what the tells made,
+    to compare a loop's run with the same generations told by hand."""
+    d = json.loads(opt.to_json())
+    d.pop("progress", None)
+    d.pop("objective", None)
+    return d
 
 
 def make() -> ephe.Optimizer:
@@ -46,7 +56,7 @@ def test_each_candidate_gets_its_episode_seed_and_invalid_ones_are_retried() -> 
         {2: retry[0], 5: retry[2]}.get(i, seeds0[i]) for i in range(8)
     ]  # the seed whose episode counted
     twin.tell([value(x[i], final[i]) for i in range(8)])
-    assert opt == twin
+    assert told(opt) == told(twin) and opt.progress is not None and twin.progress is None
 
 
 def test_too_many_invalid_attempts_stop_the_run_untold() -> None:
@@ -95,7 +105,9 @@ def test_a_batched_objective_gives_the_per_candidate_run() -> None:
     seeds = [c.episode_seed(i, 1 if i == 3 else 0) for i in range(8)]
     c.tell([value(x[i], seeds[i]) for i in range(8)])
     ephe.optimize(value, c, generations=3)
-    assert b == c
+    assert told(b) == told(c)
+    assert b.progress is not None and c.progress is not None
+    assert (b.progress["generations"], c.progress["generations"]) == (4, 3)
     assert a.generation == b.generation == 4
 
 

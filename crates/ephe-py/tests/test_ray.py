@@ -6,6 +6,7 @@ the end. CartPole-v1 and synthetic objectives only (MuJoCo is for the benchmark)
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -72,7 +73,11 @@ def in_process(generations: int, seed: int = 3) -> ephe.Optimizer:
     """The reference: the same run with the evaluator in this process (ephe.optimize)."""
     opt = fresh(seed)
     ephe.optimize(cartpole(), opt, generations=generations)
-    return opt
+    # Without the objective section (the normaliser), which the Ray loop keeps in its
+    # sidecar: the optimizer, its best, last report and the loop's progress, bit for bit.
+    d = json.loads(opt.to_json())
+    assert d.pop("objective")["normalizer"]["count"] > 0
+    return ephe.from_json(json.dumps(d))
 
 
 def test_same_curve_with_one_and_two_actors_as_in_process(ray_session: Any) -> None:

@@ -259,7 +259,10 @@ def test_a_two_node_cluster_in_a_loopback_only_namespace() -> None:
         )
         ephe.optimize(GymObjective("CartPole-v1"), reference, generations=JOB["generations"])
         state = ephe.load(work / "state.json")
-        assert state.generation == JOB["generations"] and state == reference
+        # (without the normaliser, which the Ray loop keeps in its sidecar)
+        plain = json.loads(reference.to_json())
+        plain.pop("objective")
+        assert state.generation == JOB["generations"] and state == ephe.from_json(json.dumps(plain))
         print(f"cluster run {ran:.1f} s")
     finally:
         netns_file = work / "netns"

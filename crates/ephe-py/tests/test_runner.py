@@ -4,12 +4,22 @@ Python loop it replaced, bit for bit."""
 
 from __future__ import annotations
 
+import json
 from typing import Any, Callable
 
 import ephe
 import numpy as np
 import pytest
 from ephe import tasks
+
+
+def told(opt: ephe.Optimizer) -> dict[str, Any]:
+    """The state without the loop's sections (progress, objective): what the tells made,
+    to compare a loop's run with the same generations told by hand."""
+    d = json.loads(opt.to_json())
+    d.pop("progress", None)
+    d.pop("objective", None)
+    return d
 
 
 def value(params: np.ndarray, seed: int) -> float:
@@ -140,7 +150,7 @@ def test_the_same_run_by_hand_with_ask_and_tell() -> None:
                 attempt += 1
             returns.append(ret)
         twin.tell(returns)
-    assert opt == twin and r.episodes == episodes
+    assert told(opt) == told(twin) and r.episodes == episodes
 
 
 def test_a_raising_batch_is_retried_with_the_next_attempts_seeds() -> None:

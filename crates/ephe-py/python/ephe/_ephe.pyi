@@ -59,6 +59,10 @@ class State:
     def last_report(self) -> dict[str, Any] | None: ...
     @property
     def best(self) -> dict[str, Any] | None: ...
+    @property
+    def progress(self) -> dict[str, Any] | None: ...
+    @property
+    def objective(self) -> Any: ...
 
 class Task:
     """One of the paper's tasks (``ephe_envs::Task``)."""
@@ -102,6 +106,11 @@ def run(
     max_invalid: int = 3,
     checkpoint: str | None = None,
     callback: Callable[[dict[str, Any]], bool] | None = None,
+    resume: bool = True,
+    log: str | None = None,
+    end_generation: Callable[[], Any] | None = None,
+    state_dict: Callable[[], Any] | None = None,
+    load_state_dict: Callable[[Any], Any] | None = None,
 ) -> dict[str, Any]:
     """The loop of ``ephe.optimize``: the Rust ``ephe::runner::Runner`` on ``state``.
 

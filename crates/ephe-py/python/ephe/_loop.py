@@ -11,6 +11,7 @@ and the progress display) and builds the :class:`OptimizeResult`.
 
 from __future__ import annotations
 
+import json
 import numbers
 import os
 import sys
@@ -50,6 +51,11 @@ class OptimizeResult:
         best_return: the best return so far in the run's state (None before any tell).
         best_params: its parameters (None before any tell).
         message: the stop reason in words (the Rust ``StopReason``'s text).
+        generations: the generations the run's progress counts, this call's and those
+            of the runs it resumed (``len(reports)`` counts this call's).
+
+    ``episodes`` and ``invalid`` count the whole run, as its progress does: on a resumed run
+    they include the episodes before the checkpoint.
     """
 
     reports: list[Report] = field(default_factory=list)
@@ -60,6 +66,39 @@ class OptimizeResult:
     best_return: float | None = None
     best_params: np.ndarray | None = None
     message: str = ""
+    generations: int = 0
+
+    def to_dataframe(self) -> Any:
+        """The reports as a pandas ``DataFrame``, one row per generation of this call:
+        ``generation``, ``mean_return``, ``max_return``, ``min_return``, ``best`` (the
+        index of the generation's best candidate), ``mean_std`` (NaN for FD) and the
+        method's scalar ``details`` (e.g. EPHE's ``elite_threshold``).
+
+        Raises:
+            ImportError: pandas is not installed (``pip install pandas``).
+        """
+        try:
+            import pandas as pd
+        except ImportError as e:
+            raise ImportError("OptimizeResult.to_dataframe needs pandas: pip install pandas") from e
+        rows = []
+        for r in self.reports:
+            row: dict[str, Any] = {
+                "generation": r.generation,
+                "mean_return": r.mean_return,
+                "max_return": r.max_return,
+                "min_return": r.min_return,
+                "best": r.best,
+                "mean_std": float("nan") if r.std is None else float(np.mean(r.std)),
+            }
+            for key, value in (r.details or {}).items():
+                if isinstance(value, numbers.Real) and not isinstance(value, bool):
+                    row[key] = value
+            rows.append(row)
+        columns = ["generation", "mean_return", "max_return", "min_return", "best", "mean_std"]
+        return pd.DataFrame(
+            rows, columns=list(dict.fromkeys(columns + [k for r in rows for k in r]))
+        )
 
 
 class _Progress:
@@ -107,6 +146,42 @@ def _real(name: str, value: Any) -> float | None:
     return float(value)
 
 
+def _trim_log(path: str, told: int) -> None:
+    """Drops the lines of a JSON-lines log that are not generations the state has told
+    (``generation >= told``: written after its last checkpoint, or of another run), and a
+    torn last line; rewrites the file atomically only if a line goes."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except FileNotFoundError:
+        return
+    except OSError as e:
+        raise EpheError(f"cannot read the log {path}: {e}") from e
+    lines = data.split(b"\n")
+    complete, tail = lines[:-1], lines[-1]
+    keep = []
+    for number, line in enumerate(complete, 1):
+        try:
+            generation = json.loads(line)["generation"]
+            if not isinstance(generation, int):
+                raise TypeError("generation is not an integer")
+        except (ValueError, KeyError, TypeError) as e:
+            raise EpheError(
+                f"{path} is not an ephe log (line {number}: {e}); give another log path"
+            ) from e
+        if generation < told:
+            keep.append(line)
+    if len(keep) == len(complete) and not tail:
+        return
+    text = b"".join(line + b"\n" for line in keep)
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "wb") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
 def optimize(
     objective: Objective | BatchObjective,
     optimizer: Optimizer,
@@ -125,6 +200,8 @@ def optimize(
     callback: Callback | None = None,
     checkpoint: str | os.PathLike[str] | None = None,
     progress: bool | None = None,
+    log: str | os.PathLike[str] | None = None,
+    resume: bool = True,
 ) -> OptimizeResult:
     """Runs ``optimizer`` on ``objective`` until a stopping rule fires.
 
@@ -147,8 +224,16 @@ def optimize(
             exception from a batched objective makes its M episodes invalid. If the
             objective has a method ``end_generation()``, it is called after each told
             generation (the gymnasium adapter updates its observation normaliser there).
+            If it has ``state_dict()`` (plain data: dicts, lists, numbers, strings) and
+            ``load_state_dict(d)``, its state goes into the state's ``objective`` section
+            after each generation (after ``end_generation``, before the checkpoint) and
+            comes back from it when a run resumes.
         optimizer: the optimizer to run; it is updated in place.
-        generations: the most generations to run in this call (None: no limit).
+        generations: the most generations of the run (None: no limit), counted as the
+            state's progress counts them: a run resumed from a checkpoint (or an optimizer
+            that :func:`optimize` already ran) at generation 30 of ``generations=100`` runs
+            70 more, so re-running the same script after a crash stops where the
+            uninterrupted run stops. (``ephe drive --generations`` counts that call's.)
         target: stop after the first generation whose best return is >= target (with
             ``minimize=True``, the reports hold negated costs: give the negated cost).
         max_episodes: an evaluation budget: a generation is started only if its N
@@ -169,8 +254,8 @@ def optimize(
         max_invalid: re-evaluations of an invalid candidate before the run stops with
             :class:`EpheError` (that generation is then left pending, untold).
         callback: ``callback(report, optimizer)`` after each generation (after the
-            checkpoint and ``end_generation``); returning True stops the run (stop
-            "observer"). The optimizer is read-only there: changing it raises EpheError.
+            objective's ``end_generation`` and the checkpoint); returning True stops the
+            run (stop "observer"). The optimizer is read-only there: changing it raises EpheError.
         checkpoint: a state file written atomically after each generation, as
             :meth:`Optimizer.save` (read it with :func:`ephe.load` or
             ``ephe status``/``ephe drive --state``). Its lock is held for the whole run,
@@ -178,6 +263,16 @@ def optimize(
             optimizer was read from must not have changed since (as for ``save``).
         progress: show a one-line progress display on stderr; None (the default) shows
             it only when stderr is a terminal.
+        log: a JSON-lines log, one line per generation, written by the Rust
+            ``ephe::runner::JsonLines`` observer (``{"generation", "episodes",
+            "best_return", "report"}``, flushed per line, before the checkpoint). It is
+            appended to; lines of generations the state has not told (written after its
+            last checkpoint, or of an earlier run when the optimizer is fresh) are dropped
+            first, so a resumed run's log is the uninterrupted run's, byte for byte.
+        resume: go on from the state's progress and objective section (the default):
+            budgets, ``patience`` and ``tol_fun`` continue where the last run left them and
+            the objective's ``load_state_dict`` gets its saved state. False starts the
+            loop's counters afresh (the optimizer still continues from its state).
 
     Returns:
         An :class:`OptimizeResult`.
@@ -199,20 +294,23 @@ def optimize(
         raise EpheError("the run has no budget: give generations, max_episodes or max_time")
     show = sys.stderr.isatty() if progress is None else bool(progress)
     bar = _Progress(show, generations)
-    end_generation = getattr(objective, "end_generation", None)
-    end_generation = end_generation if callable(end_generation) else None
-    done = 0
+
+    def method(name: str) -> Callable[..., Any] | None:
+        f = getattr(objective, name, None)
+        return f if callable(f) else None
+
+    start = (optimizer.progress or {}).get("generations", 0) if resume else 0
 
     def after(d: dict[str, Any]) -> bool:
-        nonlocal done
         report = Report._from_dict(d)
-        done += 1
-        if end_generation is not None:
-            end_generation()
-        bar.update(done, report)
+        progress_now = optimizer.progress
+        bar.update(start if progress_now is None else progress_now["generations"], report)
         return callback is not None and callback(report, optimizer) is True
 
-    hook = after if (show or end_generation is not None or callback is not None) else None
+    hook = after if (show or callback is not None) else None
+    if log is not None:
+        log = os.fspath(log)
+        _trim_log(log, optimizer.generation)
     try:
         out = _ephe.run(
             optimizer._state,
@@ -230,6 +328,11 @@ def optimize(
             max_invalid=max_invalid,
             checkpoint=None if checkpoint is None else os.fspath(checkpoint),
             callback=hook,
+            resume=bool(resume),
+            log=log,
+            end_generation=method("end_generation"),
+            state_dict=method("state_dict"),
+            load_state_dict=method("load_state_dict"),
         )
     finally:
         bar.close()
@@ -243,4 +346,5 @@ def optimize(
         best_return=None if best is None else best["return"],
         best_params=None if best is None else best["params"],
         message=out["message"],
+        generations=out["generations"],
     )

@@ -190,6 +190,22 @@ class Optimizer:
         return self._state.best
 
     @property
+    def progress(self) -> dict[str, Any] | None:
+        """The loop's progress as :func:`ephe.optimize` (or ``ephe drive``) last recorded it
+        in the state: ``generations``, ``episodes``, ``invalid_episodes``, ``best_return``,
+        ``best_params``, ``best_generation``, ``recent_best`` (TolFun's history); None for
+        a state no loop ran. ``generations`` counts the loop's generations, while
+        :attr:`generation` counts every tell (by hand ones too). Read-only."""
+        return self._state.progress
+
+    @property
+    def objective(self) -> Any:
+        """The objective's own state as the state file holds it (what its ``state_dict()``
+        returned after the last generation of :func:`ephe.optimize`, e.g. a
+        :class:`ephe.gym.GymObjective`'s normaliser), or None. Read-only."""
+        return self._state.objective
+
+    @property
     def config(self) -> dict[str, Any]:
         """The config as the state file holds it (TOML keys, with ``method``)."""
         return self._state.config

@@ -246,8 +246,9 @@ class GymObjective:
     ``seed + k``, and returns the mean of their undiscounted returns. With ``normalize``,
     observations are normalised by a :class:`RunningNormalizer` whose statistics are frozen
     during a generation; :func:`ephe.optimize` calls :meth:`end_generation` after each one.
-    For a given sequence of calls the returns are deterministic. The normaliser is not in the
-    optimizer's state file: save :meth:`RunningNormalizer.state_dict` beside it to resume.
+    For a given sequence of calls the returns are deterministic. :meth:`state_dict` and
+    :meth:`load_state_dict` carry the normaliser: :func:`ephe.optimize` keeps it in the
+    state file (its ``objective`` section), so a checkpoint resumes it exactly.
     """
 
     def __init__(
@@ -323,6 +324,45 @@ class GymObjective:
         :func:`ephe.optimize` after each told generation)."""
         if self.normalizer is not None:
             self.normalizer.update()
+
+    def state_dict(self) -> dict[str, Any]:
+        """The objective's own state as plain data: ``{"normalizer": ...}`` (the
+        normaliser's :meth:`RunningNormalizer.state_dict`, or None without one).
+        :func:`ephe.optimize` stores it in the state file's ``objective`` section after each
+        generation, so that a checkpoint resumes the normaliser exactly."""
+        return {"normalizer": None if self.normalizer is None else self.normalizer.state_dict()}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        """Restores what :meth:`state_dict` returned (:func:`ephe.optimize` calls it when it
+        resumes from a state that holds one).
+
+        Args:
+            d: a dict from :meth:`state_dict`.
+
+        Raises:
+            EpheError: a state with a normaliser for an objective without one, or the
+                reverse, or one for another observation size.
+        """
+        if not isinstance(d, dict) or "normalizer" not in d:
+            raise EpheError(
+                f"a GymObjective's state is a dict with 'normalizer', got {_short(d)}; was the "
+                "state written by another kind of objective?"
+            )
+        saved = d["normalizer"]
+        if (saved is None) != (self.normalizer is None):
+            raise EpheError(
+                "the saved state was written "
+                + ("without" if saved is None else "with")
+                + " observation normalisation, but this GymObjective has normalize="
+                + str(self.normalizer is not None)
+            )
+        if saved is not None and self.normalizer is not None:
+            if len(saved["mean"]) != self.normalizer.size:
+                raise EpheError(
+                    f"the saved normaliser is for {len(saved['mean'])} observation components, "
+                    f"this environment has {self.normalizer.size}"
+                )
+            self.normalizer.load_state_dict(saved)
 
     def policy(self, params: Any) -> Policy:
         """The deterministic policy for deployment: a callable ``obs -> action`` with these

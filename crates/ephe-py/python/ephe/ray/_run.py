@@ -295,10 +295,13 @@ def optimize(
         save()
         restarts0 = pool.restarts
         try:
+            # ephe.optimize counts the whole run's generations (the state's progress);
+            # this loop's `generations` counts this call's.
+            done = (optimizer.progress or {}).get("generations", 0)
             out = _optimize(
                 objective,
                 optimizer,
-                generations=generations,
+                generations=None if generations is None else done + generations,
                 batch=True,
                 max_invalid=max_invalid,
                 callback=after,
