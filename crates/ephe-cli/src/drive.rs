@@ -111,6 +111,9 @@ struct Worker {
     epoch: u64,
     /// (request index, when sent).
     busy: Option<(usize, Instant)>,
+    /// True once the process group was seen empty: it is never signalled again (its id
+    /// may then belong to another process).
+    group_gone: bool,
 }
 
 impl Worker {
@@ -129,7 +132,10 @@ impl Worker {
         let leader_running = matches!(self.child.try_wait(), Ok(None));
         #[cfg(unix)]
         {
-            leader_running || signal_group(&self.child, None)
+            if !self.group_gone && !leader_running && !signal_group(&self.child, None) {
+                self.group_gone = true;
+            }
+            leader_running || !self.group_gone
         }
         #[cfg(not(unix))]
         leader_running
@@ -151,7 +157,9 @@ fn signal_group(child: &Child, signal: Option<nix::sys::signal::Signal>) -> bool
 /// such request, and the kill that follows the grace period ends it).
 fn terminate(worker: &mut Worker) {
     #[cfg(unix)]
-    signal_group(&worker.child, Some(nix::sys::signal::Signal::SIGTERM));
+    if !worker.group_gone {
+        signal_group(&worker.child, Some(nix::sys::signal::Signal::SIGTERM));
+    }
     #[cfg(not(unix))]
     let _ = worker;
 }
@@ -159,7 +167,9 @@ fn terminate(worker: &mut Worker) {
 /// Kills an evaluator and its group.
 fn kill(worker: &mut Worker) {
     #[cfg(unix)]
-    signal_group(&worker.child, Some(nix::sys::signal::Signal::SIGKILL));
+    if worker.group_alive() {
+        signal_group(&worker.child, Some(nix::sys::signal::Signal::SIGKILL));
+    }
     let _ = worker.child.kill();
 }
 
@@ -239,6 +249,7 @@ fn spawn(command: &[String], index: usize, epoch: u64, events: &Sender<Event>) -
         requests: Some(requests),
         epoch,
         busy: None,
+        group_gone: false,
     })
 }
 
@@ -305,6 +316,36 @@ pub enum Reply {
     Invalid(String),
 }
 
+/// `line` with the bare words `NaN`, `Infinity` and `-Infinity` outside JSON strings
+/// replaced by `null` (inside a string, such as a reason, they stay as they are).
+fn non_finite_as_null(line: &str) -> String {
+    let mut out = String::with_capacity(line.len());
+    let (mut in_string, mut escaped) = (false, false);
+    let mut rest = line;
+    while let Some(c) = rest.chars().next() {
+        if in_string {
+            match (escaped, c) {
+                (true, _) => escaped = false,
+                (false, '\\') => escaped = true,
+                (false, '"') => in_string = false,
+                _ => {}
+            }
+        } else if c == '"' {
+            in_string = true;
+        } else if let Some(word) = ["-Infinity", "Infinity", "NaN"]
+            .into_iter()
+            .find(|w| rest.starts_with(w))
+        {
+            out.push_str("null");
+            rest = &rest[word.len()..];
+            continue;
+        }
+        out.push(c);
+        rest = &rest[c.len_utf8()..];
+    }
+    out
+}
+
 /// Parses an evaluator's reply line to candidate `id`; anything else is an error quoting
 /// the line and the expected forms. A return that is not a finite number (`NaN`,
 /// `Infinity` or `-Infinity` as Python's `json` writes them, or `null`) is an invalid
@@ -320,10 +361,7 @@ pub fn parse_reply(line: &str, id: usize) -> Result<Reply> {
         Ok(v) => v,
         Err(e) => {
             // Python's json writes NaN and the infinities as bare words.
-            let patched = line
-                .replace("-Infinity", "null")
-                .replace("Infinity", "null")
-                .replace("NaN", "null");
+            let patched = non_finite_as_null(line);
             match serde_json::from_str(&patched) {
                 Ok(v) if patched != line => v,
                 _ => return Err(e).with_context(what),
@@ -378,10 +416,23 @@ fn drive_generations(
     committed: &std::cell::Cell<u64>,
 ) -> Result<()> {
     options.check()?;
+    let is_new = new_run.is_some();
     let mut state = match new_run {
         Some(state) => state,
         None => crate::protocol::load(state_path)?,
     };
+    // Ctrl-C, SIGTERM and SIGHUP end the run through the same shutdown as an error: the
+    // evaluators' groups (which the terminal's SIGINT no longer reaches) are shut down.
+    let interrupted = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    #[cfg(unix)]
+    for signal in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
+        signal_hook::flag::register(signal, std::sync::Arc::clone(&interrupted))
+            .context("installing the signal handlers")?;
+    }
     let (tx, rx) = channel::<Event>();
     let mut evaluators = Evaluators {
         pool: Pool {
@@ -393,6 +444,7 @@ fn drive_generations(
         journal: Journal::open(state_path)?,
         restarts: 0,
         options,
+        interrupted: std::sync::Arc::clone(&interrupted),
     };
     for i in 0..options.workers {
         let worker = spawn(&options.command, i, 0, &evaluators.tx)?;
@@ -428,6 +480,10 @@ fn drive_generations(
             }
             other => other.into(),
         })?;
+    // A new run that ran no generation (--generations 0) is still created, as asked.
+    if is_new && committed.get() == 0 {
+        crate::protocol::save(&state, state_path)?;
+    }
     if outcome.stop == StopReason::TargetReached
         && let Some(r) = outcome.reports.last()
     {
@@ -480,6 +536,8 @@ struct Evaluators<'a> {
     journal: Journal,
     restarts: u32,
     options: &'a DriveOptions,
+    /// Set by SIGINT, SIGTERM or SIGHUP.
+    interrupted: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl Objective for Evaluators<'_> {
@@ -566,7 +624,13 @@ impl Evaluators<'_> {
                 .filter_map(|w| w.busy.map(|b| b.1 + timeout))
                 .min();
             let wait = deadline.map_or(timeout, |d| d.saturating_duration_since(Instant::now()));
-            match self.rx.recv_timeout(wait) {
+            // Woken at least every 100 ms to see a signal.
+            if self.interrupted.load(std::sync::atomic::Ordering::Relaxed) {
+                bail!(
+                    "interrupted by a signal; the evaluators were shut down and the state keeps the last completed generation"
+                );
+            }
+            match self.rx.recv_timeout(wait.min(Duration::from_millis(100))) {
                 Ok((w, epoch, line)) => {
                     if epoch != self.pool.workers[w].epoch {
                         continue; // a line from a process already replaced
@@ -672,6 +736,25 @@ mod tests {
             let e = format!("{:#}", parse_reply(bad, 2).err().unwrap());
             assert!(e.contains("candidate 2"), "{bad}: {e}");
         }
+    }
+
+    #[test]
+    fn python_non_finite_words_are_invalid_episodes_and_strings_stay() {
+        assert!(matches!(
+            parse_reply(r#"{"id": 1, "return": NaN}"#, 1),
+            Ok(Reply::Invalid(r)) if r.contains("not a finite number")
+        ));
+        assert!(matches!(
+            parse_reply(r#"{"id": 1, "return": -Infinity}"#, 1),
+            Ok(Reply::Invalid(_))
+        ));
+        let reply =
+            r#"{"id": 1, "invalid": true, "reason": "NaN in \"obs\" Infinity", "return": NaN}"#;
+        assert!(matches!(
+            parse_reply(reply, 1),
+            Ok(Reply::Invalid(r)) if r == "NaN in \"obs\" Infinity"
+        ));
+        assert!(parse_reply(r#"{"id": 1, "return": NaNx}"#, 1).is_err());
     }
 
     proptest! {

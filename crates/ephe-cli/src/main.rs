@@ -151,9 +151,8 @@ fn parse_task(s: &str) -> Result<TaskKind, String> {
 }
 
 fn main() {
-    // A closed stdout (`>&-`): Rust's runtime reopens it as /dev/null, so the output
+    // A closed stdout (`>&-`): Rust's runtime reopened it as /dev/null, so the output
     // would vanish and a tell would commit unseen. Refuse to run (docs/protocol.md).
-    #[cfg(unix)]
     if stdout_was_closed() {
         let _ = writeln!(
             std::io::stderr(),
@@ -169,24 +168,41 @@ fn main() {
     }
 }
 
-/// True when fd 1 is the /dev/null that Rust's runtime opens (read-write) in place of a
-/// closed stdout; a shell's `> /dev/null` opens it write-only.
-#[cfg(unix)]
+/// Whether fd 1 was closed when the process started (`ephe tell ... >&-`). Rust's runtime
+/// reopens a closed stdout as /dev/null before `main`, after which a closed stdout looks
+/// like a real /dev/null (a Python `subprocess.DEVNULL`, which must keep working): so it
+/// is read before the runtime starts, from the `.init_array` constructor below.
+#[cfg(target_os = "linux")]
+static STDOUT_CLOSED_AT_START: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(false);
+
+#[cfg(target_os = "linux")]
+extern "C" fn record_closed_stdout() {
+    // F_GETFD fails (EBADF) exactly when fd 1 is not open.
+    let closed = nix::fcntl::fcntl(std::io::stdout(), nix::fcntl::FcntlArg::F_GETFD).is_err();
+    STDOUT_CLOSED_AT_START.store(closed, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// The one unsafe item of the workspace: a constructor in `.init_array`, which the C
+/// runtime calls before `main` (and so before Rust's runtime replaces a closed fd 1).
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+mod before_main {
+    // SAFETY: placing a function pointer in `.init_array` is how ELF constructors are
+    // declared; the function only calls fcntl on fd 1 and stores an atomic.
+    #[used]
+    #[unsafe(link_section = ".init_array")]
+    static RECORD_CLOSED_STDOUT: extern "C" fn() = super::record_closed_stdout;
+}
+
+/// True when stdout was closed at start (Linux; elsewhere a closed stdout is not detected).
 fn stdout_was_closed() -> bool {
-    use nix::fcntl::{FcntlArg, OFlag, fcntl};
-    let stdout = std::io::stdout();
-    let Ok(flags) = fcntl(&stdout, FcntlArg::F_GETFL) else {
-        return true; // still closed
-    };
-    let read_write = OFlag::from_bits_truncate(flags) & OFlag::O_ACCMODE == OFlag::O_RDWR;
-    let is_null = match (
-        nix::sys::stat::fstat(&stdout),
-        nix::sys::stat::stat("/dev/null"),
-    ) {
-        (Ok(out), Ok(null)) => out.st_rdev == null.st_rdev && out.st_ino == null.st_ino,
-        _ => false,
-    };
-    read_write && is_null
+    #[cfg(target_os = "linux")]
+    {
+        STDOUT_CLOSED_AT_START.load(std::sync::atomic::Ordering::Relaxed)
+    }
+    #[cfg(not(target_os = "linux"))]
+    false
 }
 
 fn dispatch(cli: Cli) -> Result<()> {

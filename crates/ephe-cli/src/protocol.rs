@@ -90,6 +90,29 @@ pub fn told_record(report: &Report) -> Value {
     })
 }
 
+/// True for a file that parses as JSON with an `"ephe-state/..."` format tag: a state file,
+/// of this version or an older one, valid or not.
+pub fn looks_like_a_state(path: &Path) -> bool {
+    read_file_bounded(path, MAX_STATE_BYTES)
+        .ok()
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        .and_then(|v| v.get("format").and_then(Value::as_str).map(str::to_owned))
+        .is_some_and(|f| f.starts_with("ephe-state/"))
+}
+
+/// Checks that [`set_aside`] can move what is at `state`: a journal beside it must be a
+/// regular file (never a directory or a device). Called before anything is printed.
+pub fn check_set_aside(state: &Path) -> Result<()> {
+    let journal = journal_path(state);
+    if std::fs::symlink_metadata(&journal).is_ok_and(|m| !m.is_file()) {
+        bail!(
+            "{} is not a journal file (a directory, a device or a link); move it yourself",
+            journal.display()
+        );
+    }
+    Ok(())
+}
+
 /// Moves a state file and its journal out of the way under the first free name
 /// `<state>.replaced-<k>` (and `<state>.replaced-<k>.journal.jsonl`), so that
 /// `init --force` starts a fresh run without deleting the old one. Returns the new name of
@@ -99,13 +122,7 @@ pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
     if !state.exists() && !journal.exists() {
         return Ok(None);
     }
-    // Only regular files are moved: never a directory or a device under a journal's name.
-    if std::fs::symlink_metadata(&journal).is_ok_and(|m| !m.is_file()) {
-        bail!(
-            "{} is not a journal file (a directory, a device or a link); move it yourself",
-            journal.display()
-        );
-    }
+    check_set_aside(state)?;
     let name = state.file_name().unwrap_or_default().to_string_lossy();
     let target = (1u32..)
         .map(|k| state.with_file_name(format!("{name}.replaced-{k}")))

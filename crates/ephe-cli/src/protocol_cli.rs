@@ -209,15 +209,17 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
                 state.display()
             );
         }
-        // Only a run is set aside: never a directory, a device or another file.
+        // Only a run is set aside: never a directory, a device or another file. A state
+        // that no longer validates (an older ephe's) is still a state.
         existing_state(&path)?;
-        crate::protocol::load(&path).with_context(|| {
-            format!(
+        if !crate::protocol::looks_like_a_state(&path) {
+            bail!(
                 "--force sets aside only a state file, and {} is not one; move it yourself",
                 path.display()
-            )
-        })?;
+            );
+        }
     }
+    crate::protocol::check_set_aside(&path)?;
     let s = State::new(config, method.episode_seed)?;
     print_line(&serde_json::to_string_pretty(&status(&s))?)?;
     let state = &path;
@@ -338,6 +340,13 @@ pub fn drive_command(flags: &DriveFlags) -> Result<()> {
         existing_state(&path)?;
     }
     let _lock = crate::lock::acquire(&path, flags.wait)?;
+    // Checked again under the lock: with --wait, another drive may have created it.
+    if !exists && std::fs::symlink_metadata(&path).is_ok() {
+        bail!(
+            "{} was created by another command while this one waited for it; drop the method flags to continue that run, or choose a new --state",
+            flags.state.display()
+        );
+    }
     let state = if !exists {
         let Some(config) = config else {
             bail!(

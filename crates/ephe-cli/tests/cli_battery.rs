@@ -1028,13 +1028,16 @@ fn round_two_bad_inputs_fail_cleanly_and_change_nothing() {
     assert!(changed(&before, &snapshot(&b.dir)).is_empty());
     for script in [
         "\"$EPHE\" demo > /dev/full",
-        "\"$EPHE\" demo --generations 200 | head -1",
+        "\"$EPHE\" demo --generations 20000 | head -1",
     ] {
         let o = shell(&format!("{script}; echo \"exit $?\" >&2"));
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!err.contains("panicked"), "{script}: {err}");
         b.count += 1;
     }
+    // A read-write /dev/null (Python's subprocess.DEVNULL) is not a closed stdout.
+    let o = shell(&format!("\"$EPHE\" status --state {state} 1<>/dev/null"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = shell("\"$EPHE\" demo > /dev/full");
     assert_eq!(
         o.status.code(),

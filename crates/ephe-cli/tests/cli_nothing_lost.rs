@@ -172,7 +172,9 @@ fn a_temporary_file_of_a_killed_write_is_cleaned_by_the_next_write() {
     let live = tmp
         .path()
         .join(format!(".run.json.ephe-tmp.{}.def456", std::process::id()));
-    let other = tmp.path().join(".other.json.ephe-tmp.1.xyz");
+    let other = tmp
+        .path()
+        .join(format!(".other.json.ephe-tmp.{gone_pid}.xyz"));
     for p in [&stale, &live, &other] {
         std::fs::write(p, "half a state").unwrap();
     }
@@ -220,7 +222,7 @@ fn drive_times_out_an_evaluator_that_does_not_read_a_large_request() {
             "1",
             "--",
             "sleep",
-            "1000",
+            "60",
         ],
         Duration::from_secs(60),
     );
@@ -243,9 +245,9 @@ fn drive_ends_the_processes_an_evaluator_started() {
         // The child's output goes nowhere: an inherited stderr would keep this test's
         // pipe open for as long as the escaped daemon lives.
         let spawn = if setsid {
-            "['setsid', 'sleep', '1000'], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL"
+            "['setsid', 'sleep', '60'], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL"
         } else {
-            "['sleep', '1000'], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL"
+            "['sleep', '60'], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL"
         };
         let script = format!(
             "import json, subprocess, sys\n\
@@ -288,12 +290,12 @@ fn a_timeout_restart_ends_the_hung_evaluators_children() {
     let pids = tmp.path().join("pids");
     let script = format!(
         "import json, subprocess, sys, time\n\
-         p = subprocess.Popen(['sleep', '1000'], stderr=subprocess.DEVNULL)\n\
+         p = subprocess.Popen(['sleep', '60'], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n\
          open({pids:?}, 'a').write(str(p.pid) + '\\n')\n\
          for line in sys.stdin:\n    \
              r = json.loads(line)\n    \
              if r['attempt'] == 0 and r['id'] == 1 and r['generation'] == 0 and len(open({pids:?}).read().split()) == 1:\n        \
-                 time.sleep(1000)\n    \
+                 time.sleep(60)\n    \
              print(json.dumps({{'id': r['id'], 'return': 1.0}}), flush=True)\n",
         pids = s(&pids)
     );
@@ -302,7 +304,7 @@ fn a_timeout_restart_ends_the_hung_evaluators_children() {
     args.extend_from_slice(EPHE_N3);
     args.extend_from_slice(&[
         "--timeout",
-        "2",
+        "10",
         "--grace",
         "0.5",
         "--",
@@ -384,4 +386,104 @@ fn drive_bounds_reply_lines_cuts_reasons_and_retries_nan() {
             .contains("not a finite number")),
         "{journal}"
     );
+}
+
+/// Ctrl-C (SIGINT to ephe alone: the evaluators are in their own groups) shuts the
+/// evaluators and what they started down, as an error does.
+#[test]
+fn an_interrupted_drive_shuts_its_evaluators_down() {
+    if !python_ok() {
+        eprintln!("skipped: python3 is not installed");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let pidfile = tmp.path().join("child.pid");
+    let script = format!(
+        "import subprocess, sys, time\n\
+         p = subprocess.Popen(['sleep', '60'], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n\
+         open({pidfile:?}, 'w').write(str(p.pid))\n\
+         sys.stdin.readline()\n\
+         time.sleep(60)\n",
+        pidfile = s(&pidfile)
+    );
+    let state = tmp.path().join("run.json");
+    let mut args = vec!["drive", "--state", s(&state), "--generations", "1"];
+    args.extend_from_slice(EPHE_N3);
+    args.extend_from_slice(&["--grace", "0.5", "--", "python3", "-c", &script]);
+    let mut child = bin()
+        .args(&args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = read_pid(&pidfile, Duration::from_secs(20));
+    let _ = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() && start.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let exited = child.try_wait().unwrap();
+    if exited.is_none() {
+        let _ = child.kill();
+    }
+    let o = child.wait_with_output().unwrap();
+    let child_alive = !dead(pid);
+    kill(pid);
+    assert_eq!(exited.and_then(|s| s.code()), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("interrupted"), "{}", stderr(&o));
+    assert!(
+        !child_alive,
+        "the evaluator's child outlived the interrupted drive"
+    );
+    assert!(!state.exists(), "an interrupted new run left a state");
+}
+
+/// `drive --wait` on a new path, while another command creates the run there, refuses to
+/// start a second run over it (the path is checked again under the lock).
+#[test]
+fn a_waiting_drive_does_not_overwrite_a_run_created_meanwhile() {
+    let tmp = tempfile::tempdir().unwrap();
+    let state = tmp.path().join("run.json");
+    let held = ephe::files::StateLock::acquire(&state, false).unwrap();
+    let mut args = vec![
+        "drive",
+        "--wait",
+        "--state",
+        s(&state),
+        "--generations",
+        "1",
+    ];
+    args.extend_from_slice(EPHE_N3);
+    args.extend_from_slice(&["--", "true"]);
+    let child = bin()
+        .args(&args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the drive is blocked on the lock (the kernel lists it as a waiter).
+    let start = Instant::now();
+    while !std::fs::read_to_string("/proc/locks").is_ok_and(|l| l.contains("->"))
+        && start.elapsed() < Duration::from_secs(10)
+    {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let config: ephe::MethodConfig = serde_json::from_value(serde_json::json!({
+        "method": "ephe", "initial_mean": [5.0, 5.0], "initial_std": 1.0
+    }))
+    .unwrap();
+    let run = ephe::state::State::new(config, 0).unwrap();
+    std::fs::write(&state, run.to_json().unwrap()).unwrap();
+    let before = std::fs::read(&state).unwrap();
+    drop(held);
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("created by another command"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(std::fs::read(&state).unwrap(), before);
 }

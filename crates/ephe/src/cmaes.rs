@@ -134,20 +134,23 @@ impl CmaesConfig {
         for i in 0..n {
             c[(i, i)] = (std[i] / sigma).powi(2);
         }
-        Cmaes::from_parts(CmaesState {
-            mean: self.initial_mean.clone(),
-            sigma,
-            covariance: c.as_slice().to_vec(),
-            path_sigma: vec![0.0; n],
-            path_c: vec![0.0; n],
-            generation: 0,
-            pending: None,
-            config: self,
-            basis: Dropped,
-            scales: Dropped,
-            std: Dropped,
-            params: Dropped,
-        })
+        Cmaes::assemble(
+            CmaesState {
+                mean: self.initial_mean.clone(),
+                sigma,
+                covariance: c.as_slice().to_vec(),
+                path_sigma: vec![0.0; n],
+                path_c: vec![0.0; n],
+                generation: 0,
+                pending: None,
+                config: self,
+                basis: Dropped,
+                scales: Dropped,
+                std: Dropped,
+                params: Dropped,
+            },
+            false,
+        )
         .map_err(crate::error::as_setting)
     }
 
@@ -346,6 +349,12 @@ impl Cmaes {
     /// positive sigma, paths, a sampling range within f64, pending candidates) and derives
     /// the strategy parameters and stds. No eigendecomposition is run here.
     fn from_parts(state: CmaesState) -> Result<Cmaes> {
+        Cmaes::assemble(state, true)
+    }
+
+    /// [`from_parts`](Cmaes::from_parts), with the positive-definiteness check only when
+    /// `check_definite` (a state from outside; built and updated ones are by construction).
+    fn assemble(state: CmaesState, check_definite: bool) -> Result<Cmaes> {
         let lambda = state.config.check()?;
         let n = state.config.initial_mean.len();
         state.config.initial_std.positive("initial_std", n)?;
@@ -376,8 +385,10 @@ impl Cmaes {
             return bad("the covariance's diagonal must be > 0");
         }
         // A C that is not positive definite has no real B D (its negative eigenvalues
-        // would be clamped to 0 and the search would silently lose directions).
-        if DMatrix::from_column_slice(n, n, c).cholesky().is_none() {
+        // would be clamped to 0 and the search would silently lose directions). Checked
+        // on states read from outside; the update keeps C positive definite (the active
+        // update's negative weights are rescaled for it), so `tell` skips the O(n^3) cost.
+        if check_definite && DMatrix::from_column_slice(n, n, c).cholesky().is_none() {
             return bad("the covariance is not positive definite");
         }
         let std: Vec<f64> = (0..n).map(|i| state.sigma * c[i * n + i].sqrt()).collect();
@@ -617,7 +628,8 @@ impl Optimizer for Cmaes {
         let c = (&c + c.transpose()) * 0.5;
         // The next state is checked as strictly as a loaded one: an overflowed C, sigma or
         // mean is an error and leaves this optimizer unchanged.
-        let next = Cmaes::from_parts(CmaesState {
+        let next = Cmaes::assemble(
+            CmaesState {
             config: st.config.clone(),
             mean,
             sigma: new_sigma,
@@ -630,7 +642,9 @@ impl Optimizer for Cmaes {
             scales: Dropped,
             std: Dropped,
             params: Dropped,
-        })
+            },
+            false,
+        )
         .map_err(|e| match e {
             // Name the real cause (an overflow, C no longer positive definite, ...).
             Error::InvalidState(cause) => Error::InvalidState(format!(

@@ -55,12 +55,15 @@ pub fn write_atomically(path: &Path, bytes: &[u8], durable: bool) -> Result<()> 
     #[cfg(unix)]
     let existing_mode = {
         use std::os::unix::fs::PermissionsExt;
-        // Created 0666 less the umask, like any new file (tempfile's default is 0600).
-        builder.permissions(std::fs::Permissions::from_mode(0o666));
-        std::fs::metadata(path)
+        let mode = std::fs::metadata(path)
             .ok()
             .filter(std::fs::Metadata::is_file)
-            .map(|m| m.permissions().mode() & 0o7777)
+            .map(|m| m.permissions().mode() & 0o7777);
+        // Created with the replaced file's mode (never wider; the umask may narrow it,
+        // and the exact mode is set below), else 0666 less the umask like any new file
+        // (tempfile's default is 0600).
+        builder.permissions(std::fs::Permissions::from_mode(mode.unwrap_or(0o666)));
+        mode
     };
     let mut tmp = builder
         .tempfile_in(dir)

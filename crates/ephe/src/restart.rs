@@ -32,6 +32,11 @@
 //! base method's), and the final mean of the best earlier run otherwise. A report's
 //! `mean` is that deployed mean, its `std` the current run's. [our choices]
 //!
+//! **Returns, batch by batch.** Each batch is checked when it is told, so an error always
+//! names a return of the batch just told. For EPHE with the paper's raw weights this means
+//! every return must be > 0 (the base method alone needs it of the elite only, which is
+//! known only once the generation is whole) [a deviation, for errors that can be fixed].
+//!
 //! **Constant batch size.** The optimizer hands out candidates in batches of the base
 //! population N whatever the current run's population (a multiple of N): a run of
 //! population f N takes f asks and tells per generation of its own, and updates when the
@@ -157,6 +162,11 @@ impl RestartsConfig {
     /// Checks every setting and builds the optimizer.
     pub fn build(self) -> Result<Restarts> {
         self.check()?;
+        // Finite differences keep a fixed perturbation: a std ratio could never fire.
+        // Checked when a run is built, not when one is loaded (older states still load).
+        if matches!(*self.base, MethodConfig::Fd(_)) && self.min_std_ratio > 0.0 {
+            return Err(Error::InvalidSetting("restarts: finite differences keep a fixed perturbation, so min_std_ratio can never fire; set min_std_ratio = 0 (patience and tol_fun work)".into()));
+        }
         let current = self.base.clone().build()?;
         let batch = current.population();
         let initial_scale = scale_of(&current).unwrap_or(0.0);
@@ -203,10 +213,6 @@ impl RestartsConfig {
         }
         if self.tol_fun_generations == 0 {
             return bad("restarts: tol_fun_generations must be at least 1".into());
-        }
-        // Finite differences keep a fixed perturbation: a std ratio could never fire.
-        if matches!(*self.base, MethodConfig::Fd(_)) && self.min_std_ratio > 0.0 {
-            return bad("restarts: finite differences keep a fixed perturbation, so min_std_ratio can never fire; set min_std_ratio = 0 (patience and tol_fun work)".into());
         }
         Ok(())
     }
