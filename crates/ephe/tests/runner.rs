@@ -402,3 +402,49 @@ fn minimize_on_a_cost_is_maximize_on_its_negation_bit_for_bit() {
     let v = serde_json::to_value(EpheConfig::new(vec![0.0], 1.0)).unwrap();
     assert!(v.get("minimize").is_none(), "{v}");
 }
+
+/// A checkpoint written at the generation where a stop rule fires (the checkpoint is
+/// written before the rules are read) resumes to a run that stops there, not one later.
+#[test]
+fn a_run_resumed_at_its_stopping_generation_stops_there() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ck.json");
+    let rules = StopRules {
+        target_return: Some(-0.02),
+        ..StopRules::generations(200)
+    };
+    let mut whole = ephe();
+    let out = Runner::new(&mut whole)
+        .stop(rules.clone())
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    assert_eq!(out.stop, StopReason::TargetReached);
+    let stop_at = out.progress.generations;
+    assert!(stop_at > 2, "{stop_at}");
+
+    // The same run, killed (here: stopped by an observer) right after that generation's
+    // checkpoint.
+    let mut cut = ephe();
+    Runner::new(&mut cut)
+        .stop(rules.clone())
+        .observe(Checkpointer::new(&path))
+        .observe(|_: &ephe::Report, _: &ephe::Ephe, p: &Progress| {
+            Ok(if p.generations == stop_at {
+                Control::Stop("killed".into())
+            } else {
+                Control::Continue
+            })
+        })
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    let ck: Checkpoint<ephe::Ephe> = Checkpoint::load(&path).unwrap();
+    let mut resumed = ck.optimizer;
+    let out = Runner::new(&mut resumed)
+        .stop(rules)
+        .resume(ck.progress)
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    assert_eq!(out.stop, StopReason::TargetReached);
+    assert!(out.reports.is_empty(), "ran {} more", out.reports.len());
+    assert_eq!(resumed, whole);
+}

@@ -31,7 +31,7 @@ mod stop;
 pub use legacy::{RunOptions, generation, generation_batched, run};
 pub use objective::{Batched, EvalContext, Objective, Outcome, Parallel, Sequential};
 pub use observer::{Checkpoint, Checkpointer, Control, Csv, JsonLines, Observer};
-pub use progress::Progress;
+pub use progress::{LastGeneration, Progress};
 pub use stop::{StopReason, StopRules, TOL_FUN_HISTORY};
 
 use crate::error::{Error, Result};
@@ -210,6 +210,19 @@ impl<'a, O: Optimizer + ?Sized> Runner<'a, O> {
         }
         let mut reports = Vec::new();
         let population = self.optimizer.population() as u64;
+        // A resumed run whose last generation already met a rule stops where the
+        // uninterrupted run stopped (the checkpoint is written before the rules are read).
+        if let Some(last) = self.progress.last
+            && let Some(reason) = self
+                .rules
+                .after_generation(&last, self.optimizer, &self.progress)
+        {
+            return Ok(RunOutcome {
+                reports,
+                stop: reason,
+                progress: self.progress,
+            });
+        }
         let stop = loop {
             if let Some(reason) = self.rules.before_generation(&self.progress, population) {
                 break reason;
@@ -229,9 +242,10 @@ impl<'a, O: Optimizer + ?Sized> Runner<'a, O> {
                     stopped.get_or_insert(message);
                 }
             }
+            let last = LastGeneration::of(&g.report);
             let after = self
                 .rules
-                .after_generation(&g.report, self.optimizer, &self.progress);
+                .after_generation(&last, self.optimizer, &self.progress);
             reports.push(g.report);
             if let Some(message) = stopped {
                 break StopReason::Observer { message };

@@ -8,6 +8,29 @@ use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
+/// The figures of a generation's report that the stop rules read.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LastGeneration {
+    /// Its largest (oriented) return.
+    pub max_return: f64,
+    /// Its smallest (oriented) return.
+    pub min_return: f64,
+    /// The mean of the stds after its update (None for a method without a std).
+    pub mean_std: Option<f64>,
+}
+
+impl LastGeneration {
+    /// The figures of `report`.
+    pub fn of(report: &Report) -> Self {
+        LastGeneration {
+            max_return: report.returns.max,
+            min_return: report.returns.min,
+            mean_std: report.std.as_ref().map(|_| report.mean_std()),
+        }
+    }
+}
+
 /// The run's counters (serialised in checkpoints; the clock is not).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Progress {
@@ -25,6 +48,11 @@ pub struct Progress {
     pub best_generation: u64,
     /// The best returns of the last generations, oldest first (for TolFun).
     pub recent_best: VecDeque<f64>,
+    /// What the stop rules read of the last generation's report, so that a run resumed
+    /// from a checkpoint of the generation at which a rule fired stops there too (None
+    /// before the first generation, and in older checkpoints).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last: Option<LastGeneration>,
     /// When this process started the run.
     #[serde(skip, default = "Instant::now")]
     pub started: Instant,
@@ -40,6 +68,7 @@ impl Default for Progress {
             best_params: None,
             best_generation: 0,
             recent_best: VecDeque::new(),
+            last: None,
             started: Instant::now(),
         }
     }
@@ -56,6 +85,7 @@ impl PartialEq for Progress {
             &self.best_params,
             self.best_generation,
             &self.recent_best,
+            self.last,
         ) == (
             o.generations,
             o.episodes,
@@ -64,6 +94,7 @@ impl PartialEq for Progress {
             &o.best_params,
             o.best_generation,
             &o.recent_best,
+            o.last,
         )
     }
 }
@@ -116,6 +147,16 @@ impl Progress {
                 super::stop::TOL_FUN_HISTORY
             ));
         }
+        if let Some(l) = &self.last
+            && (self.generations == 0
+                || !l.max_return.is_finite()
+                || !l.min_return.is_finite()
+                || l.mean_std.is_some_and(|s| !s.is_finite()))
+        {
+            return bad(
+                "the last generation's figures must be finite and follow a told generation".into(),
+            );
+        }
         Ok(())
     }
 
@@ -129,6 +170,7 @@ impl Progress {
             self.best_params = Some(report.best_candidate.clone());
             self.best_generation = self.generations;
         }
+        self.last = Some(LastGeneration::of(report));
         self.recent_best.push_back(report.returns.max);
         if self.recent_best.len() > super::stop::TOL_FUN_HISTORY {
             self.recent_best.pop_front();

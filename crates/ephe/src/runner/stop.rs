@@ -4,8 +4,8 @@
 //! Every rule is off unless set. They are checked in the order of the fields below, and the
 //! first that holds ends the run.
 
-use super::progress::Progress;
-use crate::optimizer::{Optimizer, Report};
+use super::progress::{LastGeneration, Progress};
+use crate::optimizer::Optimizer;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
@@ -175,16 +175,16 @@ impl StopRules {
     /// The rule that holds after a generation's report, if any.
     pub(crate) fn after_generation<O: Optimizer + ?Sized>(
         &self,
-        report: &Report,
+        last: &LastGeneration,
         optimizer: &O,
         p: &Progress,
     ) -> Option<StopReason> {
-        if self.target_return.is_some_and(|t| report.returns.max >= t) {
+        if self.target_return.is_some_and(|t| last.max_return >= t) {
             return Some(StopReason::TargetReached);
         }
         if self
             .min_std
-            .is_some_and(|m| report.std.is_some() && report.mean_std() < m)
+            .is_some_and(|m| last.mean_std.is_some_and(|s| s < m))
         {
             return Some(StopReason::SigmaBelow);
         }
@@ -195,7 +195,7 @@ impl StopRules {
             return Some(StopReason::NoImprovement);
         }
         if let Some(tol) = self.tol_fun
-            && report.returns.max - report.returns.min < tol
+            && last.max_return - last.min_return < tol
             && p.recent_best.len() >= TOL_FUN_HISTORY
         {
             let (lo, hi) = p
