@@ -28,6 +28,15 @@ impl StateFlags {
     fn path(&self) -> Result<PathBuf> {
         Ok(ephe::files::resolve(&self.state)?)
     }
+
+    /// The resolved path of an existing state (see [`existing_state`]) and its lock, held
+    /// for the rest of the command: what `ask` and `tell` start with.
+    fn lock_existing(&self) -> Result<(PathBuf, crate::lock::StateLock)> {
+        let path = self.path()?;
+        existing_state(&path)?;
+        let lock = crate::lock::acquire(&path, self.wait)?;
+        Ok((path, lock))
+    }
 }
 
 /// Checks that `path` (resolved) is an existing regular file before anything is created
@@ -222,21 +231,18 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
     crate::protocol::check_set_aside(&path)?;
     let s = State::new(config, method.episode_seed)?;
     print_line(&serde_json::to_string_pretty(&status(&s))?)?;
-    let state = &path;
-    if let Some(old) = set_aside(state)? {
+    if let Some(old) = set_aside(&path)? {
         eprintln!(
             "the previous run is kept as {} (and its journal beside it)",
             old.display()
         );
     }
-    crate::protocol::save(&s, state)
+    crate::protocol::save(&s, &path)
 }
 
 /// `ephe ask`: prints the pending candidates (drawing them first if needed).
 pub fn ask(flags: &StateFlags) -> Result<()> {
-    let path = flags.path()?;
-    existing_state(&path)?;
-    let _lock = crate::lock::acquire(&path, flags.wait)?;
+    let (path, _lock) = flags.lock_existing()?;
     let mut s = crate::protocol::load(&path)?;
     let had_pending = ephe::Optimizer::pending(&s.optimizer).is_some();
     let out = s.ask();
@@ -259,9 +265,7 @@ pub fn tell(flags: &StateFlags, returns: &Path) -> Result<()> {
         read_file_bounded(returns, MAX_INPUT_BYTES)
             .with_context(|| format!("reading the returns from {}", returns.display()))?
     };
-    let path = flags.path()?;
-    existing_state(&path)?;
-    let _lock = crate::lock::acquire(&path, flags.wait)?;
+    let (path, _lock) = flags.lock_existing()?;
     tell_command(&path, &text).map(drop)
 }
 
