@@ -1,112 +1,37 @@
-//! The experiment's figures: learning curves (Figs. 1, 2, 4, 7-9), success bars (Table 1),
-//! final parameters (Fig. 5), trajectories (Fig. 6) and the learning-rate sweep.
+//! The experiment's own figures: trajectories (Fig. 6) and the learning-rate sweep. The
+//! learning curves (Figs. 1, 2, 4, 7-9), success bars (Table 1) and final parameters
+//! (Fig. 5) are the generic layout's ([`ephe_report::Results::write_figures`]).
 
 use super::output::MethodSummary;
 use super::run::RunResult;
 use super::spec::{ExperimentSpec, TrajectoriesSpec};
-use crate::plot::{BarChart, LineChart, Panels, Series, StripPanels, save};
-use crate::stats::{mean, std_error, wilson};
 use anyhow::{Context, Result};
 use ephe::Optimizer;
 use ephe::seed::{self, Stream};
 use ephe_envs::{Episode, Task};
+use ephe_report::plot::{LineChart, Panels, Series, save};
+use ephe_report::stats::{mean, std_error};
 use rand_distr::{Distribution, Normal};
 use std::path::{Path, PathBuf};
 
-/// Mean +- standard error curves, one series per method.
-fn curve_chart(
-    title: String,
-    y_label: &str,
-    summaries: &[MethodSummary],
-    pick: impl Fn(&MethodSummary) -> &Vec<(f64, f64)>,
-) -> LineChart {
-    LineChart {
-        title,
-        x_label: "iteration".into(),
-        y_label: y_label.into(),
-        series: summaries
-            .iter()
-            .map(|s| {
-                let c = pick(s);
-                Series {
-                    label: s.label.clone(),
-                    points: c
-                        .iter()
-                        .enumerate()
-                        .map(|(i, (m, _))| ((i + 1) as f64, *m))
-                        .collect(),
-                    band: Some(c.iter().map(|(m, e)| (m - e, m + e)).collect()),
-                }
-            })
-            .collect(),
-    }
-}
-
-/// Writes every figure the experiment asks for; returns the files written.
-pub fn write_all(
+/// Writes the experiment's own figures (the generic ones are [`ephe_report`]'s): the
+/// learning-rate sweep and the sampled trajectories, when the spec asks for them; returns
+/// the files written. `tag` and `note` are the generic figures' (see
+/// [`ephe_report::Results::tag`]).
+pub fn write_extra(
     spec: &ExperimentSpec,
     results: &[RunResult],
     summaries: &[MethodSummary],
-    hash: &str,
+    (tag, note): (&str, &str),
     dir: &Path,
 ) -> Result<Vec<PathBuf>> {
-    let tag = format!("({} runs)", spec.runs);
-    let note = format!("ephe, config sha256 {hash}");
     let mut files = Vec::new();
-    let train = curve_chart(
-        format!("{}: return per iteration, mean ± s.e. {tag}", spec.title),
-        "return",
-        summaries,
-        |s| &s.train,
-    );
-    files.extend(save(&train, dir, "curves", &note)?);
-    let eval = curve_chart(
-        format!("{}: the mean policy, evaluated {tag}", spec.title),
-        "evaluation return",
-        summaries,
-        |s| &s.eval,
-    );
-    files.extend(save(&eval, dir, "eval_curves", &note)?);
-    if spec.figures.success {
-        let bars = BarChart {
-            title: format!("{}: successful runs, 95 % Wilson {tag}", spec.title),
-            y_label: "success rate".into(),
-            bars: summaries
-                .iter()
-                .map(|s| {
-                    let (lo, hi) = wilson(s.successes, s.runs);
-                    (s.label.clone(), s.successes as f64 / s.runs as f64, lo, hi)
-                })
-                .collect(),
-            references: spec.methods.iter().map(|m| m.paper_success).collect(),
-        };
-        files.extend(save(&bars, dir, "success", &note)?);
-    }
-    if spec.figures.parameters {
-        let names = spec.task.param_names();
-        let strips = StripPanels {
-            title: format!("{}: final parameters of each run {tag}", spec.title),
-            groups: spec.labels(),
-            panels: names
-                .iter()
-                .enumerate()
-                .map(|(p, name)| {
-                    let groups = summaries
-                        .iter()
-                        .map(|s| s.final_params.iter().map(|v| v[p]).collect())
-                        .collect();
-                    (name.clone(), groups)
-                })
-                .collect(),
-        };
-        files.extend(save(&strips, dir, "parameters", &note)?);
-    }
     if spec.figures.sweep {
         files.extend(save(
-            &sweep_chart(spec, summaries, &tag),
+            &sweep_chart(spec, summaries, tag),
             dir,
             "sweep",
-            &note,
+            note,
         )?);
     }
     if let Some(t) = &spec.figures.trajectories {
@@ -115,7 +40,7 @@ pub fn write_all(
             &trajectory_panels(spec, t, &episodes),
             dir,
             "trajectories",
-            &note,
+            note,
         )?);
     }
     Ok(files)

@@ -91,7 +91,7 @@ fn progress_bar(name: &str) -> ProgressBar {
 
 /// Runs one experiment and writes its outputs; None when `stop_after` interrupted it.
 pub fn run_spec(spec: &ExperimentSpec, args: &RunArgs) -> Result<Option<Finished>> {
-    let (config_text, hash) = output::config_and_hash(spec)?;
+    let (_, hash) = output::config_and_hash(spec)?;
     let dir = args.out.join(&spec.name);
     let checkpoints = dir.join(".checkpoint");
     let marker = checkpoints.join("config-sha256");
@@ -135,29 +135,25 @@ pub fn run_spec(spec: &ExperimentSpec, args: &RunArgs) -> Result<Option<Finished
         return Ok(None);
     };
     let seconds = start.elapsed().as_secs_f64();
-    atomic_write(&dir.join("config.toml"), config_text.as_bytes())?;
+    let layout = output::results_spec(spec)?;
+    let records = output::records(spec, &results);
+    let report = ephe_report::Results::new(&layout, &records)?;
+    report.write_data(&dir)?;
+    let mut files = report.write_figures(&dir)?;
+    let summaries = report.summaries.clone();
+    let (tag, note) = (report.tag(), report.note());
+    files.extend(figures::write_extra(
+        spec,
+        &results,
+        &summaries,
+        (&tag, &note),
+        &dir,
+    )?);
     atomic_write(
-        &dir.join("curves.csv"),
-        output::curves_csv(spec, &results, &hash)?.as_bytes(),
+        &dir.join("timing.json"),
+        ephe_report::timing_json(seconds, layout.threads).as_bytes(),
     )?;
-    atomic_write(
-        &dir.join("final.csv"),
-        output::final_csv(spec, &results, &hash)?.as_bytes(),
-    )?;
-    let summaries = output::summarise(spec, &results);
-    let files = figures::write_all(spec, &results, &summaries, &hash, &dir)?;
-    atomic_write(&dir.join("timing.json"), timing_json(seconds).as_bytes())?;
-    let info = summary::SummaryInfo {
-        hash: &hash,
-        figures: files
-            .iter()
-            .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
-            .collect(),
-    };
-    atomic_write(
-        &dir.join("summary.md"),
-        summary::markdown(spec, &summaries, &info).as_bytes(),
-    )?;
+    report.write_summary(&dir, &files, &summary::extra_markdown(spec, &summaries))?;
     std::fs::remove_dir_all(&checkpoints)
         .with_context(|| format!("removing checkpoints in {}", checkpoints.display()))?;
     let verdicts = summary::verdicts(spec, &summaries);
@@ -184,16 +180,10 @@ pub fn experiment_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// `timing.json`: the wall time and the thread count, the only figures of a run that
-/// depend on the machine, in a file of their own.
+/// `timing.json`: the wall time and the thread count (rayon's pool), the only figures of a
+/// run that depend on the machine, in a file of their own.
 pub fn timing_json(seconds: f64) -> String {
-    let mut text = serde_json::json!({
-        "seconds": (seconds * 1000.0).round() / 1000.0,
-        "threads": rayon::current_num_threads(),
-    })
-    .to_string();
-    text.push('\n');
-    text
+    ephe_report::timing_json(seconds, Some(rayon::current_num_threads()))
 }
 
 /// `results/README.md`: one line per experiment with its key figures and links.

@@ -1,34 +1,11 @@
-//! `summary.md`: the tables a reader wants, and each of the paper's claims checked against
-//! our numbers, agreeing or not.
+//! The experiment's part of `summary.md` (the generic tables are [`ephe_report`]'s): each
+//! of the paper's claims checked against our numbers, agreeing or not, and the discussion.
 
 use super::output::MethodSummary;
 use super::spec::{Claim, ExperimentSpec};
-use crate::stats::{mean, std_error, wilson};
+use ephe_report::layout::pm;
+use ephe_report::stats::wilson;
 use std::fmt::Write;
-
-/// The iterations reported in the curve table (those the run reached), plus the last.
-pub fn report_iterations(iterations: u64) -> Vec<u64> {
-    let mut its: Vec<u64> = [1, 10, 30, 50, 100]
-        .into_iter()
-        .filter(|&i| i <= iterations)
-        .collect();
-    if its.last() != Some(&iterations) {
-        its.push(iterations);
-    }
-    its
-}
-
-fn pm(v: (f64, f64)) -> String {
-    format!("{:.1} ± {:.1}", v.0, v.1)
-}
-
-/// What the summary needs besides the spec and the aggregates.
-pub struct SummaryInfo<'a> {
-    /// Config hash.
-    pub hash: &'a str,
-    /// The figure files, relative to the experiment directory.
-    pub figures: Vec<String>,
-}
 
 /// The verdict on one claim, with the numbers behind it.
 #[derive(Debug, Clone)]
@@ -237,92 +214,10 @@ pub fn verdicts(spec: &ExperimentSpec, sums: &[MethodSummary]) -> Vec<Verdict> {
         .collect()
 }
 
-/// A table of one curve (mean ± s.e. per iteration) at the iterations `its`, a row per
-/// method.
-fn curve_table(
-    s: &mut String,
-    sums: &[MethodSummary],
-    its: &[u64],
-    curve: impl Fn(&MethodSummary) -> &[(f64, f64)],
-) {
-    let _ = write!(s, "| method |");
-    for i in its {
-        let _ = write!(s, " it. {i} |");
-    }
-    let _ = write!(s, "\n|---|");
-    for _ in its {
-        let _ = write!(s, "---:|");
-    }
-    s.push('\n');
-    for m in sums {
-        let _ = write!(s, "| {} |", m.label);
-        for &i in its {
-            let _ = write!(s, " {} |", pm(curve(m)[i as usize - 1]));
-        }
-        s.push('\n');
-    }
-}
-
-/// Writes the summary as Markdown.
-pub fn markdown(spec: &ExperimentSpec, sums: &[MethodSummary], info: &SummaryInfo) -> String {
+/// The experiment's sections of `summary.md`, after the generic tables: the paper's claims
+/// checked against our numbers, and the developers' discussion.
+pub fn extra_markdown(spec: &ExperimentSpec, sums: &[MethodSummary]) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "# {}\n", spec.title);
-    if !spec.description.is_empty() {
-        let _ = writeln!(s, "{}\n", spec.description.trim());
-    }
-    let _ = writeln!(
-        s,
-        "Task `{}`; {} runs of {} iterations per method; seed {}; config sha256 `{}` \
-         (`config.toml`). The run's wall time is in `timing.json`, kept out of this file so \
-         that every result file is the same, byte for byte, at any thread count.\n",
-        spec.task.name(),
-        spec.runs,
-        spec.iterations,
-        spec.seed,
-        info.hash,
-    );
-    let its = report_iterations(spec.iterations);
-    let _ = writeln!(
-        s,
-        "## Learning curves\n\nMean return of each iteration's episodes, mean ± standard error over the runs \
-         (the quantity of the paper's curves).\n"
-    );
-    curve_table(&mut s, sums, &its, |m| &m.train);
-    let _ = writeln!(
-        s,
-        "\n## Evaluation curves\n\nEvaluation return of the mean policy (the deployed one) after each \
-         iteration, on the task's evaluation protocol, mean ± standard error over the runs.\n"
-    );
-    curve_table(&mut s, sums, &its, |m| &m.eval);
-    let _ = writeln!(
-        s,
-        "\n## Final policies\n\nThe final mean (theta for FD) on the task's evaluation protocol; a run \
-         succeeds when at least 9 of its 10 evaluation episodes succeed.\n"
-    );
-    let _ = writeln!(
-        s,
-        "| method | evaluation return | successful runs | rate (95 % Wilson) | paper | diverged runs | final mean std |"
-    );
-    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|");
-    for (m, spec_m) in sums.iter().zip(&spec.methods) {
-        let (lo, hi) = wilson(m.successes, m.runs);
-        let _ = writeln!(
-            s,
-            "| {} | {} | {}/{} | {:.0} % ({:.0}-{:.0} %) | {} | {} | {:.3e} |",
-            m.label,
-            pm((mean(&m.final_eval), std_error(&m.final_eval))),
-            m.successes,
-            m.runs,
-            100.0 * m.successes as f64 / m.runs as f64,
-            100.0 * lo,
-            100.0 * hi,
-            spec_m
-                .paper_success
-                .map_or("-".into(), |p| format!("{:.0} %", 100.0 * p)),
-            m.diverged,
-            m.std.last().copied().unwrap_or(f64::NAN),
-        );
-    }
     let verdicts = verdicts(spec, sums);
     if !verdicts.is_empty() {
         let _ = writeln!(s, "\n## The paper's claims\n");
@@ -340,13 +235,5 @@ pub fn markdown(spec: &ExperimentSpec, sums: &[MethodSummary], info: &SummaryInf
             spec.seed
         );
     }
-    let _ = writeln!(s, "\n## Figures\n");
-    for f in info.figures.iter().filter(|f| f.ends_with(".png")) {
-        let _ = writeln!(s, "![{f}]({f})\n");
-    }
-    let _ = writeln!(
-        s,
-        "Data: `curves.csv` (one row per method, run and iteration) and `final.csv` (each run's final parameters)."
-    );
     s
 }
