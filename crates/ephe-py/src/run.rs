@@ -20,7 +20,7 @@
 
 use crate::error;
 use crate::state::{PyState, report_dict, to_python};
-use ephe::runner::{Control, EvalContext, JsonLines, Outcome, Progress, Runner, StopRules};
+use ephe::runner::{Control, Csv, EvalContext, JsonLines, Outcome, Progress, Runner, StopRules};
 use ephe::state::State;
 use ephe::{Error, Report};
 use numpy::ndarray::Array2;
@@ -170,6 +170,39 @@ fn evaluate(
     Ok(outcomes)
 }
 
+/// The evaluation of the mean: `evaluate(mean, seeds)` from Python, one float or None per
+/// seed (anything else, or an exception, ends the run: evaluation episodes are not retried).
+fn evaluation(
+    py: Python<'_>,
+    evaluate: &Py<PyAny>,
+    mean: &[f64],
+    seeds: &[u64],
+) -> PyResult<Vec<Option<f64>>> {
+    let answer = evaluate.bind(py).call1((
+        PyArray1::from_slice(py, mean),
+        PyArray1::from_slice(py, seeds),
+    ))?;
+    let mut returns = Vec::with_capacity(seeds.len());
+    for item in answer.try_iter()? {
+        let item = item?;
+        if item.is_none() {
+            returns.push(None);
+        } else if item.is_instance_of::<PyBool>() {
+            return Err(error(
+                "the evaluation returned a bool; return one float (or None) per seed",
+            ));
+        } else {
+            returns.push(Some(item.extract::<f64>().map_err(|_| {
+                error(format!(
+                    "the evaluation returned {}, not a number; return one float (or None) per seed",
+                    item.repr().map(|r| r.to_string()).unwrap_or_default()
+                ))
+            })?));
+        }
+    }
+    Ok(returns)
+}
+
 /// After a generation: the Python optimizer gets the state as it is now (so that the
 /// callback, `end_generation` and the objective see the told generations) and, when the
 /// checkpoint was just written, that file as its origin (`saved`: the path and the text),
@@ -227,7 +260,8 @@ fn notify(
     state, objective, *, batch = false, max_generations = None, max_episodes = None,
     target_return = None, max_time = None, min_std = None, patience = None, tol_fun = None,
     tol_x = None, max_condition = None, max_invalid = 3, checkpoint = None, callback = None,
-    resume = true, log = None, end_generation = None, state_dict = None, load_state_dict = None
+    resume = true, log = None, end_generation = None, state_dict = None, load_state_dict = None,
+    evaluate_mean = None, eval_every = 0, eval_episodes = 0
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn run(
@@ -252,6 +286,9 @@ pub fn run(
     end_generation: Option<Py<PyAny>>,
     state_dict: Option<Py<PyAny>>,
     load_state_dict: Option<Py<PyAny>>,
+    evaluate_mean: Option<Py<PyAny>>,
+    eval_every: u64,
+    eval_episodes: usize,
 ) -> PyResult<Py<PyDict>> {
     let max_time = max_time
         .map(|s| {
@@ -298,20 +335,26 @@ pub fn run(
     if let (true, Some(saved)) = (resume, &inner.objective) {
         let Some(load) = &load_state_dict else {
             return Err(error(
-                "the state holds its objective's own state (the `objective` section, e.g. a                  gymnasium normaliser) but this objective has no load_state_dict(); pass the                  kind of objective that wrote it, or resume=False to start the loop afresh",
+                "the state holds its objective's own state (the `objective` section, e.g. a \
+                 gymnasium normaliser) but this objective has no load_state_dict(); pass the \
+                 kind of objective that wrote it, or resume=False to start the loop afresh",
             ));
         };
         load.bind(py).call1((to_python(py, saved)?,))?;
     }
-    // The log: appended to, one line per generation, flushed (lines past the state were
-    // dropped by the Python side before).
+    // The log: appended to, one line (or CSV row) per generation, flushed (lines past the
+    // state were dropped by the Python side before). A `.csv` path is the CSV log, its
+    // header written when the file is new or empty.
     let log_file = log
         .map(|p| {
-            std::fs::OpenOptions::new()
+            let file = std::fs::OpenOptions::new()
                 .create(true)
                 .append(true)
                 .open(&p)
-                .map_err(|e| error(format!("cannot open the log {}: {e}", p.display())))
+                .map_err(|e| error(format!("cannot open the log {}: {e}", p.display())))?;
+            let csv = p.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv"));
+            let empty = file.metadata().map(|m| m.len() == 0).unwrap_or(true);
+            Ok::<_, PyErr>((file, csv, empty))
         })
         .transpose()?;
     let root = inner.episode_seed;
@@ -334,59 +377,92 @@ pub fn run(
                 )
             })
         };
-        let observer = |report: &Report, state: &State, progress: &Progress| -> ephe::Result<Control> {
-            let stop = |e: PyErr| failure.borrow_mut().stop(e);
-            // The objective sees the told generation, ends it (the normaliser's update),
-            // and its state goes into the state file with the loop's progress.
-            let mut state = state.with_progress(progress);
-            state.objective = Python::attach(|py| -> PyResult<_> {
-                target
-                    .bind(py)
-                    .try_borrow_mut()
-                    .map_err(|e| error(format!("the optimizer is in use: {e}")))?
-                    .set_inner(state.clone());
-                if let Some(end) = &end_generation {
-                    end.bind(py).call0()?;
-                }
-                state_dict
-                    .as_ref()
-                    .map(|f| {
-                        let d = f.bind(py).call0()?;
-                        pythonize::depythonize(&d).map_err(|e| {
-                            error(format!(
-                                "the objective's state_dict() is not plain data (dicts, lists,                                  numbers, strings, None): {e}"
-                            ))
+        let observer =
+            |report: &Report, state: &State, progress: &Progress| -> ephe::Result<Control> {
+                let stop = |e: PyErr| failure.borrow_mut().stop(e);
+                // The objective's state (after its end_generation, which the runner called)
+                // goes into the state file with the loop's progress.
+                let mut state = state.with_progress(progress);
+                state.objective = Python::attach(|py| -> PyResult<_> {
+                    target
+                        .bind(py)
+                        .try_borrow_mut()
+                        .map_err(|e| error(format!("the optimizer is in use: {e}")))?
+                        .set_inner(state.clone());
+                    // A state_dict() of None: the objective has no state to keep (no section).
+                    state_dict
+                        .as_ref()
+                        .map(|f| f.bind(py).call0())
+                        .transpose()?
+                        .filter(|d| !d.is_none())
+                        .map(|d| {
+                            pythonize::depythonize(&d).map_err(|e| {
+                                error(format!(
+                                    "the objective's state_dict() is not plain data (dicts, lists, \
+                                 numbers, strings, None): {e}"
+                                ))
+                            })
                         })
-                    })
-                    .transpose()
-            })
-            .map_err(stop)?;
-            let state = &state;
-            *last.borrow_mut() = Some(state.clone());
-            let written = match &checkpoint_path {
-                Some(path) => {
-                    let text = state.to_json()?;
-                    ephe::files::write_atomically(path, text.as_bytes(), true)
-                        .map_err(|e| stop(error(e)))?;
-                    Some((path.as_path(), text))
+                        .transpose()
+                })
+                .map_err(stop)?;
+                let state = &state;
+                *last.borrow_mut() = Some(state.clone());
+                let written = match &checkpoint_path {
+                    Some(path) => {
+                        let text = state.to_json()?;
+                        ephe::files::write_atomically(path, text.as_bytes(), true)
+                            .map_err(|e| stop(error(e)))?;
+                        Some((path.as_path(), text))
+                    }
+                    None => None,
+                };
+                let saved = written.as_ref().map(|(p, t)| (*p, t.as_str()));
+                let control = Python::attach(|py| {
+                    notify(py, callback.as_ref(), &target, report, state, saved)
+                });
+                if let Some((_, text)) = written {
+                    *last_text.borrow_mut() = Some(text);
                 }
-                None => None,
+                control.map_err(stop)
             };
-            let saved = written.as_ref().map(|(p, t)| (*p, t.as_str()));
-            let control =
-                Python::attach(|py| notify(py, callback.as_ref(), &target, report, state, saved));
-            if let Some((_, text)) = written {
-                *last_text.borrow_mut() = Some(text);
-            }
-            control.map_err(stop)
-        };
         let mut runner = Runner::new(&mut inner)
             .episode_seed(root)
             .stop(rules)
             .max_invalid(max_invalid)
             .resume(progress);
-        if let Some(file) = log_file {
-            runner = runner.observe(JsonLines(file));
+        // The objective ends each told generation (the normaliser's update) before the
+        // evaluation of the mean, the log and the checkpoint.
+        if let Some(end) = &end_generation {
+            runner = runner.end_generation(|state: &State, progress: &Progress| {
+                // The objective sees the told generation (the Python optimizer is set to it).
+                Python::attach(|py| -> PyResult<()> {
+                    target
+                        .bind(py)
+                        .try_borrow_mut()
+                        .map_err(|e| error(format!("the optimizer is in use: {e}")))?
+                        .set_inner(state.with_progress(progress));
+                    end.bind(py).call0().map(drop)
+                })
+                .map_err(|e| failure.borrow_mut().stop(e))
+            });
+        }
+        if let Some(evaluate_mean) = &evaluate_mean {
+            runner = runner.evaluate_every(eval_every, eval_episodes, |mean, seeds| {
+                Python::attach(|py| evaluation(py, evaluate_mean, mean, seeds))
+                    .map_err(|e| failure.borrow_mut().stop(e))
+            });
+        }
+        match log_file {
+            Some((file, true, empty)) => {
+                runner = runner.observe(if empty {
+                    Csv::new(file)
+                } else {
+                    Csv::appending(file)
+                });
+            }
+            Some((file, false, _)) => runner = runner.observe(JsonLines(file)),
+            None => {}
         }
         let outcome = runner.observe(observer).run(&mut objective);
         // The state keeps the last observed generation's progress and objective state.
@@ -444,5 +520,8 @@ pub fn run(
     d.set_item("episodes", out.progress.episodes)?;
     d.set_item("invalid", out.progress.invalid_episodes)?;
     d.set_item("generations", out.progress.generations)?;
+    let evaluations = pythonize::pythonize(py, &out.progress.evaluations)
+        .map_err(|e| error(format!("cannot convert the evaluations: {e}")))?;
+    d.set_item("evaluations", evaluations)?;
     Ok(d.unbind())
 }

@@ -6,7 +6,6 @@ the end. CartPole-v1 and synthetic objectives only (MuJoCo is for the benchmark)
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import signal
@@ -73,11 +72,10 @@ def in_process(generations: int, seed: int = 3) -> ephe.Optimizer:
     """The reference: the same run with the evaluator in this process (ephe.optimize)."""
     opt = fresh(seed)
     ephe.optimize(cartpole(), opt, generations=generations)
-    # Without the objective section (the normaliser), which the Ray loop keeps in its
-    # sidecar: the optimizer, its best, last report and the loop's progress, bit for bit.
-    d = json.loads(opt.to_json())
-    assert d.pop("objective")["normalizer"]["count"] > 0
-    return ephe.from_json(json.dumps(d))
+    # The whole state: the optimizer, its best, last report, the loop's progress and the
+    # objective section (the normaliser, merged from the actors' moments), bit for bit.
+    assert opt.objective["normalizer"]["count"] > 0
+    return opt
 
 
 def test_same_curve_with_one_and_two_actors_as_in_process(ray_session: Any) -> None:
@@ -286,16 +284,25 @@ def test_a_run_resumed_from_its_checkpoint_ends_as_an_uninterrupted_one(
     ray_session: Any, tmp_path: Path
 ) -> None:
     straight = fresh()
-    whole = ephe.ray.optimize(cartpole, straight, generations=6, actors=2, eval_episodes=2)
-    path = tmp_path / "run.json"
+    whole_log = tmp_path / "whole.jsonl"
+    whole = ephe.ray.optimize(
+        cartpole, straight, generations=6, actors=2, eval_episodes=2, log=whole_log
+    )
+    path, log = tmp_path / "run.json", tmp_path / "run.jsonl"
     first = fresh()
-    ephe.ray.optimize(cartpole, first, generations=2, actors=2, checkpoint=path, eval_episodes=2)
+    ephe.ray.optimize(
+        cartpole, first, generations=2, actors=2, checkpoint=path, eval_episodes=2, log=log
+    )
     resumed = ephe.load(path)  # a new driver: the optimizer and the normaliser from files
+    assert resumed.objective["normalizer"]["count"] > 0  # no sidecar: the state holds it
     rest = ephe.ray.optimize(
-        cartpole, resumed, generations=4, actors=1, checkpoint=path, eval_episodes=2
+        cartpole, resumed, generations=4, actors=1, checkpoint=path, eval_episodes=2, log=log
     )
     assert resumed == straight and ephe.load(path) == straight
     assert rest.rows == whole.rows  # the curve, the evaluations of the mean included
+    assert len(rest.rows) == 6 and all(r["eval_return"] > 0 for r in rest.rows)
+    assert log.read_bytes() == whole_log.read_bytes()
+    assert not list(tmp_path.glob("*.ray.json"))
 
 
 def cli(out: Path, *extra: str) -> list[str]:

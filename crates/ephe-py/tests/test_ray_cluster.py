@@ -259,10 +259,8 @@ def test_a_two_node_cluster_in_a_loopback_only_namespace() -> None:
         )
         ephe.optimize(GymObjective("CartPole-v1"), reference, generations=JOB["generations"])
         state = ephe.load(work / "state.json")
-        # (without the normaliser, which the Ray loop keeps in its sidecar)
-        plain = json.loads(reference.to_json())
-        plain.pop("objective")
-        assert state.generation == JOB["generations"] and state == ephe.from_json(json.dumps(plain))
+        # (the normaliser included: the state's objective section)
+        assert state.generation == JOB["generations"] and state == reference
         print(f"cluster run {ran:.1f} s")
     finally:
         netns_file = work / "netns"

@@ -75,6 +75,18 @@ pub fn episode(episode_seed: u64, generation: u64, id: usize, attempt: u32) -> u
     }
 }
 
+/// The generation index whose episode seeds evaluate the mean policy during a run
+/// (`2^40`: no run reaches it, so evaluation episodes never share a training episode's
+/// seed, and every evaluation of a run uses the same episodes).
+pub const EVALUATION_GENERATION: u64 = 1 << 40;
+
+/// The seed of evaluation episode `k` of the mean policy under the root `episode_seed`:
+/// [`episode`]`(episode_seed, EVALUATION_GENERATION, k, 0)`, the same for every
+/// evaluation of the run (the seeds `ephe.ray` used before the loop evaluated).
+pub fn evaluation_episode(episode_seed: u64, k: usize) -> u64 {
+    episode(episode_seed, EVALUATION_GENERATION, k, 0)
+}
+
 /// The portable generator of the stream at `path` under `seed` (see [`derive()`]).
 pub fn rng(seed: u64, path: &[u64]) -> StreamRng {
     let mut state = derive(seed, path);

@@ -448,3 +448,122 @@ fn a_run_resumed_at_its_stopping_generation_stops_there() {
     assert!(out.reports.is_empty(), "ran {} more", out.reports.len());
     assert_eq!(resumed, whole);
 }
+
+/// The mean is evaluated every k generations on the same seeds, before the observers, out
+/// of the budget; the log line and the checkpoint hold it, and a run resumed from the
+/// checkpoint evaluates as the uninterrupted one.
+#[test]
+fn the_mean_is_evaluated_every_k_generations_out_of_the_budget() {
+    use std::cell::RefCell;
+    let seen: RefCell<Vec<(Vec<f64>, Vec<u64>)>> = RefCell::new(Vec::new());
+    let means: RefCell<Vec<Vec<f64>>> = RefCell::new(Vec::new());
+    let ended = RefCell::new(0u32);
+    let mut lines = Vec::new();
+    let mut o = ephe();
+    let out = Runner::new(&mut o)
+        .episode_seed(4)
+        // 20 episodes a generation: a budget of 140 is 7 generations whatever is evaluated.
+        .stop(StopRules {
+            max_episodes: Some(140),
+            ..StopRules::default()
+        })
+        .end_generation(|opt: &ephe::Ephe, progress: &Progress| {
+            *ended.borrow_mut() += 1;
+            assert_eq!(opt.generation(), progress.generations);
+            Ok(())
+        })
+        .evaluate_every(3, 2, |mean, seeds| {
+            seen.borrow_mut().push((mean.to_vec(), seeds.to_vec()));
+            // One invalid episode at the second evaluation.
+            let n = seen.borrow().len();
+            Ok(vec![Some(mean[0]), if n == 2 { None } else { Some(1.0) }])
+        })
+        .observe(|_: &ephe::Report, opt: &ephe::Ephe, _: &Progress| {
+            means.borrow_mut().push(opt.mean().to_vec());
+            Ok(Control::Continue)
+        })
+        .observe(ephe::runner::JsonLines(&mut lines))
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    assert_eq!(out.reports.len(), 7);
+    assert_eq!(out.progress.episodes, 140);
+    assert_eq!(*ended.borrow(), 7);
+    let seen = seen.into_inner();
+    let means = means.into_inner();
+    // After generations 3 and 6, the mean of that generation's update.
+    assert_eq!(seen.len(), 2);
+    assert_eq!(seen[0].0, means[2]);
+    assert_eq!(seen[1].0, means[5]);
+    let seeds = vec![
+        ephe::seed::episode(4, 1 << 40, 0, 0),
+        ephe::seed::episode(4, 1 << 40, 1, 0),
+    ];
+    assert_eq!(seen[0].1, seeds);
+    assert_eq!(seen[1].1, seeds);
+    let e = &out.progress.evaluations;
+    assert_eq!(e.len(), 2);
+    assert_eq!(
+        (e[0].generation, e[0].episodes, e[0].runs, e[0].valid),
+        (3, 60, 2, 2)
+    );
+    assert_eq!(e[0].mean_return, Some((means[2][0] + 1.0) / 2.0));
+    assert_eq!((e[1].generation, e[1].episodes, e[1].valid), (6, 120, 1));
+    assert_eq!(e[1].mean_return, Some(means[5][0]));
+    assert_eq!(
+        out.progress.episodes_to(e[1].mean_return.unwrap()),
+        Some(if e[0].mean_return.unwrap() >= e[1].mean_return.unwrap() {
+            60
+        } else {
+            120
+        })
+    );
+    assert_eq!(out.progress.episodes_to(f64::INFINITY), None);
+    let lines = String::from_utf8(lines).unwrap();
+    let lines: Vec<serde_json::Value> = lines
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 7);
+    assert!(lines[1].get("evaluation").is_none());
+    assert_eq!(lines[2]["evaluation"]["generation"], 3);
+    assert_eq!(lines[5]["evaluation"]["valid"], 1);
+}
+
+/// Evaluations are part of the checkpoint: cut at generation 4 and resumed, a run holds
+/// the evaluations of the uninterrupted one; an evaluator with the wrong count is an error.
+#[test]
+fn evaluations_resume_and_are_checked() {
+    let run = |opt: &mut ephe::Ephe, progress: Progress, generations: u64| {
+        Runner::new(opt)
+            .stop(StopRules::generations(generations))
+            .resume(progress)
+            .evaluate_every(2, 3, |mean, seeds| {
+                Ok(seeds
+                    .iter()
+                    .map(|&s| Some(mean[1] + (s % 7) as f64))
+                    .collect())
+            })
+            .run(&mut Parallel(sphere))
+            .unwrap()
+    };
+    let mut whole = ephe();
+    let all = run(&mut whole, Progress::default(), 9);
+    let mut cut = ephe();
+    let first = run(&mut cut, Progress::default(), 4);
+    let text = serde_json::to_string(&first.progress).unwrap();
+    let back: Progress = serde_json::from_str(&text).unwrap();
+    back.validate().unwrap();
+    let rest = run(&mut cut, back, 9);
+    assert_eq!(rest.progress, all.progress);
+    assert_eq!(all.progress.evaluations.len(), 4);
+    let mut bad = all.progress.clone();
+    bad.evaluations.swap(0, 1);
+    assert!(bad.validate().is_err());
+    let mut o = ephe();
+    let e = Runner::new(&mut o)
+        .stop(StopRules::generations(2))
+        .evaluate_every(1, 2, |_, _| Ok(vec![Some(1.0)]))
+        .run(&mut Parallel(sphere))
+        .unwrap_err();
+    assert!(e.to_string().contains("1 returns for 2"), "{e}");
+}

@@ -33,6 +33,9 @@ Objective = Callable[[np.ndarray, int], Optional[float]]
 BatchObjective = Callable[[np.ndarray, np.ndarray], Sequence[Optional[float]]]
 #: ``callback(report, optimizer)``, after each generation; returning True stops the run.
 Callback = Callable[[Report, Optimizer], Optional[bool]]
+#: ``evaluate(mean, seeds (K,) uint64) -> K returns or Nones``: one episode of the mean per
+#: seed, its observations not recorded.
+Evaluator = Callable[[np.ndarray, np.ndarray], Sequence[Optional[float]]]
 
 
 @dataclass
@@ -53,6 +56,10 @@ class OptimizeResult:
         message: the stop reason in words (the Rust ``StopReason``'s text).
         generations: the generations the run's progress counts, this call's and those
             of the runs it resumed (``len(reports)`` counts this call's).
+        evaluations: the evaluations of the mean policy of the whole run (``eval_every``),
+            oldest first: dicts with ``generation`` (generations told before it),
+            ``episodes`` (training episodes used by then), ``mean_return`` (None when no
+            evaluation episode was valid), ``runs`` and ``valid`` (episodes).
 
     ``episodes`` and ``invalid`` count the whole run, as its progress does: on a resumed run
     they include the episodes before the checkpoint.
@@ -67,6 +74,19 @@ class OptimizeResult:
     best_params: np.ndarray | None = None
     message: str = ""
     generations: int = 0
+    evaluations: list[dict[str, Any]] = field(default_factory=list)
+
+    def episodes_to(self, threshold: float) -> int | None:
+        """The training episodes used when an evaluation of the mean first reached
+        ``threshold`` (None if none did): a benchmark's "episodes to threshold".
+
+        Args:
+            threshold: the return to reach (e.g. 325 on Swimmer-v5).
+        """
+        for e in self.evaluations:
+            if e["mean_return"] is not None and e["mean_return"] >= threshold:
+                return int(e["episodes"])
+        return None
 
     def to_dataframe(self) -> Any:
         """The reports as a pandas ``DataFrame``, one row per generation of this call:
@@ -147,9 +167,11 @@ def _real(name: str, value: Any) -> float | None:
 
 
 def _trim_log(path: str, told: int) -> None:
-    """Drops the lines of a JSON-lines log that are not generations the state has told
+    """Drops the lines of a log that are not generations the state has told
     (``generation >= told``: written after its last checkpoint, or of another run), and a
-    torn last line; rewrites the file atomically only if a line goes."""
+    torn last line; rewrites the file atomically only if a line goes. A ``.csv`` log keeps
+    its header line and reads the generation from the first column; any other log is JSON
+    lines."""
     try:
         with open(path, "rb") as f:
             data = f.read()
@@ -157,12 +179,21 @@ def _trim_log(path: str, told: int) -> None:
         return
     except OSError as e:
         raise EpheError(f"cannot read the log {path}: {e}") from e
+    csv = path.lower().endswith(".csv")
     lines = data.split(b"\n")
     complete, tail = lines[:-1], lines[-1]
     keep = []
-    for number, line in enumerate(complete, 1):
+    if csv and complete:
+        if not complete[0].startswith(b"generation,"):
+            raise EpheError(f"{path} is not an ephe CSV log (no header); give another log path")
+        keep.append(complete[0])
+        complete = complete[1:]
+    for number, line in enumerate(complete, 1 + csv):
         try:
-            generation = json.loads(line)["generation"]
+            if csv:
+                generation = int(line.split(b",", 1)[0])
+            else:
+                generation = json.loads(line)["generation"]
             if not isinstance(generation, int):
                 raise TypeError("generation is not an integer")
         except (ValueError, KeyError, TypeError) as e:
@@ -171,8 +202,10 @@ def _trim_log(path: str, told: int) -> None:
             ) from e
         if generation < told:
             keep.append(line)
-    if len(keep) == len(complete) and not tail:
+    if len(keep) == len(complete) + (csv and bool(keep)) and not tail:
         return
+    if csv and len(keep) == 1:
+        keep = []  # only the header is left: the log starts again, header included
     text = b"".join(line + b"\n" for line in keep)
     tmp = f"{path}.{os.getpid()}.tmp"
     with open(tmp, "wb") as f:
@@ -180,6 +213,37 @@ def _trim_log(path: str, told: int) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def _evaluator(objective: Any, batch: bool, given: Evaluator | None) -> Evaluator:
+    """How the mean is evaluated: ``given``, else the objective's ``evaluate_policy``
+    (a gymnasium objective: the normaliser frozen, nothing recorded), else the objective
+    itself, once per seed (an ``Exception`` or a non-finite return is an invalid episode)."""
+    if given is not None:
+        return given
+    own = getattr(objective, "evaluate_policy", None)
+    if callable(own):
+        return own
+    if batch:
+
+        def batched(mean: np.ndarray, seeds: np.ndarray) -> Sequence[float | None]:
+            try:
+                return list(objective(np.tile(mean, (len(seeds), 1)), seeds))
+            except Exception:
+                return [None] * len(seeds)
+
+        return batched
+
+    def each(mean: np.ndarray, seeds: np.ndarray) -> Sequence[float | None]:
+        out: list[float | None] = []
+        for s in seeds:
+            try:
+                out.append(objective(mean.copy(), int(s)))
+            except Exception:
+                out.append(None)
+        return out
+
+    return each
 
 
 def optimize(
@@ -202,6 +266,9 @@ def optimize(
     progress: bool | None = None,
     log: str | os.PathLike[str] | None = None,
     resume: bool = True,
+    eval_every: int = 0,
+    eval_episodes: int = 10,
+    evaluate: Evaluator | None = None,
 ) -> OptimizeResult:
     """Runs ``optimizer`` on ``objective`` until a stopping rule fires.
 
@@ -224,10 +291,10 @@ def optimize(
             exception from a batched objective makes its M episodes invalid. If the
             objective has a method ``end_generation()``, it is called after each told
             generation (the gymnasium adapter updates its observation normaliser there).
-            If it has ``state_dict()`` (plain data: dicts, lists, numbers, strings) and
-            ``load_state_dict(d)``, its state goes into the state's ``objective`` section
-            after each generation (after ``end_generation``, before the checkpoint) and
-            comes back from it when a run resumes.
+            If it has ``state_dict()`` (plain data: dicts, lists, numbers, strings; None
+            for no state) and ``load_state_dict(d)``, its state goes into the state's
+            ``objective`` section after each generation (after ``end_generation``, before
+            the checkpoint) and comes back from it when a run resumes.
         optimizer: the optimizer to run; it is updated in place.
         generations: the most generations of the run (None: no limit), counted as the
             state's progress counts them: a run resumed from a checkpoint (or an optimizer
@@ -263,16 +330,31 @@ def optimize(
             optimizer was read from must not have changed since (as for ``save``).
         progress: show a one-line progress display on stderr; None (the default) shows
             it only when stderr is a terminal.
-        log: a JSON-lines log, one line per generation, written by the Rust
-            ``ephe::runner::JsonLines`` observer (``{"generation", "episodes",
-            "best_return", "report"}``, flushed per line, before the checkpoint). It is
-            appended to; lines of generations the state has not told (written after its
-            last checkpoint, or of an earlier run when the optimizer is fresh) are dropped
-            first, so a resumed run's log is the uninterrupted run's, byte for byte.
+        log: a log file, one line per generation, flushed per line, before the
+            checkpoint: a path ending in ``.csv`` gets the Rust ``ephe::runner::Csv``
+            observer's rows (``generation, episodes, mean_return, max_return, min_return,
+            mean_std, best_return, eval_return``), any other path the
+            ``ephe::runner::JsonLines`` observer's objects (``{"generation", "episodes",
+            "best_return", "report"}`` and ``"evaluation"`` after an evaluated
+            generation). It is appended to; lines of generations the state has not told
+            (written after its last checkpoint, or of an earlier run when the optimizer is
+            fresh) are dropped first, so a resumed run's log is the uninterrupted run's,
+            byte for byte.
         resume: go on from the state's progress and objective section (the default):
             budgets, ``patience`` and ``tol_fun`` continue where the last run left them and
             the objective's ``load_state_dict`` gets its saved state. False starts the
             loop's counters afresh (the optimizer still continues from its state).
+        eval_every: evaluate the mean policy after every ``eval_every``-th generation of
+            the run (0: never), on ``eval_episodes`` episodes whose seeds are the same at
+            every evaluation (``ephe::seed::evaluation_episode``). Evaluation episodes
+            count in no budget, are not retried, and (with a gymnasium objective) leave
+            the normaliser as training left it. The evaluations go to the log, the
+            checkpoint and :attr:`OptimizeResult.evaluations`.
+        eval_episodes: episodes per evaluation.
+        evaluate: ``evaluate(mean, seeds) -> returns`` (one float or None per seed);
+            default: the objective's ``evaluate_policy(mean, seeds)`` if it has one (as
+            :class:`ephe.gym.GymObjective` does), else the objective itself on the mean,
+            once per seed.
 
     Returns:
         An :class:`OptimizeResult`.
@@ -290,6 +372,8 @@ def optimize(
     max_invalid = _count("max_invalid", max_invalid, optional=False)
     max_episodes = _count("max_episodes", max_episodes)
     patience = _count("patience", patience)
+    eval_every = _count("eval_every", eval_every, optional=False)
+    eval_episodes = _count("eval_episodes", eval_episodes, optional=False)
     if generations is None and max_episodes is None and max_time is None:
         raise EpheError("the run has no budget: give generations, max_episodes or max_time")
     show = sys.stderr.isatty() if progress is None else bool(progress)
@@ -333,6 +417,9 @@ def optimize(
             end_generation=method("end_generation"),
             state_dict=method("state_dict"),
             load_state_dict=method("load_state_dict"),
+            evaluate_mean=_evaluator(objective, bool(batch), evaluate) if eval_every else None,
+            eval_every=eval_every,
+            eval_episodes=eval_episodes,
         )
     finally:
         bar.close()
@@ -347,4 +434,5 @@ def optimize(
         best_params=None if best is None else best["params"],
         message=out["message"],
         generations=out["generations"],
+        evaluations=list(out["evaluations"]),
     )

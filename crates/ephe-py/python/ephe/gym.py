@@ -319,6 +319,17 @@ class GymObjective:
         total = sum(self.rollout(params, (int(seed) + k) % 2**64) for k in range(self.episodes))
         return total / self.episodes
 
+    def evaluate_policy(self, params: Any, seeds: Any) -> list[float]:
+        """The returns of one episode per seed with ``params``, the normaliser frozen and
+        the observations not recorded: what :func:`ephe.optimize` calls to evaluate the
+        mean (``eval_every``), so an evaluation never changes the training.
+
+        Args:
+            params: the policy parameters.
+            seeds: the episode seeds (``env.reset(seed=seed)``).
+        """
+        return [self.rollout(params, int(s), record=False) for s in seeds]
+
     def end_generation(self) -> None:
         """Updates the normaliser from the generation's observations (called by
         :func:`ephe.optimize` after each told generation)."""

@@ -31,7 +31,7 @@ mod stop;
 pub use legacy::{RunOptions, generation, generation_batched, run};
 pub use objective::{Batched, EvalContext, Objective, Outcome, Parallel, Sequential};
 pub use observer::{Checkpoint, Checkpointer, Control, Csv, JsonLines, Observer};
-pub use progress::{LastGeneration, Progress};
+pub use progress::{Evaluation, LastGeneration, Progress};
 pub use stop::{StopReason, StopRules, TOL_FUN_HISTORY};
 
 use crate::error::{Error, Result};
@@ -141,6 +141,22 @@ pub struct RunOutcome {
     pub progress: Progress,
 }
 
+/// A hook the loop calls after each told generation, before the evaluation and the
+/// observers, with the optimizer and the run's progress: the objective's own update (a
+/// gymnasium observation normaliser).
+type EndGeneration<'a, O> = Box<dyn FnMut(&O, &Progress) -> Result<()> + 'a>;
+
+/// Evaluates the mean policy: `evaluate(mean, seeds)` returns one return per seed, or
+/// None for an invalid episode.
+type Evaluator<'a> = Box<dyn FnMut(&[f64], &[u64]) -> Result<Vec<Option<f64>>> + 'a>;
+
+/// How often and on how many episodes the mean is evaluated.
+struct EvaluationPlan<'a> {
+    every: u64,
+    episodes: usize,
+    evaluate: Evaluator<'a>,
+}
+
 /// The loop: an optimizer, its stopping rules, observers, and how to seed and retry
 /// episodes. Build it, then [`run`](Runner::run) it on an [`Objective`].
 pub struct Runner<'a, O: ?Sized> {
@@ -150,6 +166,8 @@ pub struct Runner<'a, O: ?Sized> {
     max_invalid: u32,
     observers: Vec<Box<dyn Observer<O> + 'a>>,
     progress: Progress,
+    end_generation: Option<EndGeneration<'a, O>>,
+    evaluation: Option<EvaluationPlan<'a>>,
 }
 
 impl<'a, O: Optimizer + ?Sized> Runner<'a, O> {
@@ -164,6 +182,8 @@ impl<'a, O: Optimizer + ?Sized> Runner<'a, O> {
             max_invalid: 3,
             observers: Vec::new(),
             progress: Progress::default(),
+            end_generation: None,
+            evaluation: None,
         }
     }
 
@@ -188,6 +208,39 @@ impl<'a, O: Optimizer + ?Sized> Runner<'a, O> {
     /// Adds an observer, called after every generation in the order added.
     pub fn observe(mut self, observer: impl Observer<O> + 'a) -> Self {
         self.observers.push(Box::new(observer));
+        self
+    }
+
+    /// Calls `hook(optimizer, progress)` after each told generation, before the evaluation
+    /// of the mean and the observers: the objective's own end of generation (a gymnasium
+    /// adapter merges the observations it recorded into its normaliser there). An `Err`
+    /// ends the run.
+    pub fn end_generation(mut self, hook: impl FnMut(&O, &Progress) -> Result<()> + 'a) -> Self {
+        self.end_generation = Some(Box::new(hook));
+        self
+    }
+
+    /// Evaluates the mean policy after every `every`-th generation (counted as the run's
+    /// progress counts them: generations 0 mod `every`) on `episodes` episodes, before the
+    /// observers, so a log and a checkpoint hold it (in [`Progress::evaluations`]).
+    ///
+    /// `evaluate(mean, seeds)` runs one episode per seed and returns its return (None, or a
+    /// value that is not finite, for an invalid episode; it is not retried). The seeds are
+    /// [`seed::evaluation_episode`](crate::seed::evaluation_episode)`(episode_seed, k)` for
+    /// `k < episodes`, the same at every evaluation. The evaluation episodes are not counted
+    /// in any budget; the evaluator must not record their observations (a normaliser stays
+    /// as the training left it). `every = 0` or `episodes = 0` evaluates nothing.
+    pub fn evaluate_every(
+        mut self,
+        every: u64,
+        episodes: usize,
+        evaluate: impl FnMut(&[f64], &[u64]) -> Result<Vec<Option<f64>>> + 'a,
+    ) -> Self {
+        self.evaluation = (every > 0 && episodes > 0).then(|| EvaluationPlan {
+            every,
+            episodes,
+            evaluate: Box::new(evaluate),
+        });
         self
     }
 
@@ -234,6 +287,10 @@ impl<'a, O: Optimizer + ?Sized> Runner<'a, O> {
                 self.max_invalid,
             )?;
             self.progress.record(&g.report, g.episodes, g.invalid);
+            if let Some(hook) = &mut self.end_generation {
+                hook(self.optimizer, &self.progress)?;
+            }
+            self.evaluate_if_due()?;
             let mut stopped = None;
             for observer in &mut self.observers {
                 if let Control::Stop(message) =
@@ -259,5 +316,33 @@ impl<'a, O: Optimizer + ?Sized> Runner<'a, O> {
             stop,
             progress: self.progress,
         })
+    }
+
+    /// The evaluation of the mean after this generation, when one is due.
+    fn evaluate_if_due(&mut self) -> Result<()> {
+        let Some(plan) = &mut self.evaluation else {
+            return Ok(());
+        };
+        let generation = self.progress.generations;
+        if !generation.is_multiple_of(plan.every) {
+            return Ok(());
+        }
+        let seeds: Vec<u64> = (0..plan.episodes)
+            .map(|k| crate::seed::evaluation_episode(self.episode_seed, k))
+            .collect();
+        let returns = (plan.evaluate)(self.optimizer.mean(), &seeds)?;
+        if returns.len() != seeds.len() {
+            return Err(Error::Objective(format!(
+                "the evaluator returned {} returns for {} evaluation episodes; return one per seed",
+                returns.len(),
+                seeds.len()
+            )));
+        }
+        self.progress.evaluations.push(Evaluation::of(
+            generation,
+            self.progress.episodes,
+            &returns,
+        ));
+        Ok(())
     }
 }

@@ -38,19 +38,31 @@ fn io_error(what: &str, e: std::io::Error) -> Error {
     Error::Observer(format!("{what}: {e}"))
 }
 
+/// The evaluation of the mean made after the generation `progress` just counted, if any.
+fn this_generations_evaluation(progress: &Progress) -> Option<&super::Evaluation> {
+    progress
+        .evaluations
+        .last()
+        .filter(|e| e.generation == progress.generations)
+}
+
 /// Writes one JSON object per generation: `{"generation", "episodes", "best_return",
-/// "report"}`, flushed at once.
+/// "report"}` and, after a generation whose mean was evaluated, `"evaluation"` (an
+/// [`Evaluation`](super::Evaluation)); flushed at once.
 #[derive(Debug)]
 pub struct JsonLines<W: Write>(pub W);
 
 impl<O: ?Sized, W: Write> Observer<O> for JsonLines<W> {
     fn observe(&mut self, report: &Report, _: &O, progress: &Progress) -> Result<Control> {
-        let line = serde_json::json!({
+        let mut line = serde_json::json!({
             "generation": report.generation,
             "episodes": progress.episodes,
             "best_return": progress.best_return,
             "report": report,
         });
+        if let Some(e) = this_generations_evaluation(progress) {
+            line["evaluation"] = serde_json::json!(e);
+        }
         writeln!(self.0, "{line}")
             .and_then(|()| self.0.flush())
             .map_err(|e| io_error("writing the JSON-lines log", e))?;
@@ -59,7 +71,9 @@ impl<O: ?Sized, W: Write> Observer<O> for JsonLines<W> {
 }
 
 /// Writes a CSV row per generation (a header first): generation, episodes, mean_return,
-/// max_return, min_return, mean_std (empty for methods without a std), best_return.
+/// max_return, min_return, mean_std (empty for methods without a std), best_return,
+/// eval_return (the mean policy's evaluation after this generation; empty when it was not
+/// evaluated or no evaluation episode was valid).
 #[derive(Debug)]
 pub struct Csv<W: Write> {
     out: W,
@@ -74,6 +88,14 @@ impl<W: Write> Csv<W> {
             header_written: false,
         }
     }
+
+    /// A CSV log appended to `out`, which already holds the header (a resumed run's log).
+    pub fn appending(out: W) -> Self {
+        Csv {
+            out,
+            header_written: true,
+        }
+    }
 }
 
 impl<O: ?Sized, W: Write> Observer<O> for Csv<W> {
@@ -81,14 +103,17 @@ impl<O: ?Sized, W: Write> Observer<O> for Csv<W> {
         let mut text = String::new();
         if !self.header_written {
             text.push_str(
-                "generation,episodes,mean_return,max_return,min_return,mean_std,best_return\n",
+                "generation,episodes,mean_return,max_return,min_return,mean_std,best_return,eval_return\n",
             );
             self.header_written = true;
         }
         let std = report.std.as_ref().map(|_| report.mean_std().to_string());
         let r = &report.returns;
+        let eval = this_generations_evaluation(progress)
+            .and_then(|e| e.mean_return)
+            .map(|m| m.to_string());
         text.push_str(&format!(
-            "{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{}\n",
             report.generation,
             progress.episodes,
             r.mean,
@@ -98,7 +123,8 @@ impl<O: ?Sized, W: Write> Observer<O> for Csv<W> {
             progress
                 .best_return
                 .map(|b| b.to_string())
-                .unwrap_or_default()
+                .unwrap_or_default(),
+            eval.unwrap_or_default()
         ));
         self.out
             .write_all(text.as_bytes())

@@ -31,6 +31,43 @@ impl LastGeneration {
     }
 }
 
+/// One evaluation of the mean policy during a run ([`Runner::evaluate_every`](super::Runner::evaluate_every)):
+/// episodes on fixed seeds, not counted in the budget, their observations not recorded.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Evaluation {
+    /// Generations told when the mean was evaluated (the mean after that many updates).
+    pub generation: u64,
+    /// Training episodes used by then (invalid ones included; evaluations never count).
+    pub episodes: u64,
+    /// The mean return of the valid evaluation episodes (None when none was valid).
+    pub mean_return: Option<f64>,
+    /// Evaluation episodes run.
+    pub runs: u32,
+    /// Of them, the valid ones (a finite return).
+    pub valid: u32,
+}
+
+impl Evaluation {
+    /// The evaluation of the mean after `generation` generations and `episodes` training
+    /// episodes, from its episodes' returns (None or a non-finite value: invalid).
+    pub fn of(generation: u64, episodes: u64, returns: &[Option<f64>]) -> Self {
+        let valid: Vec<f64> = returns
+            .iter()
+            .filter_map(|r| r.filter(|v| v.is_finite()))
+            .collect();
+        let mean_return =
+            (!valid.is_empty()).then(|| valid.iter().sum::<f64>() / valid.len() as f64);
+        Evaluation {
+            generation,
+            episodes,
+            mean_return,
+            runs: u32::try_from(returns.len()).unwrap_or(u32::MAX),
+            valid: u32::try_from(valid.len()).unwrap_or(u32::MAX),
+        }
+    }
+}
+
 /// The run's counters (serialised in checkpoints; the clock is not).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Progress {
@@ -53,6 +90,10 @@ pub struct Progress {
     /// before the first generation, and in older checkpoints).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last: Option<LastGeneration>,
+    /// The evaluations of the mean policy so far, oldest first (empty without
+    /// [`Runner::evaluate_every`](super::Runner::evaluate_every)).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub evaluations: Vec<Evaluation>,
     /// When this process started the run.
     #[serde(skip, default = "Instant::now")]
     pub started: Instant,
@@ -69,6 +110,7 @@ impl Default for Progress {
             best_generation: 0,
             recent_best: VecDeque::new(),
             last: None,
+            evaluations: Vec::new(),
             started: Instant::now(),
         }
     }
@@ -86,6 +128,7 @@ impl PartialEq for Progress {
             self.best_generation,
             &self.recent_best,
             self.last,
+            &self.evaluations,
         ) == (
             o.generations,
             o.episodes,
@@ -95,6 +138,7 @@ impl PartialEq for Progress {
             o.best_generation,
             &o.recent_best,
             o.last,
+            &o.evaluations,
         )
     }
 }
@@ -157,7 +201,36 @@ impl Progress {
                 "the last generation's figures must be finite and follow a told generation".into(),
             );
         }
+        let mut previous: Option<&Evaluation> = None;
+        for e in &self.evaluations {
+            let out_of_order =
+                previous.is_some_and(|p| e.generation <= p.generation || e.episodes < p.episodes);
+            if out_of_order
+                || e.generation > self.generations
+                || e.episodes > self.episodes
+                || e.valid > e.runs
+                || e.mean_return.is_some_and(|m| !m.is_finite())
+                || e.mean_return.is_some() != (e.valid > 0)
+            {
+                return bad(format!(
+                    "the evaluation at generation {} does not fit the run (evaluations in \
+                     increasing generations, at most {} generations and {} episodes, a finite \
+                     mean exactly when an episode was valid)",
+                    e.generation, self.generations, self.episodes
+                ));
+            }
+            previous = Some(e);
+        }
         Ok(())
+    }
+
+    /// The training episodes used when an evaluation of the mean first reached `threshold`
+    /// (None if none did): the "episodes to threshold" of a benchmark.
+    pub fn episodes_to(&self, threshold: f64) -> Option<u64> {
+        self.evaluations
+            .iter()
+            .find(|e| e.mean_return.is_some_and(|m| m >= threshold))
+            .map(|e| e.episodes)
     }
 
     /// Counts a told generation.

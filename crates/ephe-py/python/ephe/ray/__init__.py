@@ -25,7 +25,7 @@ any retries::
 from __future__ import annotations
 
 from ._pool import ActorPool, Outcome, PoolError, import_ray, init_local, shutdown_local
-from ._run import EVAL_GENERATION, KILL_ENV, RayResult, optimize, sidecar_path
+from ._run import EVAL_GENERATION, KILL_ENV, RayResult, optimize, rows_from_log
 
 __all__ = [
     "EVAL_GENERATION",
@@ -37,6 +37,6 @@ __all__ = [
     "import_ray",
     "init_local",
     "optimize",
+    "rows_from_log",
     "shutdown_local",
-    "sidecar_path",
 ]

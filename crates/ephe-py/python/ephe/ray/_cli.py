@@ -220,7 +220,8 @@ def _main(a: argparse.Namespace) -> int:
                        max_restarts=a.max_restarts, chunk=a.chunk) as pool:  # fmt: skip
             left = max(0, a.generations - opt.generation)
             result = optimize(pool, opt, generations=left, max_invalid=a.max_invalid,
-                              checkpoint=state, eval_episodes=a.eval_episodes,
+                              checkpoint=state, log=out / "log.jsonl",
+                              eval_episodes=a.eval_episodes,
                               progress=a.progress, target=a.target)  # fmt: skip
             final: list[float] = []
             if a.final_episodes > 0:

@@ -1,10 +1,10 @@
 """``ephe.ray.optimize``: the library's generation loop with a Ray actor pool as objective.
 
 The loop is :func:`ephe.optimize` (the Rust runner) with a batched objective that hands the
-candidates to an :class:`ActorPool`: so the seeds, the retries of invalid episodes and the
-stopping rules are those of ``ephe drive`` and ``ephe.optimize``. This module adds the
-checkpoint of what the state file does not hold (the observation normaliser, the curve
-rows), the evaluation of the mean policy, and the progress line.
+candidates to an :class:`ActorPool`: so the seeds, the retries of invalid episodes, the
+stopping rules, the evaluation of the mean and the checkpoint (the state file, with the
+pool's observation normaliser in its ``objective`` section) are those of ``ephe drive`` and
+``ephe.optimize``. This module adds the pool, the curve rows and the progress line.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ import signal
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -26,16 +25,16 @@ from .._ephe import EpheError
 from .._loop import OptimizeResult
 from .._loop import optimize as _optimize
 from .._optimizers import Optimizer, Report
-from ._output import atomic_write
 from ._pool import ActorPool, Factory, Outcome
 
 #: The generation whose episode seeds evaluate the mean policy (no run reaches it), so
-#: that every generation's mean is evaluated on the same episodes.
+#: that every generation's mean is evaluated on the same episodes
+#: (``ephe::seed::EVALUATION_GENERATION``).
 EVAL_GENERATION = 2**40
 
 
 #: For the tests of resuming: with this variable set to G, the driver kills itself (SIGKILL)
-#: at the worst moment of generation G's checkpoint, the sidecar written, the state not.
+#: at the worst moment of generation G's checkpoint: its log line written, the state not.
 KILL_ENV = "EPHE_RAY_TEST_KILL_AT_CHECKPOINT"
 
 
@@ -53,11 +52,12 @@ class RayResult(OptimizeResult):
     """What :func:`optimize` did: an :class:`ephe.OptimizeResult` and more.
 
     Attributes:
-        rows: one dict per generation of the run so far (resumed ones included):
-            ``iteration`` (from 1), ``mean_return``, ``max_return``, ``min_return``,
-            ``eval_return`` (the mean policy's mean return on the evaluation episodes, NaN
-            without them), ``mean_std`` (None for FD), ``episodes`` (evaluations so far,
-            invalid ones included, evaluations of the mean not).
+        rows: one dict per generation: ``iteration`` (from 1), ``mean_return``,
+            ``max_return``, ``min_return``, ``eval_return`` (the mean policy's mean return
+            on the evaluation episodes, NaN where it was not evaluated), ``mean_std`` (None
+            for FD), ``episodes`` (training episodes so far, invalid ones included,
+            evaluations of the mean not). With a ``log`` they are the whole run's, read
+            from it (resumed generations included); without, this call's.
         restarts: actors replaced during the run (deaths and timeouts).
         seconds: wall time of this call.
     """
@@ -111,13 +111,17 @@ class _Progress:
 
 
 class _Objective:
-    """The batched objective the runner calls: the pool, with invalid reasons kept."""
+    """The batched objective the runner calls: the pool, with invalid reasons kept; the
+    pool's normaliser is its state (``state_dict``), and the mean is evaluated on it with
+    the normaliser frozen (``evaluate_policy``)."""
 
-    def __init__(self, pool: ActorPool, bar: _Progress) -> None:
+    def __init__(self, pool: ActorPool, bar: _Progress, kill_at: int | None) -> None:
         self.pool = pool
         self.bar = bar
         self.outcomes: list[Outcome] = []
         self.reasons: dict[int, str] = {}
+        self.kill_at = kill_at
+        self.told = 0
 
     def __call__(self, params: np.ndarray, seeds: np.ndarray) -> list[float | None]:
         try:
@@ -134,36 +138,59 @@ class _Objective:
         self.pool.merge(self.outcomes)
         self.outcomes = []
         self.pool.end_generation()
+        self.told += 1
 
-
-def sidecar_path(checkpoint: str | os.PathLike[str]) -> Path:
-    """Where :func:`optimize` keeps what the state file does not hold: ``<state>.ray.json``."""
-    return Path(os.fspath(checkpoint) + ".ray.json")
-
-
-def _read_sidecar(checkpoint: str | os.PathLike[str], generation: int) -> tuple[list, Any]:
-    """The rows and normaliser of ``generation`` from the sidecar (none for a new run)."""
-    path = sidecar_path(checkpoint)
-    if not path.exists():
-        if generation > 0:
-            raise EpheError(
-                f"the state file {os.fspath(checkpoint)} is at generation {generation} but "
-                f"{path} is missing; ephe.ray.optimize needs both to resume"
+    def evaluate_policy(self, mean: np.ndarray, seeds: np.ndarray) -> list[float | None]:
+        try:
+            outs = self.pool.evaluate(
+                np.tile(mean, (len(seeds), 1)), [int(s) for s in seeds], record=False
             )
-        return [], None
-    data = json.loads(path.read_text(encoding="utf-8"))
-    rows = data["rows"]
-    norms = data.get("normalizer", {})
-    if len(rows) < generation or (norms and str(generation) not in norms):
-        raise EpheError(
-            f"{path} holds generations up to {len(rows)}, not the state file's {generation}; "
-            "they come from different runs: remove both to start over"
-        )
-    return rows[:generation], norms.get(str(generation))
+        except Exception as e:
+            raise _Abort(e) from e
+        return [o.value for o in outs]
+
+    def state_dict(self) -> dict[str, Any] | None:
+        # Called after the generation's log line, before its checkpoint: the tests' crash.
+        if self.kill_at is not None and self.told == self.kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)
+        # A pool without a normaliser has no state (no objective section, as in process).
+        norm = self.pool.normalizer_state()
+        return None if norm is None else {"normalizer": norm}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        if not isinstance(d, dict) or "normalizer" not in d:
+            raise EpheError(
+                "the state's objective section is not an ephe.ray pool's ({'normalizer': "
+                "...}); was it written by another kind of objective?"
+            )
+        self.pool.load_normalizer(d["normalizer"])
 
 
-def _mean_std(report: Report) -> float | None:
-    return None if report.std is None else float(np.mean(report.std))
+def _mean_std(std: Any) -> float | None:
+    return None if std is None else float(np.mean(std))
+
+
+def rows_from_log(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """The curve rows (see :attr:`RayResult.rows`) of a JSON-lines log of
+    :func:`ephe.optimize`."""
+    rows = []
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            d = json.loads(line)
+            r, e = d["report"], d.get("evaluation")
+            mean = None if e is None else e["mean_return"]
+            rows.append(
+                {
+                    "iteration": d["generation"] + 1,
+                    "mean_return": r["returns"]["mean"],
+                    "max_return": r["returns"]["max"],
+                    "min_return": r["returns"]["min"],
+                    "eval_return": math.nan if mean is None else mean,
+                    "mean_std": _mean_std(r.get("std")),
+                    "episodes": d["episodes"],
+                }
+            )
+    return rows
 
 
 def optimize(
@@ -178,7 +205,9 @@ def optimize(
     chunk: int = 1,
     max_invalid: int = 3,
     checkpoint: str | os.PathLike[str] | None = None,
+    log: str | os.PathLike[str] | None = None,
     eval_episodes: int = 0,
+    eval_every: int = 1,
     callback: Callable[[Report, Optimizer], bool | None] | None = None,
     progress: bool | None = None,
     **stop: Any,
@@ -193,11 +222,11 @@ def optimize(
     rerun with the same seed (see :class:`ActorPool`). So the results are the same for any
     number of actors, and the same as the evaluator's in-process (tested).
 
-    With ``checkpoint``, the state file is written after every generation (atomically,
-    :meth:`Optimizer.save`), after ``<checkpoint>.ray.json`` (the normaliser of the last
-    two generations and the curve rows). To resume after the driver was killed, load the
-    state (``ephe.load(checkpoint)``) and call again with the same ``checkpoint``: the run
-    ends with the state an uninterrupted run ends with.
+    With ``checkpoint``, the state file is written after every generation (atomically, as
+    :func:`ephe.optimize` writes it: the pool's observation normaliser in its ``objective``
+    section). To resume after the driver was killed, load the state
+    (``ephe.load(checkpoint)``) and call again with the same ``checkpoint`` (and ``log``):
+    the run ends with the state and log an uninterrupted run ends with.
 
     Args:
         make: the evaluator factory (see :class:`ActorPool`), or a pool to use (it is not
@@ -211,9 +240,12 @@ def optimize(
         chunk: episodes per Ray task of a new pool (see :class:`ActorPool`).
         max_invalid: re-evaluations of an invalid candidate before :class:`EpheError`.
         checkpoint: the state file to write after each generation and to resume from.
-        eval_episodes: after each generation, evaluate the new mean on this many episodes
-            (the same seeds every generation, their observations not recorded) for the rows'
-            ``eval_return``.
+        log: the run's JSON-lines log (as :func:`ephe.optimize`'s); the rows are read from
+            it, so a resumed run's rows are the whole run's.
+        eval_episodes: evaluate the mean on this many episodes (the same seeds every time,
+            the normaliser frozen, not counted in any budget) for the rows'
+            ``eval_return`` (0: never).
+        eval_every: ... after every ``eval_every``-th generation.
         callback: ``callback(report, optimizer)`` after each generation and its checkpoint;
             returning True stops the run.
         progress: the progress line on stderr; None shows it when stderr is a terminal.
@@ -235,64 +267,39 @@ def optimize(
                      max_restarts=max_restarts, chunk=chunk) if own else make  # fmt: skip
     assert isinstance(pool, ActorPool)
     try:
-        rows: list[dict[str, Any]] = []
-        if checkpoint is not None:
-            rows, norm = _read_sidecar(checkpoint, optimizer.generation)
-            pool.load_normalizer(norm)
-        elif optimizer.generation == 0:
+        if optimizer.generation == 0:
             pool.load_normalizer(None)  # a new run on a used pool: the initial statistics
-        norms: dict[str, Any] = {}
-        episodes = rows[-1]["episodes"] if rows else 0
-        eval_seeds = [
-            optimizer.episode_seed(k, 0, EVAL_GENERATION) for k in range(int(eval_episodes))
-        ]
-
-        def save() -> None:
-            if checkpoint is None:
-                return
-            g = optimizer.generation
-            norms[str(g)] = pool.normalizer_state()
-            for key in [k for k in norms if int(k) < g - 1]:
-                del norms[key]
-            body = {"format": 1, "rows": rows, "normalizer": norms}
-            atomic_write(sidecar_path(checkpoint), json.dumps(body) + "\n")
-            if os.environ.get(KILL_ENV) == str(g):
-                os.kill(os.getpid(), signal.SIGKILL)  # the tests' driver crash, see KILL_ENV
-            optimizer.save(checkpoint)
-
         show = sys.stderr.isatty() if progress is None else bool(progress)
         total = None if generations is None else optimizer.generation + generations
         bar = _Progress(show, total, optimizer.population)
         bar.generation = optimizer.generation
-        objective = _Objective(pool, bar)
-        before = {"episodes": pool.episodes}
+        kill = os.environ.get(KILL_ENV)
+        objective = _Objective(
+            pool, bar, None if kill is None else int(kill) - optimizer.generation
+        )
+
+        rows: list[dict[str, Any]] = []
 
         def after(report: Report, opt: Optimizer) -> bool | None:
-            nonlocal episodes
-            episodes += pool.episodes - before["episodes"]
-            eval_return = math.nan
-            if eval_seeds:
-                mean = np.tile(opt.mean, (len(eval_seeds), 1))
-                outs = pool.evaluate(mean, eval_seeds, record=False)
-                values = [o.value for o in outs if o.value is not None]
-                eval_return = float(np.mean(values)) if values else math.nan
-            before["episodes"] = pool.episodes
+            run = opt.progress or {}
+            last = (run.get("evaluations") or [None])[-1]
+            mean = None
+            if last is not None and last["generation"] == run["generations"]:
+                mean = last["mean_return"]
             rows.append(
                 {
                     "iteration": report.generation + 1,
                     "mean_return": report.mean_return,
                     "max_return": report.max_return,
                     "min_return": report.min_return,
-                    "eval_return": eval_return,
-                    "mean_std": _mean_std(report),
-                    "episodes": episodes,
+                    "eval_return": math.nan if mean is None else mean,
+                    "mean_std": _mean_std(report.std),
+                    "episodes": run["episodes"],
                 }
             )
-            save()
             bar.told(opt.generation, report, pool.restarts)
             return None if callback is None else callback(report, opt)
 
-        save()
         restarts0 = pool.restarts
         try:
             # ephe.optimize counts the whole run's generations (the state's progress);
@@ -306,6 +313,10 @@ def optimize(
                 max_invalid=max_invalid,
                 callback=after,
                 progress=False,
+                checkpoint=checkpoint,
+                log=log,
+                eval_every=eval_every if eval_episodes else 0,
+                eval_episodes=eval_episodes,
                 **stop,
             )
         except _Abort as a:
@@ -314,6 +325,8 @@ def optimize(
             raise _explained(e, optimizer, objective.reasons) from None
         finally:
             bar.close()
+        if log is not None:
+            rows = rows_from_log(log)
         return RayResult(
             **{f: getattr(out, f) for f in OptimizeResult.__dataclass_fields__},
             rows=rows,
