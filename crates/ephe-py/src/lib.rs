@@ -19,6 +19,7 @@
 use pyo3::prelude::*;
 
 pub mod bench;
+pub mod report;
 pub mod run;
 pub mod state;
 pub mod tasks;
@@ -43,6 +44,7 @@ fn _ephe(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<state::PyState>()?;
     m.add_class::<tasks::PyTask>()?;
     m.add_function(wrap_pyfunction!(run::run, m)?)?;
+    m.add_function(wrap_pyfunction!(report::write_results, m)?)?;
     m.add_function(wrap_pyfunction!(bench::bench_ask_tell, m)?)?;
     m.add_function(wrap_pyfunction!(bench::bench_episodes, m)?)?;
     Ok(())

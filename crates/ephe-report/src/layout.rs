@@ -106,6 +106,7 @@ pub struct ResultsSpec {
     pub iterations: u64,
     /// The resolved configuration as TOML; `config.toml` is this text under two comment
     /// lines, and the hash is the first 16 hex digits of its SHA-256.
+    #[serde(default)]
     pub config_toml: String,
     /// Names of the parameters (`final.csv`'s last columns), one per final parameter.
     pub param_names: Vec<String>,

@@ -117,6 +117,20 @@ def run(
     Returns ``{"reports", "stop", "message", "episodes", "invalid"}``.
     """
 
+def write_results(
+    out: str | os.PathLike[str],
+    spec: dict[str, Any],
+    config: dict[str, Any],
+    runs: list[dict[str, Any]],
+    seconds: float,
+) -> None:
+    """The results directory of ``ephe run`` (the crate ``ephe-report``); use
+    ``ephe.results.write_results``.
+
+    ``spec``: the fields of ``ephe_report::ResultsSpec`` but ``config_toml`` (``config`` is
+    rendered as TOML); ``runs``: dicts of ``RunRecord``'s fields.
+    """
+
 def _bench_ask_tell(method: str, dim: int, iterations: int) -> float: ...
 def _bench_episodes(
     task: Task,
