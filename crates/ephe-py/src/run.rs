@@ -359,12 +359,14 @@ pub fn run(
         .transpose()?;
     let root = inner.episode_seed;
     let target = state.clone_ref(py);
-    let (inner, outcome, mut failure, last_text) = py.detach(move || {
+    let (inner, outcome, mut failure, last_text, episodes_at) = py.detach(move || {
         let failure = RefCell::new(Failure::default());
         let last_text = RefCell::new(None::<String>);
         // The progress and objective state of the last observed generation, for the state
         // the run leaves.
         let last = RefCell::new(None::<State>);
+        // The run's training episodes after each generation of this call.
+        let episodes_at = RefCell::new(Vec::<u64>::new());
         let mut objective = |params: &[&[f64]], contexts: &[EvalContext]| {
             Python::attach(|py| {
                 evaluate(
@@ -382,6 +384,7 @@ pub fn run(
                 let stop = |e: PyErr| failure.borrow_mut().stop(e);
                 // The objective's state (after its end_generation, which the runner called)
                 // goes into the state file with the loop's progress.
+                episodes_at.borrow_mut().push(progress.episodes);
                 let mut state = state.with_progress(progress);
                 state.objective = Python::attach(|py| -> PyResult<_> {
                     target
@@ -470,7 +473,13 @@ pub fn run(
             inner.progress = last.progress;
             inner.objective = last.objective;
         }
-        (inner, outcome, failure.into_inner(), last_text.into_inner())
+        (
+            inner,
+            outcome,
+            failure.into_inner(),
+            last_text.into_inner(),
+            episodes_at.into_inner(),
+        )
     });
     {
         let mut target = state
@@ -520,6 +529,7 @@ pub fn run(
     d.set_item("episodes", out.progress.episodes)?;
     d.set_item("invalid", out.progress.invalid_episodes)?;
     d.set_item("generations", out.progress.generations)?;
+    d.set_item("episodes_at", episodes_at)?;
     let evaluations = pythonize::pythonize(py, &out.progress.evaluations)
         .map_err(|e| error(format!("cannot convert the evaluations: {e}")))?;
     d.set_item("evaluations", evaluations)?;

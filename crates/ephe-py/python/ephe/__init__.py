@@ -20,6 +20,8 @@ in the TOML experiment files of the ``ephe`` command line::
 - :func:`optimize`: a generation loop for Python objectives (invalid episodes, stopping
   rules, callbacks, checkpoints).
 - :mod:`ephe.gym`: a gymnasium adapter (``pip install ./crates/ephe-py[gym]``).
+- :func:`plot` and :func:`curve`: a run's learning curve (matplotlib, ``ephe[plot]``);
+  :mod:`ephe.loggers`: TensorBoard and Weights & Biases callbacks.
 
 Every invalid setting or input raises :class:`EpheError`, a :class:`ValueError` whose
 message is the Rust library's and says what to change.
@@ -43,12 +45,14 @@ from ._optimizers import (
     load,
     open,
 )
+from ._plot import Curve, curve, plot
 
 __all__ = [
     "CMAES",
     "EPHE",
     "FD",
     "PGPE",
+    "Curve",
     "EPHEFull",
     "EpheError",
     "OptimizeResult",
@@ -56,9 +60,11 @@ __all__ = [
     "Report",
     "Restarts",
     "__version__",
+    "curve",
     "from_json",
     "load",
     "open",
     "optimize",
+    "plot",
     "tasks",
 ]

@@ -56,6 +56,8 @@ class OptimizeResult:
         message: the stop reason in words (the Rust ``StopReason``'s text).
         generations: the generations the run's progress counts, this call's and those
             of the runs it resumed (``len(reports)`` counts this call's).
+        episodes_at: the run's training episodes after each report's generation (the x
+            axis of a learning curve; one per report).
         evaluations: the evaluations of the mean policy of the whole run (``eval_every``),
             oldest first: dicts with ``generation`` (generations told before it),
             ``episodes`` (training episodes used by then), ``mean_return`` (None when no
@@ -74,6 +76,7 @@ class OptimizeResult:
     best_params: np.ndarray | None = None
     message: str = ""
     generations: int = 0
+    episodes_at: list[int] = field(default_factory=list)
     evaluations: list[dict[str, Any]] = field(default_factory=list)
 
     def episodes_to(self, threshold: float) -> int | None:
@@ -87,6 +90,13 @@ class OptimizeResult:
             if e["mean_return"] is not None and e["mean_return"] >= threshold:
                 return int(e["episodes"])
         return None
+
+    def plot(self, path: str | os.PathLike[str] | None = None, **kwargs: Any) -> Any:
+        """Draws this run's learning curve with matplotlib (see :func:`ephe.plot`) and
+        returns the ``Figure``; with ``path``, saves it there too."""
+        from ._plot import plot
+
+        return plot(self, path, **kwargs)
 
     def to_dataframe(self) -> Any:
         """The reports as a pandas ``DataFrame``, one row per generation of this call:
@@ -261,7 +271,7 @@ def optimize(
     max_condition: float | None = None,
     batch: bool = False,
     max_invalid: int = 3,
-    callback: Callback | None = None,
+    callback: Callback | Sequence[Callback] | None = None,
     checkpoint: str | os.PathLike[str] | None = None,
     progress: bool | None = None,
     log: str | os.PathLike[str] | None = None,
@@ -322,7 +332,9 @@ def optimize(
             :class:`EpheError` (that generation is then left pending, untold).
         callback: ``callback(report, optimizer)`` after each generation (after the
             objective's ``end_generation`` and the checkpoint); returning True stops the
-            run (stop "observer"). The optimizer is read-only there: changing it raises EpheError.
+            run (stop "observer"). A sequence of callbacks is called in order, each every
+            generation (e.g. :class:`ephe.loggers.TensorBoard` and a stop rule of yours).
+            The optimizer is read-only there: changing it raises EpheError.
         checkpoint: a state file written atomically after each generation, as
             :meth:`Optimizer.save` (read it with :func:`ephe.load` or
             ``ephe status``/``ephe drive --state``). Its lock is held for the whole run,
@@ -385,13 +397,23 @@ def optimize(
 
     start = (optimizer.progress or {}).get("generations", 0) if resume else 0
 
+    callbacks: list[Callback] = []
+    if callable(callback):
+        callbacks = [callback]
+    elif callback is not None:
+        callbacks = list(callback)
+        if not all(callable(c) for c in callbacks):
+            raise EpheError("callback must be a callable or a sequence of callables")
+
     def after(d: dict[str, Any]) -> bool:
         report = Report._from_dict(d)
         progress_now = optimizer.progress
         bar.update(start if progress_now is None else progress_now["generations"], report)
-        return callback is not None and callback(report, optimizer) is True
+        # Every callback sees the generation; any True stops the run.
+        stops = [c(report, optimizer) is True for c in callbacks]
+        return any(stops)
 
-    hook = after if (show or callback is not None) else None
+    hook = after if (show or callbacks) else None
     if log is not None:
         log = os.fspath(log)
         _trim_log(log, optimizer.generation)
@@ -434,5 +456,6 @@ def optimize(
         best_params=None if best is None else best["params"],
         message=out["message"],
         generations=out["generations"],
+        episodes_at=list(out["episodes_at"]),
         evaluations=list(out["evaluations"]),
     )
