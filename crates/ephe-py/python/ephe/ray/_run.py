@@ -9,7 +9,6 @@ pool's observation normaliser in its ``objective`` section) are those of ``ephe 
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -25,6 +24,7 @@ from .._ephe import EpheError
 from .._loop import OptimizeResult
 from .._loop import optimize as _optimize
 from .._optimizers import Optimizer, Report
+from .._plot import curve
 from ._pool import ActorPool, Factory, Outcome
 
 #: The generation whose episode seeds evaluate the mean policy (no run reaches it), so
@@ -173,24 +173,20 @@ def _mean_std(std: Any) -> float | None:
 def rows_from_log(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """The curve rows (see :attr:`RayResult.rows`) of a JSON-lines log of
     :func:`ephe.optimize`."""
-    rows = []
-    with open(path, encoding="utf-8") as f:
-        for line in f:
-            d = json.loads(line)
-            r, e = d["report"], d.get("evaluation")
-            mean = None if e is None else e["mean_return"]
-            rows.append(
-                {
-                    "iteration": d["generation"] + 1,
-                    "mean_return": r["returns"]["mean"],
-                    "max_return": r["returns"]["max"],
-                    "min_return": r["returns"]["min"],
-                    "eval_return": math.nan if mean is None else mean,
-                    "mean_std": _mean_std(r.get("std")),
-                    "episodes": d["episodes"],
-                }
-            )
-    return rows
+    c = curve(path)
+    evals = dict(zip(c.eval_generation, c.eval_return))
+    return [
+        {
+            "iteration": g + 1,
+            "mean_return": c.mean_return[k],
+            "max_return": c.max_return[k],
+            "min_return": c.min_return[k],
+            "eval_return": evals.get(g + 1, math.nan),
+            "mean_std": None if math.isnan(c.mean_std[k]) else c.mean_std[k],
+            "episodes": c.episodes[k],
+        }
+        for k, g in enumerate(c.generation)
+    ]
 
 
 def optimize(

@@ -39,8 +39,8 @@ except ImportError as e:  # pragma: no cover - depends on the environment
         "(or install ephe with the [gym] extra)"
     ) from e
 
-from ._convert import float_vector
-from ._ephe import EpheError
+from .._convert import float_vector
+from .._ephe import EpheError
 
 
 class RunningNormalizer:
