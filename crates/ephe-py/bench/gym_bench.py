@@ -108,7 +108,7 @@ def run_one(
     opt = make_optimizer(method, dim, settings(method, task, seed))
     generations = max(1, budget // opt.population)
     result = ephe.ray.optimize(pool, opt, generations=generations, eval_episodes=evals)
-    seeds = [opt.episode_seed(k, 1, ephe.ray.EVAL_GENERATION) for k in range(10)]
+    seeds = [opt.episode_seed(k, attempt=1, generation=ephe.ray.EVAL_GENERATION) for k in range(10)]
     outs = pool.evaluate(np.tile(opt.mean, (10, 1)), seeds, record=False)
     final = [o.value for o in outs if o.value is not None]
     return Run(method, seed, result.rows, final, task.threshold, opt.mean.tolist())

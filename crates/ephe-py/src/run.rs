@@ -261,7 +261,7 @@ fn notify(
     target_return = None, max_time = None, min_std = None, patience = None, tol_fun = None,
     tol_x = None, max_condition = None, max_invalid = 3, checkpoint = None, callback = None,
     resume = true, log = None, end_generation = None, state_dict = None, load_state_dict = None,
-    evaluate_mean = None, eval_every = 0, eval_episodes = 0
+    evaluate_mean = None, eval_every = 0, eval_episodes = 0, overwrite = false
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn run(
@@ -289,6 +289,7 @@ pub fn run(
     evaluate_mean: Option<Py<PyAny>>,
     eval_every: u64,
     eval_episodes: usize,
+    overwrite: bool,
 ) -> PyResult<Py<PyDict>> {
     let max_time = max_time
         .map(|s| {
@@ -319,7 +320,7 @@ pub fn run(
     let _checkpoint_claim = match &checkpoint {
         Some(path) => {
             let claimant = state.bind(py).borrow().claimant();
-            Some(py.detach(|| claimant.claim(path, false))?)
+            Some(py.detach(|| claimant.claim(path, overwrite))?)
         }
         None => None,
     };

@@ -65,6 +65,20 @@ impl Claimant {
             Some(_) => None,
             None => Some(lock(path, false, "wait for it to finish and save again")?),
         };
+        // A state that was not read from (or saved to) this file never replaces a run
+        // there unasked: a fresh optimizer saved over an old checkpoint would lose it.
+        let from_here = self.origin.as_ref().is_some_and(|o| o.path == path);
+        if !from_here && !overwrite {
+            let holds_something = std::fs::metadata(path).is_ok_and(|m| m.len() > 0);
+            if holds_something {
+                return Err(error(format!(
+                    "{} already exists and this optimizer was not read from it; to go on from \
+                     the run it holds, load it (ephe.load or ephe.open); to replace it, pass \
+                     overwrite=True; or give another path",
+                    path.display()
+                )));
+            }
+        }
         if let Some(origin) = self
             .origin
             .as_ref()

@@ -72,7 +72,11 @@ def test_the_evaluation_is_the_mean_policy_on_fixed_seeds() -> None:
         assert np.array_equal(mean, after)
         assert seeds == seen[0][1]  # the same episodes at every evaluation
     # The seeds differ from every training episode seed of the run.
-    training = {opt.episode_seed(i, 0, g) for g in range(4) for i in range(opt.population)}
+    training = {
+        opt.episode_seed(i, attempt=0, generation=g)
+        for g in range(4)
+        for i in range(opt.population)
+    }
     assert not training & set(seen[0][1])
     assert [e["mean_return"] for e in out.evaluations] == [float(m[0]) for m in means]
     assert all(e["valid"] == 1 and e["runs"] == 2 for e in out.evaluations)

@@ -44,7 +44,7 @@ def test_a_run_leaves_the_whole_record(tmp_path: Path) -> None:
     # says, on the final evaluation's seeds.
     policy = load_policy(out / "policy.json")
     assert np.array_equal(policy.params, state.mean)
-    seeds = [state.episode_seed(k, 1, EVAL_GENERATION) for k in range(4)]
+    seeds = [state.episode_seed(k, attempt=1, generation=EVAL_GENERATION) for k in range(4)]
     returns = policy.evaluate("CartPole-v1", seeds)
     final = next(csv.DictReader((out / "final.csv").read_text().splitlines()[1:]))
     assert float(final["eval_return"]) == float(np.mean(returns))

@@ -447,7 +447,9 @@ def test_a_cli_tell_through_the_link_queues_behind_a_python_save_by_the_real_nam
 def test_a_non_finite_return_is_an_invalid_episode_retried(bad: float, batch: bool) -> None:
     opt = make()
     generations = 3
-    first = {opt.episode_seed(0, 0, g) for g in range(generations)}  # candidate 0, attempt 0
+    first = {
+        opt.episode_seed(0, attempt=0, generation=g) for g in range(generations)
+    }  # candidate 0, attempt 0
     calls: list[int] = []
 
     def per_candidate(params: np.ndarray, seed: int) -> float:
@@ -462,7 +464,9 @@ def test_a_non_finite_return_is_an_invalid_episode_retried(bad: float, batch: bo
     assert result.stop == "max_generations" and len(result.reports) == generations
     assert result.invalid == generations and result.episodes == generations * (N + 1)
     for g in range(generations):
-        assert opt.episode_seed(0, 1, g) in calls  # retried with attempt 1's seed
+        assert (
+            opt.episode_seed(0, attempt=1, generation=g) in calls
+        )  # retried with attempt 1's seed
     # The same run as with None for those episodes (the rule for an invalid episode).
     twin = make()
     ephe.optimize(lambda p, s: None if s in first else value(p, s), twin, generations=generations)
@@ -484,7 +488,9 @@ def test_an_objective_that_always_returns_nan_ends_as_invalid() -> None:
         ephe.optimize(objective, opt, generations=5, max_invalid=2)
     # every candidate, attempts 0, 1 and 2 (candidate 0 first in each round)
     assert len(calls) == 3 * N
-    assert calls[::N] == [opt.episode_seed(0, attempt, 0) for attempt in range(3)]
+    assert calls[::N] == [
+        opt.episode_seed(0, attempt=attempt, generation=0) for attempt in range(3)
+    ]
     assert opt.generation == 0 and opt.pending  # the generation is left untold
 
 
@@ -542,3 +548,55 @@ def test_ask_and_tell_release_the_gil() -> None:
 
     seen = run_during(ask_tell)
     assert len(seen) == 1 and seen[0].startswith("busy"), seen
+
+
+# --- a fresh optimizer never replaces a run unasked (issue 18) ------------------------------
+
+
+def test_a_fresh_optimizer_does_not_overwrite_an_existing_run(tmp_path: Path) -> None:
+    state = tmp_path / "run.json"
+
+    def objective(p: np.ndarray, seed: int) -> float:
+        return -float(np.sum(p**2))
+
+    first = ephe.EPHE(np.zeros(2), 1.0, weights="rank")
+    ephe.optimize(objective, first, generations=3, checkpoint=state)
+    before = state.read_bytes()
+    for attempt in (
+        lambda: ephe.EPHE(np.zeros(2), 1.0, weights="rank").save(state),
+        lambda: ephe.optimize(
+            objective, ephe.EPHE(np.zeros(2), 1.0, weights="rank"), generations=1, checkpoint=state
+        ),
+    ):
+        with pytest.raises(ephe.EpheError, match=r"already exists.*load it.*overwrite=True"):
+            attempt()
+        assert state.read_bytes() == before
+    # Loaded, the run goes on; asked, a fresh one replaces it.
+    ephe.optimize(objective, ephe.load(state), generations=5, checkpoint=state)
+    assert ephe.load(state).generation == 5
+    fresh = ephe.EPHE(np.zeros(2), 1.0, weights="rank")
+    ephe.optimize(objective, fresh, generations=1, checkpoint=state, overwrite=True)
+    assert ephe.load(state).generation == 1
+    other = tmp_path / "empty.json"
+    other.write_bytes(b"")
+    ephe.EPHE(np.zeros(2), 1.0).save(other)  # an empty file holds no run
+    assert ephe.load(other).generation == 0
+
+
+def test_a_gym_objective_without_end_generation_warns_once() -> None:
+    gym = pytest.importorskip("ephe.gym")
+    objective = gym.GymObjective("CartPole-v1", max_steps=2)
+    params = np.zeros(objective.dim)
+    with pytest.warns(RuntimeWarning, match="end_generation") as caught:
+        for seed in range(gym.UPDATE_WARNING_EPISODES + 5):
+            objective(params, seed)
+    assert len([w for w in caught if "end_generation" in str(w.message)]) == 1
+    objective.end_generation()  # resets the count: no warning within a generation
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for seed in range(20):
+            objective(params, seed)
+    assert "GymObjective" in dir(gym) and "np" not in dir(gym) and "Any" not in dir(gym)
+    assert "optimize" in dir(ephe) and "np" not in dir(ephe)

@@ -33,20 +33,24 @@ def value(params: np.ndarray, seed: int) -> float:
 
 def test_each_candidate_gets_its_episode_seed_and_invalid_ones_are_retried() -> None:
     opt = make()
-    seeds0 = [opt.episode_seed(i, 0, 0) for i in range(8)]
+    seeds0 = [opt.episode_seed(i, attempt=0, generation=0) for i in range(8)]
     calls: list[int] = []
 
     def objective(params: np.ndarray, seed: int) -> float | None:
         calls.append(seed)
         if seed == seeds0[2]:
             return None  # invalid: retried with attempt 1
-        if seed in (seeds0[5], opt.episode_seed(5, 1, 0)):
+        if seed in (seeds0[5], opt.episode_seed(5, attempt=1, generation=0)):
             raise RuntimeError("the simulator crashed")  # invalid twice: attempt 2
         return value(params, seed)
 
     result = ephe.optimize(objective, opt, generations=1)
     assert result.stop == "max_generations" and len(result.reports) == 1
-    retry = [opt.episode_seed(2, 1, 0), opt.episode_seed(5, 1, 0), opt.episode_seed(5, 2, 0)]
+    retry = [
+        opt.episode_seed(2, attempt=1, generation=0),
+        opt.episode_seed(5, attempt=1, generation=0),
+        opt.episode_seed(5, attempt=2, generation=0),
+    ]
     assert calls == [*seeds0, retry[0], retry[1], retry[2]]
     assert result.episodes == 11 and result.invalid == 3
     # What was told: the valid attempts' returns only, in candidate order.
@@ -61,7 +65,7 @@ def test_each_candidate_gets_its_episode_seed_and_invalid_ones_are_retried() -> 
 
 def test_too_many_invalid_attempts_stop_the_run_untold() -> None:
     opt = make()
-    bad = {opt.episode_seed(0, a, 0) for a in range(10)}
+    bad = {opt.episode_seed(0, attempt=a, generation=0) for a in range(10)}
 
     def objective(params: np.ndarray, seed: int) -> float | None:
         return None if seed in bad else value(params, seed)
@@ -102,7 +106,7 @@ def test_a_batched_objective_gives_the_per_candidate_run() -> None:
     # Candidate 3 of generation 0 was told its attempt-1 return; otherwise the same run.
     c = make()
     x = c.ask()
-    seeds = [c.episode_seed(i, 1 if i == 3 else 0) for i in range(8)]
+    seeds = [c.episode_seed(i, attempt=1 if i == 3 else 0) for i in range(8)]
     c.tell([value(x[i], seeds[i]) for i in range(8)])
     ephe.optimize(value, c, generations=3)
     assert told(b) == told(c)
@@ -140,16 +144,17 @@ def test_stop_rules_and_callback() -> None:
         and opt.generation == 3
     )
     r = ephe.optimize(value, make(), generations=0)
-    assert r.reports == [] and r.stop == "max_generations" and r.best_return is None
-    assert r.best_params is None and r.mean.tobytes() == np.zeros(3).tobytes()
+    assert r.reports == [] and r.stop == "max_generations"
+    assert r.best is None and r.mean.tobytes() == np.zeros(3).tobytes()
 
 
 def test_results_carry_the_best_and_the_mean() -> None:
     opt = make()
     r = ephe.optimize(value, opt, generations=5)
     best = max(r.reports, key=lambda rep: rep.max_return)
-    assert r.best_return == best.max_return
-    assert r.best_params is not None and r.best_params.tobytes() == best.best_candidate.tobytes()
+    assert r.best is not None and r.best.value == best.max_return
+    assert r.best.params.tobytes() == best.best.params.tobytes()
+    assert r.best.generation == best.generation and r.best.candidate == best.best.candidate
     assert r.mean.tobytes() == opt.mean.tobytes() == r.reports[-1].mean.tobytes()
 
 

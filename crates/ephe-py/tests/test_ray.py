@@ -145,7 +145,7 @@ def test_an_actor_dying_mid_episode_is_replaced_and_the_episode_rerun(
 ) -> None:
     reference = in_process(3)
     opt = fresh()
-    seed = fresh().episode_seed(7, 0, 1)  # candidate 7 of generation 1
+    seed = fresh().episode_seed(7, attempt=0, generation=1)  # candidate 7 of generation 1
     marker = str(tmp_path / "died")
     result = ephe.ray.optimize(lambda: DiesOnce(marker, seed), opt, generations=3, actors=2)
     assert os.path.exists(marker) and result.restarts == 1
@@ -156,7 +156,7 @@ def test_chunked_tasks_give_the_same_state_even_when_an_actor_dies(
     ray_session: Any, tmp_path: Path
 ) -> None:
     reference = in_process(3)
-    seed = fresh().episode_seed(7, 0, 1)
+    seed = fresh().episode_seed(7, attempt=0, generation=1)
     marker = str(tmp_path / "died")
     with ephe.ray.ActorPool(lambda: DiesOnce(marker, seed), 2, chunk=3) as pool:
         opt = fresh()
@@ -207,7 +207,12 @@ def small(seed: int = 1) -> ephe.Optimizer:
 
 def bad_seeds(opt: ephe.Optimizer, attempts: int = 1) -> set[int]:
     """The seeds of candidates 2 and 5 of generations 0 and 1, attempts 0..attempts-1."""
-    return {opt.episode_seed(i, a, g) for g in (0, 1) for i in (2, 5) for a in range(attempts)}
+    return {
+        opt.episode_seed(i, attempt=a, generation=g)
+        for g in (0, 1)
+        for i in (2, 5)
+        for a in range(attempts)
+    }
 
 
 @pytest.mark.parametrize("kind", ["raise", "nan", "none"])
@@ -241,7 +246,7 @@ def test_a_hung_episode_is_rerun_with_the_same_seed_after_the_timeout(
     ephe.optimize(quadratic, reference, generations=2)
     opt = small()
     marker = str(tmp_path / "hung")
-    bad = {opt.episode_seed(3, 0, 0)}
+    bad = {opt.episode_seed(3, attempt=0, generation=0)}
     result = ephe.ray.optimize(
         lambda: Faulty(bad, "hang_once", marker), opt, generations=2, actors=2, timeout=1.0
     )
@@ -262,7 +267,7 @@ def test_a_hung_episode_can_count_as_invalid(ray_session: Any) -> None:
 
 def test_an_actor_that_always_hangs_exhausts_max_restarts(ray_session: Any) -> None:
     opt = small()
-    bad = {opt.episode_seed(0, 0, 0)}
+    bad = {opt.episode_seed(0, attempt=0, generation=0)}
     with pytest.raises(ephe.ray.PoolError, match="max_restarts=1"):
         ephe.ray.optimize(
             lambda: Faulty(bad, "hang"), opt, generations=1, actors=1, timeout=0.3, max_restarts=1

@@ -85,7 +85,7 @@ def test_the_log_lines(tmp_path: Path) -> None:
     lines = [json.loads(line) for line in log.read_text().splitlines()]
     assert [d["generation"] for d in lines] == [0, 1, 2]
     assert [d["episodes"] for d in lines] == [6, 12, 18]
-    assert lines[-1]["best_return"] == r.best_return
+    assert r.best is not None and lines[-1]["best_return"] == r.best.value
     assert [d["report"]["returns"]["max"] for d in lines] == [x.max_return for x in r.reports]
     # A fresh run into the same log starts it afresh (those lines are not this state's).
     ephe.optimize(
@@ -124,10 +124,11 @@ def test_to_dataframe() -> None:
         "mean_return",
         "max_return",
         "min_return",
-        "best",
+        "best_candidate",
         "mean_std",
     ]
     assert df["max_return"].tolist() == [x.max_return for x in r.reports]
+    assert df["best_candidate"].tolist() == [x.best.candidate for x in r.reports]
 
 
 def test_to_dataframe_without_pandas(monkeypatch: pytest.MonkeyPatch) -> None:

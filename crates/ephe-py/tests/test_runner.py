@@ -117,13 +117,13 @@ def test_the_numbers_of_the_python_loop_it_replaced(
 ) -> None:
     opt = make()
     r = ephe.optimize(objective, opt, **kwargs)
-    assert r.best_return is not None
+    assert r.best is not None
     got = (
         r.stop,
         r.episodes,
         r.invalid,
         opt.generation,
-        float(r.best_return).hex(),
+        float(r.best.value).hex(),
         [float(x).hex() for x in r.mean],
     )
     assert got == expected, name
@@ -142,7 +142,7 @@ def test_the_same_run_by_hand_with_ask_and_tell() -> None:
             while True:
                 episodes += 1
                 try:
-                    ret = flaky(x[i], twin.episode_seed(i, attempt))
+                    ret = flaky(x[i], twin.episode_seed(i, attempt=attempt))
                 except RuntimeError:
                     ret = None
                 if ret is not None:
@@ -164,7 +164,9 @@ def test_a_raising_batch_is_retried_with_the_next_attempts_seeds() -> None:
         return [value(p, int(s)) for p, s in zip(params, seeds)]
 
     r = ephe.optimize(batched, opt, generations=1, batch=True)
-    assert calls == [[opt.episode_seed(i, a, 0) for i in range(8)] for a in (0, 1)]
+    assert calls == [
+        [opt.episode_seed(i, attempt=a, generation=0) for i in range(8)] for a in (0, 1)
+    ]
     assert r.episodes == 16 and r.invalid == 8
 
 

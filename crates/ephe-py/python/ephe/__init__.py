@@ -37,6 +37,7 @@ from ._optimizers import (
     EPHE,
     FD,
     PGPE,
+    Best,
     EPHEFull,
     Optimizer,
     Report,
@@ -52,6 +53,7 @@ __all__ = [
     "EPHE",
     "FD",
     "PGPE",
+    "Best",
     "Curve",
     "EPHEFull",
     "EpheError",
@@ -68,3 +70,8 @@ __all__ = [
     "plot",
     "tasks",
 ]
+
+
+def __dir__() -> list[str]:
+    """The public API (``__all__``), so ``dir()`` shows it and not the imports."""
+    return list(__all__)

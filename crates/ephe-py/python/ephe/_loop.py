@@ -24,7 +24,7 @@ import numpy as np
 
 from . import _ephe
 from ._ephe import EpheError
-from ._optimizers import Optimizer, Report
+from ._optimizers import Best, Optimizer, Report
 
 #: A per-candidate objective: ``objective(params, seed) -> return``, or None (or an
 #: exception) for an invalid episode.
@@ -51,8 +51,8 @@ class OptimizeResult:
         episodes: objective evaluations made, invalid ones included.
         invalid: evaluations that were invalid (and retried).
         mean: the optimizer's mean at the end: the policy to deploy.
-        best_return: the best return so far in the run's state (None before any tell).
-        best_params: its parameters (None before any tell).
+        best: the best episode so far in the run's state, a :class:`ephe.Best` (``value``,
+            ``params``, ``generation``, ``candidate``; None before any tell).
         message: the stop reason in words (the Rust ``StopReason``'s text).
         generations: the generations the run's progress counts, this call's and those
             of the runs it resumed (``len(reports)`` counts this call's).
@@ -72,8 +72,7 @@ class OptimizeResult:
     episodes: int = 0
     invalid: int = 0
     mean: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    best_return: float | None = None
-    best_params: np.ndarray | None = None
+    best: Best | None = None
     message: str = ""
     generations: int = 0
     episodes_at: list[int] = field(default_factory=list)
@@ -100,9 +99,10 @@ class OptimizeResult:
 
     def to_dataframe(self) -> Any:
         """The reports as a pandas ``DataFrame``, one row per generation of this call:
-        ``generation``, ``mean_return``, ``max_return``, ``min_return``, ``best`` (the
-        index of the generation's best candidate), ``mean_std`` (NaN for FD) and the
-        method's scalar ``details`` (e.g. EPHE's ``elite_threshold``).
+        ``generation``, ``mean_return``, ``max_return``, ``min_return``,
+        ``best_candidate`` (the index of the generation's best candidate), ``mean_std``
+        (NaN for FD) and the method's scalar ``details`` (e.g. EPHE's
+        ``elite_threshold``).
 
         Raises:
             ImportError: pandas is not installed (``pip install pandas``).
@@ -118,14 +118,21 @@ class OptimizeResult:
                 "mean_return": r.mean_return,
                 "max_return": r.max_return,
                 "min_return": r.min_return,
-                "best": r.best,
+                "best_candidate": r.best.candidate,
                 "mean_std": float("nan") if r.std is None else float(np.mean(r.std)),
             }
             for key, value in (r.details or {}).items():
                 if isinstance(value, numbers.Real) and not isinstance(value, bool):
                     row[key] = value
             rows.append(row)
-        columns = ["generation", "mean_return", "max_return", "min_return", "best", "mean_std"]
+        columns = [
+            "generation",
+            "mean_return",
+            "max_return",
+            "min_return",
+            "best_candidate",
+            "mean_std",
+        ]
         return pd.DataFrame(
             rows, columns=list(dict.fromkeys(columns + [k for r in rows for k in r]))
         )
@@ -279,15 +286,16 @@ def optimize(
     eval_every: int = 0,
     eval_episodes: int = 10,
     evaluate: Evaluator | None = None,
+    overwrite: bool = False,
 ) -> OptimizeResult:
     """Runs ``optimizer`` on ``objective`` until a stopping rule fires.
 
     The loop is the Rust ``ephe::runner::Runner`` on the optimizer's state. Each candidate
     ``i`` of generation ``g`` is evaluated with the episode seed
-    ``optimizer.episode_seed(i, attempt, g)``: attempt 0 first; an invalid episode (the
-    objective raised an ``Exception``, returned None or a number that is not finite: NaN,
-    an infinity) is evaluated again with attempt 1, 2, ... and never told. The seeds are
-    those ``ephe ask`` and ``ephe drive`` hand out.
+    ``optimizer.episode_seed(i, attempt=attempt, generation=g)``: attempt 0 first; an
+    invalid episode (the objective raised an ``Exception``, returned None or a number
+    that is not finite: NaN, an infinity) is evaluated again with attempt 1, 2, ... and
+    never told. The seeds are those ``ephe ask`` and ``ephe drive`` hand out.
 
     Every stopping rule is off unless given; they are checked in the order below (the
     budgets before each generation, the rest after it, after the callback) and the first
@@ -367,6 +375,10 @@ def optimize(
             default: the objective's ``evaluate_policy(mean, seeds)`` if it has one (as
             :class:`ephe.gym.GymObjective` does), else the objective itself on the mean,
             once per seed.
+        overwrite: let ``checkpoint`` replace a file this optimizer was not read from (an
+            older run's checkpoint; refused by default, so a fresh optimizer never silently
+            destroys a run: load the file to go on from it instead), or one that changed
+            since it was read.
 
     Returns:
         An :class:`OptimizeResult`.
@@ -442,6 +454,7 @@ def optimize(
             evaluate_mean=_evaluator(objective, bool(batch), evaluate) if eval_every else None,
             eval_every=eval_every,
             eval_episodes=eval_episodes,
+            overwrite=bool(overwrite),
         )
     finally:
         bar.close()
@@ -452,8 +465,7 @@ def optimize(
         episodes=out["episodes"],
         invalid=out["invalid"],
         mean=optimizer.mean,
-        best_return=None if best is None else best["return"],
-        best_params=None if best is None else best["params"],
+        best=best,
         message=out["message"],
         generations=out["generations"],
         episodes_at=list(out["episodes_at"]),

@@ -21,16 +21,35 @@ from ._ephe import EpheError
 
 
 @dataclass(frozen=True)
+class Best:
+    """The best episode of a generation or of a run: one shape wherever a best appears
+    (:attr:`Report.best`, :attr:`Optimizer.best`, :attr:`ephe.OptimizeResult.best`).
+
+    Attributes:
+        value: its return.
+        params: the candidate's parameters.
+        generation: the generation it was told in (0 for the first).
+        candidate: its index in that generation (its row in :meth:`Optimizer.ask`).
+    """
+
+    value: float
+    params: np.ndarray
+    generation: int
+    candidate: int
+
+
+@dataclass(frozen=True)
 class Report:
     """What one :meth:`Optimizer.tell` did.
 
     Attributes:
-        generation: the generation that was told (0 for the first).
+        generation: the index of the generation that was told (0 for the first); after
+            it, :attr:`Optimizer.generation` (generations told) is ``generation + 1``.
         mean_return: the mean of its returns.
         max_return: the largest return.
         min_return: the smallest return.
-        best: the index of the candidate with the largest return (the first on ties).
-        best_candidate: that candidate's parameters.
+        best: the generation's best candidate (the largest return, the first on ties), a
+            :class:`Best`.
         mean: the distribution's mean after the update (the policy to deploy).
         std: its standard deviations after the update, or None (finite differences).
         details: method-specific figures, e.g. ``{"method": "ephe", "elite_threshold": ...,
@@ -41,16 +60,19 @@ class Report:
     mean_return: float
     max_return: float
     min_return: float
-    best: int
-    best_candidate: np.ndarray
+    best: Best
     mean: np.ndarray
     std: np.ndarray | None
     details: dict[str, Any]
 
     @classmethod
     def _from_dict(cls, d: dict[str, Any]) -> Report:
-        """A report from the dict the native module returns."""
-        return cls(**d)
+        """A report from the dict the native module returns (``best``, the index, and
+        ``best_candidate`` become one :class:`Best`)."""
+        d = dict(d)
+        index, params = d.pop("best"), d.pop("best_candidate")
+        best = Best(float(d["max_return"]), params, int(d["generation"]), int(index))
+        return cls(best=best, **d)
 
 
 class Optimizer:
@@ -128,17 +150,21 @@ class Optimizer:
         """
         return Report._from_dict(self._state.tell(float_vector(returns, "the returns")))
 
-    def episode_seed(self, id: int, attempt: int = 0, generation: int | None = None) -> int:
-        """The episode seed of candidate ``id`` (what ``ephe ask`` and ``ephe drive`` hand out).
+    def episode_seed(
+        self, candidate: int, *, attempt: int = 0, generation: int | None = None
+    ) -> int:
+        """The episode seed of ``candidate`` (what ``ephe ask`` and ``ephe drive`` hand out):
+        ``ephe::seed::episode(root, generation, candidate, attempt)``. ``attempt`` and
+        ``generation`` are keywords, so no call can swap them.
 
         Args:
-            id: the candidate's index in its generation (its row in :meth:`ask`).
+            candidate: the candidate's index in its generation (its row in :meth:`ask`).
             attempt: 0 for the first evaluation; an invalid episode is evaluated again with
                 the seed of the next attempt.
             generation: the generation; the current one when None.
         """
         g = self.generation if generation is None else generation
-        return self._state.episode_seed(g, id, attempt)
+        return self._state.episode_seed(g, candidate, attempt)
 
     # --- what it holds --------------------------------------------------------------------
 
@@ -185,9 +211,12 @@ class Optimizer:
         return None if d is None else Report._from_dict(d)
 
     @property
-    def best(self) -> dict[str, Any] | None:
-        """The best episode so far: ``{"return", "generation", "id", "params"}``, or None."""
-        return self._state.best
+    def best(self) -> Best | None:
+        """The best episode so far (a :class:`Best`), or None before the first tell."""
+        d = self._state.best
+        if d is None:
+            return None
+        return Best(float(d["return"]), np.asarray(d["params"]), int(d["generation"]), int(d["id"]))
 
     @property
     def progress(self) -> dict[str, Any] | None:
@@ -247,9 +276,10 @@ class Optimizer:
             path: the state file; ``ephe status --state path`` reads it. Default: the file
                 this optimizer was loaded from (or last saved to). Fails with
                 :class:`EpheError` if an ``ephe`` command is working on it.
-            overwrite: replace the file even if it changed since this optimizer loaded or
-                saved it. Without it such a save is refused, so a concurrent ``ephe tell``
-                is never silently undone (load again to continue from it).
+            overwrite: replace the file even if this optimizer was not read from it (it
+                holds another run) or it changed since this optimizer loaded or saved it.
+                Without it such a save is refused, so neither an older run nor a concurrent
+                ``ephe tell`` is ever silently undone (load the file to continue from it).
         """
         self._state.save(None if path is None else os.fspath(path), overwrite)
 
@@ -367,6 +397,9 @@ class EPHE(Optimizer):
         seed: int | None = None,
         minimize: bool | None = None,
         bounds: Any = None,
+        sigma_estimate: str | None = None,
+        step_size_control: bool | None = None,
+        baseline: dict[str, Any] | None = None,
         episode_seed: int = 0,
         **settings: Any,
     ) -> None:
@@ -385,6 +418,15 @@ class EPHE(Optimizer):
             minimize: tell takes costs to minimise instead of returns (default False).
             bounds: box bounds ``(lower, upper)`` on the candidates (numbers or one per
                 parameter; candidates are clipped into them in ask), or None.
+            sigma_estimate: how sigma is re-estimated: "new_mean" (Eq. 9 around the new
+                mean, the paper's; default), "unbiased" (Eq. 9 divided by 1 - sum w^2, without
+                its shrinking bias) or "old_mean" (around the old mean, as CMA-ES's rank-mu).
+            step_size_control: multiply every sigma by CMA-ES's cumulative step-size factor
+                after Eq. 9 (default False; diagonal EPHE only).
+            baseline: the adaptive baseline of the authors' 2017 follow-up,
+                ``{"std_multiple": c, "rate": gamma}`` (both optional; ``{}`` is b = the mean
+                of past returns): the candidates above b, at most K, weighted R - b; needs
+                ``weights="raw"`` (default None: the paper's fixed K; diagonal EPHE only).
             episode_seed: root of the candidates' episode seeds (default 0).
             **settings: further keys of the Rust config as the library adds them.
         """
@@ -398,6 +440,9 @@ class EPHE(Optimizer):
             seed=seed,
             minimize=minimize,
             bounds=bounds,
+            sigma_estimate=sigma_estimate,
+            step_size_control=step_size_control,
+            baseline=baseline,
             episode_seed=episode_seed,
             **settings,
         )

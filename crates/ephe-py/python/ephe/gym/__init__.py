@@ -26,6 +26,7 @@ import contextlib
 import json
 import os
 import tempfile
+import warnings
 from typing import Any, Callable
 
 import numpy as np
@@ -41,6 +42,20 @@ except ImportError as e:  # pragma: no cover - depends on the environment
 
 from .._convert import float_vector
 from .._ephe import EpheError
+
+__all__ = [
+    "UPDATE_WARNING_EPISODES",
+    "GymObjective",
+    "LinearPolicy",
+    "Policy",
+    "RunningNormalizer",
+    "describe_space",
+    "load_policy",
+]
+
+#: A :class:`GymObjective` that records more episodes than this without an
+#: ``end_generation()`` warns once (a hand-written ask/tell loop that forgot it).
+UPDATE_WARNING_EPISODES = 1000
 
 
 class RunningNormalizer:
@@ -284,6 +299,8 @@ class GymObjective:
             raise ValueError(f"episodes must be >= 1, got {episodes}")
         self.episodes = episodes
         self.max_steps = max_steps
+        self._recorded = 0  # episodes recorded since the normaliser's last update
+        self._warned = False
 
     @property
     def dim(self) -> int:
@@ -307,6 +324,17 @@ class GymObjective:
         total, seen = _episode(self.env, act, seed, self.max_steps)
         if record and norm is not None:
             norm.record(np.stack(seen))
+            self._recorded += 1
+            if self._recorded > UPDATE_WARNING_EPISODES and not self._warned:
+                self._warned = True
+                warnings.warn(
+                    f"GymObjective recorded {self._recorded} episodes without "
+                    "end_generation(): its normaliser keeps its old statistics and the "
+                    "recorded observations pile up in memory; call objective.end_generation() "
+                    "after each tell (ephe.optimize does), or pass normalize=False",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
         return total
 
     def __call__(self, params: np.ndarray, seed: int) -> float:
@@ -335,6 +363,7 @@ class GymObjective:
         :func:`ephe.optimize` after each told generation)."""
         if self.normalizer is not None:
             self.normalizer.update()
+        self._recorded = 0
 
     def state_dict(self) -> dict[str, Any]:
         """The objective's own state as plain data: ``{"normalizer": ...}`` (the
@@ -753,3 +782,8 @@ __all__ = [
     "describe_space",
     "load_policy",
 ]
+
+
+def __dir__() -> list[str]:
+    """The public API (``__all__``), so ``dir()`` shows it and not the imports."""
+    return list(__all__)

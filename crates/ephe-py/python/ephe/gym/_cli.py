@@ -266,7 +266,11 @@ def _main(a: argparse.Namespace) -> int:
     evaluation = {"eval_episodes": a.eval_episodes if a.eval_every else 0}
     start = time.monotonic()
     final_seeds = np.array(
-        [opt.episode_seed(k, 1, EVAL_GENERATION) for k in range(a.final_episodes)], np.uint64
+        [
+            opt.episode_seed(k, attempt=1, generation=EVAL_GENERATION)
+            for k in range(a.final_episodes)
+        ],
+        np.uint64,
     )
     if a.ray:
         result, final = _on_ray(a, opt, state, log, stop, evaluation, final_seeds)

@@ -211,12 +211,13 @@ def optimize(
     """Runs ``optimizer`` with its episodes evaluated on Ray actors.
 
     The loop is :func:`ephe.optimize` with ``batch=True``: candidate ``i`` of generation
-    ``g`` is evaluated with the seed ``optimizer.episode_seed(i, attempt, g)``; an invalid
-    episode (the evaluator raised, returned None, NaN or an infinity, or timed out with
-    ``on_timeout="invalid"``) is evaluated again with the next attempt's seed and never
-    told, at most ``max_invalid`` times. A dead or hung actor is replaced and its episode
-    rerun with the same seed (see :class:`ActorPool`). So the results are the same for any
-    number of actors, and the same as the evaluator's in-process (tested).
+    ``g`` is evaluated with the seed ``optimizer.episode_seed(i, attempt=attempt,
+    generation=g)``; an invalid episode (the evaluator raised, returned None, NaN or an
+    infinity, or timed out with ``on_timeout="invalid"``) is evaluated again with the next
+    attempt's seed and never told, at most ``max_invalid`` times. A dead or hung actor is
+    replaced and its episode rerun with the same seed (see :class:`ActorPool`). So the
+    results are the same for any number of actors, and the same as the evaluator's
+    in-process (tested).
 
     With ``checkpoint``, the state file is written after every generation (atomically, as
     :func:`ephe.optimize` writes it: the pool's observation normaliser in its ``objective``
@@ -340,7 +341,7 @@ def _explained(e: EpheError, opt: Optimizer, reasons: dict[int, str]) -> EpheErr
     if not m:
         return e
     i, g, n = (int(x) for x in m.groups())
-    reason = reasons.get(opt.episode_seed(i, n - 1, g))
+    reason = reasons.get(opt.episode_seed(i, attempt=n - 1, generation=g))
     if reason is None:
         return e
     return EpheError(f"{e} (the evaluator: {reason})")
