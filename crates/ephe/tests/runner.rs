@@ -281,7 +281,8 @@ fn invalid_episodes_are_retried_with_the_next_seed_and_never_told() {
 }
 
 /// Runs 12 generations of CMA-ES through the loop with a checkpoint after each, stopping
-/// after `stop_at` and resuming from the file, on `threads` threads.
+/// after `stop_at` and resuming from the file (its optimizer, progress and episode seed),
+/// on `threads` threads.
 fn checkpointed(stop_at: Option<u64>, threads: usize, dir: &std::path::Path) -> Vec<f64> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -296,20 +297,26 @@ fn checkpointed(stop_at: Option<u64>, threads: usize, dir: &std::path::Path) -> 
             Runner::new(&mut opt)
                 .episode_seed(9)
                 .stop(StopRules::generations(g))
-                .observe(Checkpointer::new(&path))
+                .observe(Checkpointer::new(&path, 9))
                 .run(&mut objective())
                 .unwrap();
-            let ck: Checkpoint<AnyOptimizer> = Checkpoint::load(&path).unwrap();
+            let mut ck: Checkpoint<AnyOptimizer> = Checkpoint::load(&path).unwrap();
             ck.optimizer.validate().unwrap();
-            opt = ck.optimizer;
-            let out = Runner::new(&mut opt)
-                .episode_seed(9)
+            assert_eq!(ck.episode_seed, Some(9));
+            // The resumed loop takes the checkpoint's seed root: no way to resume on another.
+            let out = ck
+                .runner()
+                .unwrap()
                 .stop(StopRules::generations(12))
-                .resume(ck.progress)
+                .observe(Checkpointer::new(&path, 9))
                 .run(&mut objective())
                 .unwrap();
             assert_eq!(out.reports.len() as u64, 12 - g);
             assert_eq!(out.progress.generations, 12);
+            let last: Checkpoint<AnyOptimizer> = Checkpoint::load(&path).unwrap();
+            assert_eq!(last.optimizer, ck.optimizer);
+            assert_eq!(last.progress, out.progress);
+            opt = ck.optimizer;
         } else {
             Runner::new(&mut opt)
                 .episode_seed(9)
@@ -337,6 +344,47 @@ fn checkpoint_and_resume_are_bit_identical_at_any_thread_count() {
             );
         }
     }
+}
+
+/// A checkpoint written before the episode seed was recorded (`{optimizer, progress}`)
+/// still loads, with no seed; [`Checkpoint::runner`] refuses to guess one and says how
+/// to resume it.
+#[test]
+fn an_older_checkpoint_without_its_episode_seed_loads_and_is_resumed_by_hand() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ck.json");
+    let mut opt = ephe();
+    Runner::new(&mut opt)
+        .episode_seed(5)
+        .stop(StopRules::generations(2))
+        .observe(Checkpointer::new(&path, 5))
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    let mut value: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    assert_eq!(value["episode_seed"], 5);
+    value.as_object_mut().unwrap().remove("episode_seed");
+    std::fs::write(&path, value.to_string()).unwrap();
+    let mut ck: Checkpoint<ephe::Ephe> = Checkpoint::load(&path).unwrap();
+    assert_eq!(ck.episode_seed, None);
+    assert_eq!(ck.optimizer, opt);
+    let e = ck.runner().err().unwrap().to_string();
+    assert!(e.contains(".episode_seed(<the run's seed>)"), "{e}");
+    // By hand, with the run's seed, it resumes as the uninterrupted run.
+    let progress = ck.progress.clone();
+    Runner::new(&mut ck.optimizer)
+        .episode_seed(5)
+        .stop(StopRules::generations(4))
+        .resume(progress)
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    let mut whole = ephe();
+    Runner::new(&mut whole)
+        .episode_seed(5)
+        .stop(StopRules::generations(4))
+        .run(&mut Parallel(sphere))
+        .unwrap();
+    assert_eq!(ck.optimizer, whole);
 }
 
 #[test]
@@ -427,7 +475,7 @@ fn a_run_resumed_at_its_stopping_generation_stops_there() {
     let mut cut = ephe();
     Runner::new(&mut cut)
         .stop(rules.clone())
-        .observe(Checkpointer::new(&path))
+        .observe(Checkpointer::new(&path, 0))
         .observe(|_: &ephe::Report, _: &ephe::Ephe, p: &Progress| {
             Ok(if p.generations == stop_at {
                 Control::Stop("killed".into())
@@ -437,16 +485,17 @@ fn a_run_resumed_at_its_stopping_generation_stops_there() {
         })
         .run(&mut Parallel(sphere))
         .unwrap();
-    let ck: Checkpoint<ephe::Ephe> = Checkpoint::load(&path).unwrap();
-    let mut resumed = ck.optimizer;
-    let out = Runner::new(&mut resumed)
+    let mut ck: Checkpoint<ephe::Ephe> = Checkpoint::load(&path).unwrap();
+    assert_eq!(ck.episode_seed, Some(0));
+    let out = ck
+        .runner()
+        .unwrap()
         .stop(rules)
-        .resume(ck.progress)
         .run(&mut Parallel(sphere))
         .unwrap();
     assert_eq!(out.stop, StopReason::TargetReached);
     assert!(out.reports.is_empty(), "ran {} more", out.reports.len());
-    assert_eq!(resumed, whole);
+    assert_eq!(ck.optimizer, whole);
 }
 
 /// The mean is evaluated every k generations on the same seeds, before the observers, out

@@ -134,20 +134,24 @@ impl<O: ?Sized, W: Write> Observer<O> for Csv<W> {
     }
 }
 
-/// What a checkpoint file holds: the optimizer and the loop's progress. Resuming from it
-/// ([`Runner::resume`](super::Runner::resume)) gives the numbers of an uninterrupted run, bit
-/// for bit, at any thread count.
+/// What a checkpoint file holds: the optimizer, the loop's progress and the root of the
+/// episode seeds. Resuming from it ([`Checkpoint::runner`]) gives the numbers of an
+/// uninterrupted run, bit for bit, at any thread count.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Checkpoint<O> {
     /// The optimizer, with its generation counter.
     pub optimizer: O,
     /// The loop's counters.
     pub progress: Progress,
+    /// The root of the run's episode seeds ([`Runner::episode_seed`](super::Runner::episode_seed)).
+    /// None in checkpoints written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode_seed: Option<u64>,
 }
 
 impl<O: serde::de::DeserializeOwned> Checkpoint<O> {
-    /// Reads a checkpoint written by [`Checkpointer`]. Check the optimizer with its
-    /// `validate()` before use.
+    /// Reads a checkpoint written by [`Checkpointer`], older ones (without the episode seed)
+    /// included. Check the optimizer with its `validate()` before use.
     pub fn load(path: &Path) -> Result<Checkpoint<O>> {
         let text = crate::files::read_file_bounded(path, crate::files::MAX_STATE_BYTES)?;
         let not_one = |e: serde_json::Error| {
@@ -162,20 +166,48 @@ impl<O: serde::de::DeserializeOwned> Checkpoint<O> {
     }
 }
 
+impl<O: Optimizer> Checkpoint<O> {
+    /// The loop that continues this checkpoint: its optimizer, its episode seed root and
+    /// its progress (add the stop rules, observers and a new [`Checkpointer`], then run).
+    ///
+    /// # Errors
+    /// [`Error::InvalidState`] for a checkpoint written before the episode seed was
+    /// recorded: resume it with `Runner::new(&mut checkpoint.optimizer)`, the run's
+    /// `.episode_seed(..)` and `.resume(checkpoint.progress)`.
+    pub fn runner(&mut self) -> Result<super::Runner<'_, O>> {
+        let Some(seed) = self.episode_seed else {
+            return Err(Error::InvalidState(
+                "this checkpoint was written before checkpoints recorded the episode seed; \
+                 resume it with Runner::new(&mut checkpoint.optimizer).episode_seed(<the run's seed>)\
+                 .resume(checkpoint.progress)"
+                    .into(),
+            ));
+        };
+        Ok(super::Runner::new(&mut self.optimizer)
+            .episode_seed(seed)
+            .resume(self.progress.clone()))
+    }
+}
+
 /// Writes a [`Checkpoint`] every `every` generations, atomically (a temporary file in the
 /// same directory, synced, then renamed over `path`), so a crash never leaves a torn file.
 #[derive(Debug, Clone)]
 pub struct Checkpointer {
     path: PathBuf,
     every: u64,
+    episode_seed: u64,
 }
 
 impl Checkpointer {
-    /// A checkpoint to `path` after every generation.
-    pub fn new(path: impl Into<PathBuf>) -> Self {
+    /// A checkpoint to `path` after every generation, of a run whose episode seed root is
+    /// `episode_seed` (the one given to [`Runner::episode_seed`](super::Runner::episode_seed);
+    /// 0 when none was given). It is part of the checkpoint, so the run resumed from it
+    /// ([`Checkpoint::runner`]) draws the same episodes.
+    pub fn new(path: impl Into<PathBuf>, episode_seed: u64) -> Self {
         Checkpointer {
             path: path.into(),
             every: 1,
+            episode_seed,
         }
     }
 
@@ -193,10 +225,12 @@ impl<O: Optimizer + Serialize + ?Sized> Observer<O> for Checkpointer {
             struct View<'a, O: ?Sized> {
                 optimizer: &'a O,
                 progress: &'a Progress,
+                episode_seed: u64,
             }
             let text = serde_json::to_string(&View {
                 optimizer,
                 progress,
+                episode_seed: self.episode_seed,
             })
             .map_err(|e| Error::Observer(format!("serialising the checkpoint: {e}")))?;
             crate::files::write_atomically(&self.path, text.as_bytes(), true)
