@@ -51,6 +51,10 @@ pub struct DriveOptions {
     pub generations: u64,
     /// Stop after the first generation whose best return reaches this.
     pub target: Option<f64>,
+    /// The other stop rules of the run (`max_episodes`, `patience`, `tol_fun`, `min_std`),
+    /// counted over the whole run as its progress counts them; their generation and
+    /// target fields are ignored (`generations` and `target` above set those).
+    pub rules: StopRules,
     /// Longest wait for one reply.
     pub timeout: Duration,
     /// How long an evaluator has to exit after its stdin is closed, and after SIGTERM.
@@ -68,6 +72,7 @@ impl DriveOptions {
     /// Checks the options that need no state: an evaluator command, 1..=MAX_WORKERS
     /// workers.
     pub fn check(&self) -> Result<()> {
+        self.rules.validate()?;
         if self.command.is_empty() {
             bail!("no evaluator command; give it after `--`, e.g. `-- python3 evaluator.py`");
         }
@@ -457,7 +462,7 @@ fn drive_generations(
     let rules = StopRules {
         max_generations: Some(resumed.generations.saturating_add(options.generations)),
         target_return: options.target,
-        ..StopRules::default()
+        ..options.rules.clone()
     };
     let episode_seed = state.episode_seed;
     let outcome = Runner::new(&mut state)

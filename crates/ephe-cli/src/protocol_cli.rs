@@ -293,6 +293,20 @@ pub struct DriveFlags {
     /// Stop early, after the first generation whose best return reaches this value.
     #[arg(long)]
     pub target: Option<f64>,
+    /// An episode budget of the whole run (its progress counts the episodes of every
+    /// call): a generation starts only if its N episodes fit.
+    #[arg(long)]
+    pub max_episodes: Option<u64>,
+    /// Stop when the run's best return has not improved for this many generations.
+    #[arg(long)]
+    pub patience: Option<u64>,
+    /// Stop when the generation's returns and the last 10 best returns each span less
+    /// than this (pycma's TolFun).
+    #[arg(long)]
+    pub tol_fun: Option<f64>,
+    /// Stop when the mean of the stds falls below this.
+    #[arg(long)]
+    pub min_std: Option<f64>,
     /// Evaluator processes at once.
     #[arg(long, default_value_t = 1)]
     pub workers: usize,
@@ -326,6 +340,13 @@ pub fn drive_command(flags: &DriveFlags) -> Result<()> {
         workers: flags.workers,
         generations: flags.generations,
         target: flags.target,
+        rules: ephe::runner::StopRules {
+            max_episodes: flags.max_episodes,
+            patience: flags.patience,
+            tol_fun: flags.tol_fun,
+            min_std: flags.min_std,
+            ..ephe::runner::StopRules::default()
+        },
         timeout: seconds("timeout", flags.timeout, false)?,
         grace: seconds("grace", flags.grace, true)?,
         max_invalid: flags.max_invalid,

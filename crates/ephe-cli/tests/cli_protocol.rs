@@ -434,3 +434,61 @@ fn drive_records_its_progress_and_resumes_to_the_same_bytes() {
     assert_eq!(p["episodes"].as_u64().unwrap(), 6 * 20 + invalid, "{p}");
     assert_eq!(p["best_return"], v["best"]["return"], "{p}");
 }
+
+/// Every stop rule of `drive`, cut mid-way and resumed by a second call: the run stops at
+/// the generation of the uninterrupted run, with the same state file and journal, byte
+/// for byte (the rules with a history, patience and tol_fun, are cut inside it; a run
+/// resumed at the generation where its rule fired stops there at once).
+#[test]
+fn drive_resumed_by_every_stop_rule_ends_as_the_uninterrupted_run() {
+    if !python_ok() {
+        panic!("python3 is needed for this test (CI installs it)");
+    }
+    // The rule, where the uninterrupted run stops (measured once), the cut.
+    let cases: [(&[&str], usize, &str); 5] = [
+        (&["--max-episodes", "150"], 7, "3"),
+        (&["--patience", "5"], 27, "24"),
+        (&["--tol-fun", "300"], 12, "9"),
+        (&["--min-std", "0.5"], 23, "10"),
+        (&["--target", "900"], 4, "4"),
+    ];
+    let tmp = tempfile::tempdir().unwrap();
+    for (k, (rule, stops_at, cut)) in cases.iter().enumerate() {
+        let whole = drive(tmp.path(), &format!("whole{k}.json"), "40", rule, &[]);
+        assert_eq!(mean_returns(&whole).len(), *stops_at, "{rule:?}");
+        let first = drive(tmp.path(), &format!("cut{k}.json"), cut, rule, &[]);
+        assert!(first.status.success(), "{}", stderr(&first));
+        let state = tmp.path().join(format!("cut{k}.json"));
+        let ev = evaluator();
+        let mut args = vec!["drive", "--state", s(&state), "--generations", "40"];
+        args.extend_from_slice(rule);
+        args.extend_from_slice(&["--", "python3", ev.as_str()]);
+        let rest = ephe(&args);
+        assert!(rest.status.success(), "{}", stderr(&rest));
+        let read = |n: String| std::fs::read(tmp.path().join(n)).unwrap();
+        assert!(
+            read(format!("whole{k}.json")) == read(format!("cut{k}.json")),
+            "{rule:?}: the state files differ"
+        );
+        // The journal too, but for each episode's wall time.
+        let journal = |n: String| -> Vec<Value> {
+            String::from_utf8(read(n))
+                .unwrap()
+                .lines()
+                .map(|l| {
+                    let mut v: Value = serde_json::from_str(l).unwrap();
+                    if let Some(o) = v.as_object_mut() {
+                        o.remove("seconds");
+                    }
+                    v
+                })
+                .collect()
+        };
+        let (a, b) = (
+            journal(format!("whole{k}.json.journal.jsonl")),
+            journal(format!("cut{k}.json.journal.jsonl")),
+        );
+        assert!(a.len() > 20 * stops_at, "{rule:?}");
+        assert!(a == b, "{rule:?}: the journals differ");
+    }
+}
