@@ -432,3 +432,55 @@ def test_a_local_cluster_is_refused_when_ray_was_imported_without_the_loopback_s
     assert done.returncode == 0, done.stderr
     assert "refused: ray was imported before ephe.ray" in done.stdout
     assert done.stdout.strip().endswith("not initialised")
+
+
+# --- every stop rule, cut and resumed, on Ray -------------------------------------------------
+
+
+def noisy_sphere(params: np.ndarray, seed: int) -> float:
+    """test_resume's sphere (the same returns), here so that the actors can import it."""
+    noise = np.random.default_rng(seed % 2**32).normal(scale=0.01)
+    return -round(float(np.sum((params - 0.3) ** 2)) + noise, 2)
+
+
+def sphere_factory() -> Any:
+    return noisy_sphere
+
+
+# The rules of test_resume.RULES (name, rules, cut, stop), measured there in process.
+RAY_RULES: list[tuple[str, dict[str, Any], int, str]] = [
+    ("generations", {"generations": 12}, 5, "max_generations"),
+    ("max_episodes", {"generations": None, "max_episodes": 100}, 4, "episode_budget"),
+    ("patience", {"generations": 200, "patience": 6}, 16, "no_improvement"),
+    ("tol_fun", {"generations": 200, "tol_fun": 0.05}, 18, "tol_fun"),
+    ("target", {"generations": 200, "target": -0.02}, 3, "target_reached"),
+]
+
+
+@pytest.mark.parametrize("name, rules, cut, stop", RAY_RULES, ids=[r[0] for r in RAY_RULES])
+def test_every_stop_rule_resumes_on_ray_as_in_process(
+    ray_session: Any, tmp_path: Path, name: str, rules: dict[str, Any], cut: int, stop: str
+) -> None:
+    def cmaes() -> ephe.Optimizer:
+        return ephe.CMAES(np.zeros(3), 0.5, seed=3, episode_seed=5)
+
+    here, here_log = tmp_path / "here.json", tmp_path / "here.jsonl"
+    reference = ephe.optimize(noisy_sphere, cmaes(), checkpoint=here, log=here_log, **rules)
+    assert reference.stop == stop
+    with ephe.ray.ActorPool(sphere_factory, 2) as pool:
+        part, part_log = tmp_path / "part.json", tmp_path / "part.jsonl"
+        first = ephe.ray.optimize(
+            pool, cmaes(), checkpoint=part, log=part_log, eval_episodes=0,
+            callback=lambda report, opt: report.generation + 1 == cut, **rules,
+        )  # fmt: skip
+        assert first.stop == "observer" and first.generations == cut
+        # ray.optimize's generations count this call's: what is left of the run's.
+        left = dict(rules)
+        if left["generations"] is not None:
+            left["generations"] -= cut
+        second = ephe.ray.optimize(pool, ephe.load(part), checkpoint=part, log=part_log, **left)
+    assert second.stop == stop and second.generations == reference.generations
+    # Cut on Ray and resumed: the bytes of the uninterrupted run in one process.
+    assert part.read_bytes() == here.read_bytes()
+    assert part_log.read_bytes() == here_log.read_bytes()
+    assert [r["iteration"] for r in second.rows] == list(range(1, reference.generations + 1))
