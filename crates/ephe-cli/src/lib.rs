@@ -10,6 +10,7 @@ pub mod fuzzing;
 pub mod io;
 pub mod lock;
 pub mod plot;
+pub mod policy;
 pub mod protocol;
 pub mod protocol_cli;
 pub mod simulate;

@@ -1,7 +1,7 @@
 //! The `ephe` command line: glue between the optimizers (`ephe`), the tasks (`ephe-envs`),
 //! files and plots.
 
-use ephe_cli::{experiment, io, plot, protocol_cli, simulate};
+use ephe_cli::{experiment, io, plot, policy, protocol_cli, simulate};
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -29,14 +29,24 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
-    /// Run a task's evaluation protocol on a parameter vector and print JSON.
+    /// Run a task's evaluation protocol on a policy and print JSON; save it as a policy file.
+    #[command(group(clap::ArgGroup::new("source").required(true).args(["params", "state", "policy"])))]
     Evaluate {
-        /// pendulum, cartpole or robot.
-        #[arg(long, value_parser = parse_task)]
-        task: TaskKind,
+        /// pendulum, cartpole or robot (a policy file names its own).
+        #[arg(long, value_parser = parse_task, required_unless_present = "policy")]
+        task: Option<TaskKind>,
         /// A JSON file holding the parameter vector (an array of numbers).
         #[arg(long)]
-        params: PathBuf,
+        params: Option<PathBuf>,
+        /// A state file: its mean, the deterministic policy to deploy.
+        #[arg(long)]
+        state: Option<PathBuf>,
+        /// A policy file (`--save-policy` writes them): task, controller, parameters.
+        #[arg(long)]
+        policy: Option<PathBuf>,
+        /// Also write the policy file of these parameters (after printing; atomically).
+        #[arg(long)]
+        save_policy: Option<PathBuf>,
     },
     /// Run one experiment file; write results/<name>/ (config, curves, plots, summary).
     Run {
@@ -208,7 +218,22 @@ fn stdout_was_closed() -> bool {
 fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Demo { generations, seed } => demo(generations, seed),
-        Command::Evaluate { task, params } => simulate::evaluate(task, &params),
+        Command::Evaluate {
+            task,
+            params,
+            state,
+            policy,
+            save_policy,
+        } => {
+            let source = match (params, state, policy) {
+                (Some(p), _, _) => policy::Source::Params(p),
+                (_, Some(s), _) => policy::Source::State(s),
+                (_, _, Some(p)) => policy::Source::Policy(p),
+                // clap requires one of the three.
+                _ => anyhow::bail!("give --params, --state or --policy"),
+            };
+            policy::evaluate(task, &source, save_policy.as_deref())
+        }
         Command::Run {
             file,
             common,

@@ -31,7 +31,14 @@ struct EvaluateOutput<'a> {
 pub fn evaluate(kind: TaskKind, params: &Path) -> Result<()> {
     let task = Task::of_kind(kind);
     let p = load(&task, params)?;
-    let ev = task.evaluate(&p)?;
+    evaluate_params(&task, &p)
+}
+
+/// Runs the task's evaluation protocol on checked parameters and prints the result as
+/// JSON (what `ephe evaluate` prints, whatever the parameters came from).
+pub fn evaluate_params(task: &Task, p: &[f64]) -> Result<()> {
+    let kind = task.kind();
+    let ev = task.evaluate(p)?;
     if let Some((k, r)) = ev.returns.iter().enumerate().find(|(_, r)| !r.is_finite()) {
         bail!(
             "episode {k} of the evaluation returned {r}: these parameters drive the {} beyond f64 arithmetic; give smaller values",
