@@ -338,11 +338,14 @@ fn curve_chart(
 
 /// A table of one curve (mean ± s.e. per iteration) at the iterations `its`, a row per
 /// method.
+/// A table of `curve` at iterations `its`, one row per method; with `counts`, a cell no run
+/// has a value for (an iteration whose mean was not evaluated) shows "-".
 fn curve_table(
     s: &mut String,
     sums: &[MethodSummary],
     its: &[u64],
     curve: impl Fn(&MethodSummary) -> &[(f64, f64)],
+    counts: Option<fn(&MethodSummary) -> &[usize]>,
 ) {
     let _ = write!(s, "| method |");
     for i in its {
@@ -356,7 +359,12 @@ fn curve_table(
     for m in sums {
         let _ = write!(s, "| {} |", m.label);
         for &i in its {
-            let _ = write!(s, " {} |", pm(curve(m)[i as usize - 1]));
+            let k = i as usize - 1;
+            if counts.is_some_and(|c| c(m).get(k) == Some(&0)) {
+                s.push_str(" - |");
+            } else {
+                let _ = write!(s, " {} |", pm(curve(m)[k]));
+            }
         }
         s.push('\n');
     }
@@ -606,13 +614,13 @@ impl<'a> Results<'a> {
             "## Learning curves\n\nMean return of each iteration's episodes, mean ± standard error over the runs \
              (the quantity of the paper's curves).\n"
         );
-        curve_table(&mut s, sums, &its, |m| &m.train);
+        curve_table(&mut s, sums, &its, |m| &m.train, None);
         let _ = writeln!(
             s,
             "\n## Evaluation curves\n\nEvaluation return of the mean policy (the deployed one) after each \
              iteration, on the task's evaluation protocol, mean ± standard error over the runs.\n"
         );
-        curve_table(&mut s, sums, &its, |m| &m.eval);
+        curve_table(&mut s, sums, &its, |m| &m.eval, Some(|m| &m.eval_n));
         let _ = writeln!(
             s,
             "\n## Final policies\n\n{}\n",

@@ -241,3 +241,22 @@ fn mismatched_parameters_and_empty_specs_are_refused() {
     };
     assert!(Results::new(&spec, &[]).is_err());
 }
+
+/// An iteration whose mean no run evaluated (a Python run with `eval_every` > 1) shows "-"
+/// in the evaluation table, not "NaN ± 0.0"; the training table is unchanged.
+#[test]
+fn iterations_without_an_evaluation_show_a_dash() {
+    let mut runs = runs();
+    for r in &mut runs {
+        r.rows[0].eval_return = None;
+    }
+    let results = Results::new(&spec(), &runs).unwrap();
+    let md = results.summary_markdown(&[], "");
+    let eval = md.split("## Evaluation curves").nth(1).unwrap();
+    let row_a = eval.lines().find(|l| l.starts_with("| a |")).unwrap();
+    assert!(row_a.starts_with("| a | - | "), "{row_a}");
+    assert!(!row_a.contains("NaN"), "{row_a}");
+    let train = md.split("## Learning curves").nth(1).unwrap();
+    let train_a = train.lines().find(|l| l.starts_with("| a |")).unwrap();
+    assert!(!train_a.contains(" - |"), "{train_a}");
+}
