@@ -250,7 +250,8 @@ fn iterations_without_an_evaluation_show_a_dash() {
     for r in &mut runs {
         r.rows[0].eval_return = None;
     }
-    let results = Results::new(&spec(), &runs).unwrap();
+    let spec = spec();
+    let results = Results::new(&spec, &runs).unwrap();
     let md = results.summary_markdown(&[], "");
     let eval = md.split("## Evaluation curves").nth(1).unwrap();
     let row_a = eval.lines().find(|l| l.starts_with("| a |")).unwrap();
