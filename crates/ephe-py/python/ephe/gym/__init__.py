@@ -43,16 +43,6 @@ except ImportError as e:  # pragma: no cover - depends on the environment
 from .._convert import float_vector
 from .._ephe import EpheError
 
-__all__ = [
-    "UPDATE_WARNING_EPISODES",
-    "GymObjective",
-    "LinearPolicy",
-    "Policy",
-    "RunningNormalizer",
-    "describe_space",
-    "load_policy",
-]
-
 #: A :class:`GymObjective` that records more episodes than this without an
 #: ``end_generation()`` warns once (a hand-written ask/tell loop that forgot it).
 UPDATE_WARNING_EPISODES = 1000
@@ -775,6 +765,7 @@ def load_policy(
 
 __all__ = [
     "POLICY_FORMAT",
+    "UPDATE_WARNING_EPISODES",
     "GymObjective",
     "LinearPolicy",
     "Policy",
