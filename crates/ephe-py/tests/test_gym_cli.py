@@ -69,8 +69,10 @@ def test_a_killed_run_resumed_by_the_same_command_ends_the_same(tmp_path: Path) 
         pytest.fail("the run ended before it could be killed")
     os.kill(child.pid, signal.SIGKILL)
     child.wait()
+    # The log line of a generation is written before its checkpoint: the kill may land
+    # between the two, leaving the log one line ahead of the state (trimmed on resume).
     cut = ephe.load(killed / "state.json").generation
-    assert 3 <= cut < 25 and not (killed / "summary.md").exists()
+    assert 2 <= cut < 25 and not (killed / "summary.md").exists()
     assert main([*flags, "--out", str(killed)]) == 0  # the same command resumes
     for name in ["state.json", "log.jsonl", "policy.json", "curves.csv", "final.csv"]:
         assert (killed / name).read_bytes() == (straight / name).read_bytes(), name
