@@ -36,7 +36,9 @@ fn ask_tell(c: &mut Criterion) {
 }
 
 /// CMA-ES ask + tell; the returns are a fixed ranking, so C keeps changing (as on a real
-/// problem) and the lazy schedule's decompositions are amortised over the iterations.
+/// problem) and the lazy schedule's decompositions are amortised over the iterations. With
+/// returns unrelated to the candidates C drifts without bound, so every 200 generations
+/// the optimizer starts again (its build is amortised too).
 fn cmaes(c: &mut Criterion) {
     let mut group = c.benchmark_group("cmaes_ask_tell");
     for dim in [16, 64, 256] {
@@ -47,10 +49,13 @@ fn cmaes(c: &mut Criterion) {
         }
         for lambda in lambdas {
             let config = CmaesConfig::new(vec![0.0; dim], 1.0).population(lambda);
-            let mut opt = config.build().unwrap();
+            let mut opt = config.clone().build().unwrap();
             let r = returns(lambda);
             group.bench_function(format!("full/dim{dim}/lambda{lambda}"), |b| {
                 b.iter(|| {
+                    if opt.generation() == 200 {
+                        opt = config.clone().build().unwrap();
+                    }
                     black_box(opt.ask());
                     black_box(opt.tell(&r).unwrap());
                 })
