@@ -14,11 +14,29 @@
 //! (`CMA_active=True`) ones; the step-size constants c_sigma and d_sigma are the
 //! tutorial's. `active = false` is the positive-only variant exactly as before this option
 //! existed (Table 1 of the 2016 tutorial, weights on the mu best only), which is what
-//! state files of format 1 resume with. The eigendecomposition of C (nalgebra's symmetric
-//! eigen solver) is computed when it is needed: once per generation, when sampling or
-//! updating from a C it has not decomposed yet. A checkpoint stores only what cannot be derived
-//! (C, the paths, sigma, the mean): B, D, the strategy parameters and the reported stds are
-//! derived again when it is loaded.
+//! state files of format 1 resume with.
+//!
+//! **Lazy eigendecomposition** (the tutorial's section B.2, pycma's rule): C = B D^2 B' is
+//! decomposed (nalgebra's symmetric eigen solver, after C has been kept exactly symmetric,
+//! tiny negative eigenvalues clamped at 0) only when `ask` finds it due, that is when at
+//! least `1 / (10 n (c_1 + c_mu))` generations (pycma's `updatecovwait` default: lambda /
+//! (10 n (c_1 + c_mu)) evaluations) have passed since the last decomposition; in between,
+//! sampling (Eqs. 38-40) and C^(-1/2) (Eq. 43, and the active update's Eq. 46) use the last
+//! B and D, while C itself is updated every generation (Eq. 47). Below about 90
+//! dimensions the gap is under one generation, so C is decomposed every generation exactly
+//! as before; `decomposition_wait = 0` forces that at any dimension.
+//!
+//! **sep-CMA-ES** (Ros and Hansen 2008, `diagonal = true`): C is diagonal, only its n
+//! variances are learnt, with c_1 and c_mu multiplied by (n + 2) / 3 (c_mu at most 1 - c_1);
+//! sampling and the update are O(n) per candidate and nothing is decomposed.
+//!
+//! A checkpoint stores only what cannot be derived (C, the paths, sigma, the mean, and the
+//! schedule: the generation of the last decomposition and, when C has changed since, the C
+//! it decomposed): B and D are computed again from that C when the state is loaded (the
+//! same computation on the same values, so the run continues bit for bit), and the strategy
+//! parameters and the reported stds are derived. A state written before the lazy schedule
+//! has none of it and is decomposed afresh when it is loaded, which is what that version did
+//! every generation.
 //!
 //! ```
 //! use ephe::{CmaesConfig, Optimizer};
@@ -69,6 +87,15 @@ pub struct CmaesConfig {
     /// candidates (default `true`); `false` is the positive-only update.
     #[serde(default = "active_by_default")]
     pub active: bool,
+    /// sep-CMA-ES (Ros and Hansen 2008): a diagonal C with the faster learning rates c_1 and
+    /// c_mu times (n + 2) / 3; O(n) per candidate (default `false`: the full C).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub diagonal: bool,
+    /// Generations that must pass between two eigendecompositions of C (finite, >= 0;
+    /// default pycma's `1 / (10 n (c_1 + c_mu))`, see the module doc); 0 decomposes every
+    /// generation. Ignored by sep-CMA-ES.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decomposition_wait: Option<f64>,
 }
 
 fn active_by_default() -> bool {
@@ -100,7 +127,22 @@ impl CmaesConfig {
             minimize: false,
             bounds: None,
             active: true,
+            diagonal: false,
+            decomposition_wait: None,
         }
+    }
+
+    /// Chooses sep-CMA-ES (`true`: a diagonal C, Ros and Hansen 2008) or the full C
+    /// (`false`, the default).
+    pub fn diagonal(mut self, diagonal: bool) -> Self {
+        self.diagonal = diagonal;
+        self
+    }
+
+    /// Sets the generations between two eigendecompositions of C (0: every generation).
+    pub fn decomposition_wait(mut self, generations: f64) -> Self {
+        self.decomposition_wait = Some(generations);
+        self
     }
 
     /// Chooses the active covariance update (`true`, the default) or the positive-only one.
@@ -130,15 +172,24 @@ impl CmaesConfig {
         let n = self.initial_mean.len();
         let std = self.initial_std.positive("initial_std", n)?;
         let sigma = std.iter().sum::<f64>() / n as f64;
-        let mut c = DMatrix::zeros(n, n);
-        for i in 0..n {
-            c[(i, i)] = (std[i] / sigma).powi(2);
-        }
+        let variances: Vec<f64> = std.iter().map(|s| (s / sigma).powi(2)).collect();
+        let (covariance, variances) = if self.diagonal {
+            (Vec::new(), variances)
+        } else {
+            let mut c = DMatrix::zeros(n, n);
+            for i in 0..n {
+                c[(i, i)] = variances[i];
+            }
+            (c.as_slice().to_vec(), Vec::new())
+        };
         Cmaes::assemble(
             CmaesState {
                 mean: self.initial_mean.clone(),
                 sigma,
-                covariance: c.as_slice().to_vec(),
+                covariance,
+                variances,
+                decomposed_at: None,
+                decomposed_covariance: None,
                 path_sigma: vec![0.0; n],
                 path_c: vec![0.0; n],
                 generation: 0,
@@ -166,9 +217,16 @@ impl CmaesConfig {
                     default,
                 });
             }
-            crate::param::check_sizes(population, n, true)?;
+            crate::param::check_sizes(population, n, !self.diagonal)?;
         } else {
-            crate::param::check_sizes(default, n, true)?;
+            crate::param::check_sizes(default, n, !self.diagonal)?;
+        }
+        if let Some(wait) = self.decomposition_wait
+            && !(wait.is_finite() && wait >= 0.0)
+        {
+            return Err(Error::InvalidSetting(format!(
+                "decomposition_wait must be finite and >= 0 (generations; 0 decomposes C every generation), not {wait}"
+            )));
         }
         if let Some(b) = &self.bounds {
             b.resolve(&self.initial_mean)?;
@@ -195,18 +253,29 @@ pub struct Parameters {
     pub d_sigma: f64,
     /// c_c.
     pub c_c: f64,
-    /// c_1.
+    /// c_1 (the tutorial's Eq. 57; times (n + 2) / 3 for sep-CMA-ES, Ros and Hansen 2008).
     pub c_1: f64,
-    /// c_mu.
+    /// c_mu (Eq. 57 with pycma's offset; times (n + 2) / 3 for sep-CMA-ES, at most 1 - c_1).
     pub c_mu: f64,
     /// E||N(0, I)|| ~ sqrt(n) (1 - 1/(4n) + 1/(21 n^2)).
     pub chi_n: f64,
+    /// The generations between two eigendecompositions of C: `decomposition_wait`, or
+    /// pycma's default 1 / (10 n (c_1 + c_mu)) (the tutorial's section B.2). Unused by
+    /// sep-CMA-ES.
+    pub decomposition_gap: f64,
 }
 
 impl Parameters {
     /// The defaults for dimension `n` and population `lambda`, with the active update's
-    /// negative weights or without (see the module doc).
+    /// negative weights or without (see the module doc), for the full C.
     pub fn new(n: usize, lambda: usize, active: bool) -> Self {
+        Parameters::of(n, lambda, active, false, None)
+    }
+
+    /// The parameters of a config: [`new`](Parameters::new)'s, or sep-CMA-ES's when
+    /// `diagonal` (c_1 and c_mu times (n + 2) / 3, Ros and Hansen 2008, section 2; c_mu at
+    /// most 1 - c_1), with the decomposition gap `wait` or pycma's default.
+    pub fn of(n: usize, lambda: usize, active: bool, diagonal: bool, wait: Option<f64>) -> Self {
         let nf = n as f64;
         let mu = lambda / 2;
         // w'_i = ln((lambda + 1) / 2) - ln i, i = 1..lambda (Eq. 49).
@@ -221,11 +290,18 @@ impl Parameters {
         let c_sigma = (mu_eff + 2.0) / (nf + mu_eff + 5.0);
         let d_sigma = 1.0 + 2.0 * (((mu_eff - 1.0) / (nf + 1.0)).sqrt() - 1.0).max(0.0) + c_sigma;
         let c_c = (4.0 + mu_eff / nf) / (nf + 4.0 + 2.0 * mu_eff / nf);
-        let c_1 = 2.0 / ((nf + 1.3).powi(2) + mu_eff);
+        let mut c_1 = 2.0 / ((nf + 1.3).powi(2) + mu_eff);
         // Eq. 57 with alpha_mu = 2; the active update adds pycma's rank-mu offset 1/4.
         let offset = if active { 0.25 } else { 0.0 };
-        let c_mu = (1.0 - c_1)
-            .min(2.0 * (offset + mu_eff - 2.0 + 1.0 / mu_eff) / ((nf + 2.0).powi(2) + mu_eff));
+        let mut c_mu_raw =
+            2.0 * (offset + mu_eff - 2.0 + 1.0 / mu_eff) / ((nf + 2.0).powi(2) + mu_eff);
+        if diagonal {
+            // sep-CMA-ES: c'_cov = (n + 2) / 3 c_cov (Ros and Hansen 2008).
+            let speed = (nf + 2.0) / 3.0;
+            c_1 *= speed;
+            c_mu_raw *= speed;
+        }
+        let c_mu = (1.0 - c_1).min(c_mu_raw);
         let chi_n = nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf));
         let negative_weights = if active && lambda > mu {
             // w_i = w'_i min(alpha_mu-, alpha_mueff-, alpha_posdef-) / sum |w'_j-| for the
@@ -257,6 +333,7 @@ impl Parameters {
             c_1,
             c_mu,
             chi_n,
+            decomposition_gap: wait.unwrap_or(1.0 / (10.0 * nf * (c_1 + c_mu))),
         }
     }
 }
@@ -273,7 +350,8 @@ pub struct Cmaes {
     params: Parameters,
     /// sigma sqrt(C_ii), for reports; derived.
     std: Vec<f64>,
-    /// B and D of the current C, once computed.
+    /// B and D of the C of generation `state.decomposed_at`, once computed (never for
+    /// sep-CMA-ES).
     eigen: Option<Eigen>,
 }
 
@@ -287,9 +365,26 @@ pub struct CmaesState {
     pub mean: Vec<f64>,
     /// sigma.
     pub sigma: f64,
-    /// C, n x n (symmetric, so row- and column-major alike); stored packed.
+    /// C, n x n (symmetric, so row- and column-major alike); stored packed. Empty for
+    /// sep-CMA-ES, whose C is `variances`.
     #[serde(with = "crate::packed")]
     pub covariance: Vec<f64>,
+    /// sep-CMA-ES's diagonal C (its n variances); empty for the full C.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub variances: Vec<f64>,
+    /// The lazy schedule: the generation whose C the B and D in use decompose (the last
+    /// decomposition). `None` when nothing was decomposed yet, and in states written before
+    /// the lazy schedule: then C is decomposed when it is next needed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decomposed_at: Option<u64>,
+    /// The C of generation `decomposed_at` (packed) when it is older than `covariance`;
+    /// B and D are derived from it on load.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        with = "crate::packed::optional"
+    )]
+    pub decomposed_covariance: Option<Vec<f64>>,
     /// p_sigma.
     pub path_sigma: Vec<f64>,
     /// p_c.
@@ -317,9 +412,21 @@ pub struct CmaesState {
 #[derive(Debug, Clone)]
 struct Eigen {
     /// Eigenvectors of C, column-major.
-    basis: Vec<f64>,
+    basis: DMatrix<f64>,
     /// Square roots of its eigenvalues.
     scales: Vec<f64>,
+}
+
+impl Eigen {
+    /// B and D of the symmetric n x n matrix `c` (rounding can make a tiny eigenvalue
+    /// negative: it is clamped at 0).
+    fn of(n: usize, c: &[f64]) -> Eigen {
+        let eig = DMatrix::from_column_slice(n, n, c).symmetric_eigen();
+        Eigen {
+            scales: eig.eigenvalues.iter().map(|&v| v.max(0.0).sqrt()).collect(),
+            basis: eig.eigenvectors,
+        }
+    }
 }
 
 crate::optimizer::checkpointed_as!(Cmaes, CmaesState);
@@ -340,27 +447,92 @@ impl Cmaes {
         self.state.sigma
     }
 
-    /// The covariance matrix C (column-major; sigma^2 C is the sampling covariance).
+    /// The covariance matrix C (column-major; sigma^2 C is the sampling covariance). Empty
+    /// for sep-CMA-ES: see [`variances`](Cmaes::variances).
     pub fn covariance(&self) -> &[f64] {
         &self.state.covariance
     }
 
-    /// Checks a state (the config, sizes, finite and symmetric C with a positive diagonal,
-    /// positive sigma, paths, a sampling range within f64, pending candidates) and derives
-    /// the strategy parameters and stds. No eigendecomposition is run here.
-    fn from_parts(state: CmaesState) -> Result<Cmaes> {
-        Cmaes::assemble(state, true)
+    /// The diagonal of C (for sep-CMA-ES, all of C).
+    pub fn variances(&self) -> Vec<f64> {
+        let n = self.state.mean.len();
+        (0..n).map(|i| self.c_ii(i)).collect()
     }
 
-    /// [`from_parts`](Cmaes::from_parts), with the positive-definiteness check only when
-    /// `check_definite` (a state from outside; built and updated ones are by construction).
+    /// The generation whose C the B and D in use decompose (the lazy schedule's last
+    /// decomposition; `None` before the first and for sep-CMA-ES).
+    pub fn decomposed_at(&self) -> Option<u64> {
+        self.state.decomposed_at
+    }
+
+    /// C_ii.
+    fn c_ii(&self, i: usize) -> f64 {
+        let st = &self.state;
+        if st.config.diagonal {
+            st.variances[i]
+        } else {
+            st.covariance[i * st.mean.len() + i]
+        }
+    }
+
+    /// Checks a state (the config, sizes, finite and symmetric C with a positive diagonal,
+    /// positive sigma, paths, a sampling range within f64, pending candidates, the lazy
+    /// schedule) and derives the strategy parameters, the stds, and B and D of the last
+    /// decomposition (the only eigendecomposition a load runs).
+    fn from_parts(state: CmaesState) -> Result<Cmaes> {
+        let n = state.mean.len();
+        let bad = |what: &str| Err(Error::InvalidState(format!("CMA-ES state: {what}")));
+        let (at, old) = (state.decomposed_at, state.decomposed_covariance.as_ref());
+        match at {
+            None if old.is_some() => {
+                return bad("decomposed_covariance without decomposed_at");
+            }
+            Some(_) if state.config.diagonal => {
+                return bad("sep-CMA-ES (diagonal) decomposes nothing: no decomposed_at");
+            }
+            Some(g) if g > state.generation => {
+                return bad("decomposed_at is after the current generation");
+            }
+            Some(g) if (g < state.generation) != old.is_some() => {
+                return bad(
+                    "decomposed_covariance is needed exactly when decomposed_at is before the current generation",
+                );
+            }
+            _ => {}
+        }
+        if let Some(c) = old {
+            check_covariance(n, c, true).map_err(|e| {
+                Error::InvalidState(format!("CMA-ES state: decomposed_covariance: {e}"))
+            })?;
+        }
+        let mut opt = Cmaes::assemble(state, true)?;
+        if opt.state.decomposed_at.is_some() {
+            let c = opt
+                .state
+                .decomposed_covariance
+                .as_deref()
+                .unwrap_or(&opt.state.covariance);
+            opt.eigen = Some(Eigen::of(n, c));
+        }
+        Ok(opt)
+    }
+
+    /// [`from_parts`](Cmaes::from_parts) without the schedule, and with the
+    /// positive-definiteness check only when `check_definite` (a state from outside; built
+    /// and updated ones are by construction).
     fn assemble(state: CmaesState, check_definite: bool) -> Result<Cmaes> {
         let lambda = state.config.check()?;
         let n = state.config.initial_mean.len();
         state.config.initial_std.positive("initial_std", n)?;
         let bad = |what: &str| Err(Error::InvalidState(format!("CMA-ES state: {what}")));
+        let (full, diagonal) = if state.config.diagonal {
+            (0, n)
+        } else {
+            (n * n, 0)
+        };
         let lens = [
-            (state.covariance.len(), n * n),
+            (state.covariance.len(), full),
+            (state.variances.len(), diagonal),
             (state.path_sigma.len(), n),
             (state.path_c.len(), n),
         ];
@@ -370,28 +542,33 @@ impl Cmaes {
         if !(state.sigma.is_finite() && state.sigma > 0.0) {
             return bad("sigma must be finite and > 0");
         }
-        let c = &state.covariance;
-        if c.iter()
-            .chain(&state.path_sigma)
+        if state
+            .path_sigma
+            .iter()
             .chain(&state.path_c)
             .any(|v| !v.is_finite())
         {
             return bad("the covariance and the paths must be finite");
         }
-        if (0..n).any(|i| (0..i).any(|j| c[i * n + j] != c[j * n + i])) {
-            return bad("the covariance must be symmetric");
+        if state.config.diagonal {
+            if state.variances.iter().any(|v| !v.is_finite()) {
+                return bad("the covariance and the paths must be finite");
+            }
+            if state.variances.iter().any(|&v| v <= 0.0) {
+                return bad("the covariance's diagonal must be > 0");
+            }
+        } else {
+            check_covariance(n, &state.covariance, check_definite)
+                .map_err(|e| Error::InvalidState(format!("CMA-ES state: {e}")))?;
         }
-        if (0..n).any(|i| c[i * n + i] <= 0.0) {
-            return bad("the covariance's diagonal must be > 0");
-        }
-        // A C that is not positive definite has no real B D (its negative eigenvalues
-        // would be clamped to 0 and the search would silently lose directions). Checked
-        // on states read from outside; the update keeps C positive definite (the active
-        // update's negative weights are rescaled for it), so `tell` skips the O(n^3) cost.
-        if check_definite && DMatrix::from_column_slice(n, n, c).cholesky().is_none() {
-            return bad("the covariance is not positive definite");
-        }
-        let std: Vec<f64> = (0..n).map(|i| state.sigma * c[i * n + i].sqrt()).collect();
+        let c_ii = |i: usize| {
+            if state.config.diagonal {
+                state.variances[i]
+            } else {
+                state.covariance[i * n + i]
+            }
+        };
+        let std: Vec<f64> = (0..n).map(|i| state.sigma * c_ii(i).sqrt()).collect();
         // |(B D z)_i| <= sqrt(n C_ii) |z|_max, so this bounds every coordinate's draw.
         let spread = std.iter().map(|s| s * (n as f64).sqrt());
         check_state(
@@ -412,8 +589,15 @@ impl Cmaes {
                 "mean[{i}] would be sampled beyond the range of f64"
             ));
         }
+        let config = &state.config;
         Ok(Cmaes {
-            params: Parameters::new(n, lambda, state.config.active),
+            params: Parameters::of(
+                n,
+                lambda,
+                config.active,
+                config.diagonal,
+                config.decomposition_wait,
+            ),
             std,
             eigen: None,
             state,
@@ -426,19 +610,240 @@ impl Cmaes {
         Ok(())
     }
 
-    /// B and D from C = B D^2 B', computed once per C.
-    fn eigen(&mut self) -> &Eigen {
-        let n = self.state.mean.len();
-        let c = &self.state.covariance;
-        self.eigen.get_or_insert_with(|| {
-            let eig = DMatrix::from_column_slice(n, n, c).symmetric_eigen();
-            Eigen {
-                basis: eig.eigenvectors.as_slice().to_vec(),
-                // Rounding can make a tiny eigenvalue negative: clamp it at 0.
-                scales: eig.eigenvalues.iter().map(|&v| v.max(0.0).sqrt()).collect(),
+    /// Whether `ask` decomposes C now: nothing is decomposed yet, or at least
+    /// `decomposition_gap` generations (and at least one) have passed since the last
+    /// decomposition (pycma's `GaussFullSampler.update_now`).
+    fn decomposition_due(&self) -> bool {
+        match (&self.eigen, self.state.decomposed_at) {
+            (Some(_), Some(at)) => {
+                let since = self.state.generation - at;
+                since > 0 && since as f64 >= self.params.decomposition_gap
             }
-        })
+            _ => true,
+        }
     }
+
+    /// Decomposes the current C (C = B D^2 B', the tutorial's Eq. 38) and records it in the
+    /// schedule.
+    fn decompose(&mut self) {
+        let n = self.state.mean.len();
+        self.eigen = Some(Eigen::of(n, &self.state.covariance));
+        self.state.decomposed_at = Some(self.state.generation);
+        self.state.decomposed_covariance = None;
+    }
+
+    /// sep-CMA-ES's tell: the tutorial's Eqs. 41-47 with a diagonal C (Ros and Hansen
+    /// 2008): C^(-1/2) y = y / sqrt(diag C), and only the diagonal of Eq. 47 is kept.
+    fn tell_diagonal(&self, returns: &[f64]) -> Result<(Report, Cmaes)> {
+        let st = &self.state;
+        let candidates = st.pending.as_ref().expect("checked by check_tell");
+        let n = st.mean.len();
+        let p = &self.params;
+        let order = ranking(returns);
+        let sigma = st.sigma;
+        let d: Vec<f64> = st.variances.iter().map(|v| v.sqrt()).collect();
+        let inv = |y: &[f64]| -> Vec<f64> { y.iter().zip(&d).map(|(y, d)| y / d).collect() };
+        let ranked = p.mu + p.negative_weights.len();
+        let ys: Vec<Vec<f64>> = order[..ranked]
+            .iter()
+            .map(|&k| {
+                candidates
+                    .get(k)
+                    .iter()
+                    .zip(&st.mean)
+                    .map(|(x, m)| (x - m) / sigma)
+                    .collect()
+            })
+            .collect();
+        // y_w (Eq. 41) and m' = m + sigma y_w (Eq. 42).
+        let mut y_w = vec![0.0; n];
+        for (y, &w) in ys.iter().zip(&p.weights) {
+            for (a, b) in y_w.iter_mut().zip(y) {
+                *a += b * w;
+            }
+        }
+        let mean: Vec<f64> = st
+            .mean
+            .iter()
+            .zip(&y_w)
+            .map(|(m, y)| m + sigma * y)
+            .collect();
+        // p_sigma (Eq. 43), sigma (Eq. 44), h_sigma and p_c (Eq. 45).
+        let ps_coef = (p.c_sigma * (2.0 - p.c_sigma) * p.mu_eff).sqrt();
+        let path_sigma: Vec<f64> = st
+            .path_sigma
+            .iter()
+            .zip(inv(&y_w))
+            .map(|(ps, v)| (1.0 - p.c_sigma) * ps + ps_coef * v)
+            .collect();
+        let ps_norm = path_sigma.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let new_sigma = sigma * ((p.c_sigma / p.d_sigma) * (ps_norm / p.chi_n - 1.0)).exp();
+        let h = self.h_sigma(ps_norm);
+        let pc_coef = h * (p.c_c * (2.0 - p.c_c) * p.mu_eff).sqrt();
+        let path_c: Vec<f64> = st
+            .path_c
+            .iter()
+            .zip(&y_w)
+            .map(|(pc, y)| (1.0 - p.c_c) * pc + pc_coef * y)
+            .collect();
+        // The diagonal of Eq. 47, with the active update's rescaled negative weights (Eq. 46).
+        let delta = (1.0 - h) * p.c_c * (2.0 - p.c_c);
+        let negative =
+            self.negative_updates(&ys, &order, |y| inv(y).iter().map(|v| v * v).sum::<f64>());
+        let decay = self.decay(&negative);
+        let factor = 1.0 + p.c_1 * delta - p.c_1 - decay;
+        let mut variances: Vec<f64> = st
+            .variances
+            .iter()
+            .zip(&path_c)
+            .map(|(c, pc)| c * factor + (pc * pc) * p.c_1)
+            .collect();
+        for (y, &w) in ys.iter().zip(&p.weights) {
+            let coef = p.c_mu * w;
+            for (c, v) in variances.iter_mut().zip(y) {
+                *c += (v * v) * coef;
+            }
+        }
+        for &(i, w, norm2) in &negative {
+            let coef = p.c_mu * w * n as f64 / norm2;
+            for (c, v) in variances.iter_mut().zip(&ys[i]) {
+                *c += (v * v) * coef;
+            }
+        }
+        let next = CmaesState {
+            config: st.config.clone(),
+            mean,
+            sigma: new_sigma,
+            covariance: Vec::new(),
+            variances,
+            decomposed_at: None,
+            decomposed_covariance: None,
+            path_sigma,
+            path_c,
+            generation: st.generation + 1,
+            pending: None,
+            basis: Dropped,
+            scales: Dropped,
+            std: Dropped,
+            params: Dropped,
+        };
+        self.finish(next, returns, &order, ps_norm, new_sigma)
+    }
+
+    /// h_sigma of Eq. 45: 1 unless ||p_sigma|| is large (then p_c stalls), as a factor.
+    fn h_sigma(&self, ps_norm: f64) -> f64 {
+        let (p, n) = (&self.params, self.state.mean.len());
+        let g = (self.state.generation + 1) as f64;
+        let h_sigma = ps_norm / (1.0 - (1.0 - p.c_sigma).powf(2.0 * g)).sqrt()
+            < (1.4 + 2.0 / (n as f64 + 1.0)) * p.chi_n;
+        if h_sigma { 1.0 } else { 0.0 }
+    }
+
+    /// The active update's terms (Eq. 47 with all lambda weights): for the worse
+    /// candidates `ys[mu..]`, their index in `ys`, weight w_i and ||C^(-1/2) y_i||^2 (from
+    /// `norm2`), by which the weight is rescaled to w_i n / ||C^(-1/2) y_i||^2 (Eq. 46).
+    /// A clipped candidate is not a draw from N(m, sigma^2 C), so the rescaling does not
+    /// bound its effect: it would shrink C along the box's faces until sigma diverges.
+    /// Such candidates, and a y_i at the mean (no direction), get weight 0, in the sum of
+    /// the factor too, so that the update stays neutral in expectation [our choice].
+    fn negative_updates<Y: AsRef<[f64]>>(
+        &self,
+        ys: &[Y],
+        order: &[usize],
+        norm2: impl Fn(&[f64]) -> f64,
+    ) -> Vec<(usize, f64, f64)> {
+        let (st, p) = (&self.state, &self.params);
+        let candidates = st.pending.as_ref().expect("checked by check_tell");
+        let faces = crate::bounds::resolved(st.config.bounds.as_ref(), &st.config.initial_mean);
+        let mut negative = Vec::new();
+        for (i, (&w, &k)) in p.negative_weights.iter().zip(&order[p.mu..]).enumerate() {
+            if faces.as_ref().is_some_and(|f| f.touches(candidates.get(k))) {
+                continue;
+            }
+            let norm2 = norm2(ys[p.mu + i].as_ref());
+            if norm2 > 0.0 {
+                negative.push((p.mu + i, w, norm2));
+            }
+        }
+        negative
+    }
+
+    /// c_mu sum_j w_j, the rank-mu part of the factor of C in Eq. 47 (c_mu for the
+    /// positive-only update, whose weights sum to 1).
+    fn decay(&self, negative: &[(usize, f64, f64)]) -> f64 {
+        let p = &self.params;
+        if p.negative_weights.is_empty() {
+            p.c_mu
+        } else {
+            let total: f64 = p
+                .weights
+                .iter()
+                .chain(negative.iter().map(|(_, w, _)| w))
+                .sum();
+            p.c_mu * total
+        }
+    }
+
+    /// Checks the next state as strictly as a loaded one (an overflowed C, sigma or mean is
+    /// an error and leaves this optimizer unchanged) and makes the report.
+    fn finish(
+        &self,
+        next: CmaesState,
+        returns: &[f64],
+        order: &[usize],
+        ps_norm: f64,
+        new_sigma: f64,
+    ) -> Result<(Report, Cmaes)> {
+        let st = &self.state;
+        let p = &self.params;
+        let candidates = st.pending.as_ref().expect("checked by check_tell");
+        let next = Cmaes::assemble(next, false).map_err(|e| match e {
+            // Name the real cause (an overflow, C no longer positive definite, ...).
+            Error::InvalidState(cause) => Error::InvalidState(format!(
+                "{cause}; this update was refused and the optimizer is unchanged (rescale the parameters or lower initial_std)"
+            )),
+            other => other,
+        })?;
+        let report = Report {
+            generation: st.generation,
+            returns: ReturnStats::of(returns),
+            best_candidate: candidates.get(order[0]).to_vec(),
+            mean: next.state.mean.clone(),
+            std: Some(next.std.clone()),
+            details: Details::Cmaes {
+                elite_threshold: returns[order[p.mu - 1]],
+                sigma: new_sigma,
+                path_ratio: ps_norm / p.chi_n,
+            },
+        }
+        .check_finite("cmaes")?;
+        Ok((report, next))
+    }
+}
+
+/// Checks a full C: n x n, finite, exactly symmetric, a positive diagonal, and, when
+/// `definite`, positive definite (by a Cholesky factorisation, O(n^3)).
+fn check_covariance(n: usize, c: &[f64], definite: bool) -> std::result::Result<(), String> {
+    if c.len() != n * n {
+        return Err("the covariance or a path has the wrong size".into());
+    }
+    if c.iter().any(|v| !v.is_finite()) {
+        return Err("the covariance and the paths must be finite".into());
+    }
+    if (0..n).any(|i| (0..i).any(|j| c[i * n + j] != c[j * n + i])) {
+        return Err("the covariance must be symmetric".into());
+    }
+    if (0..n).any(|i| c[i * n + i] <= 0.0) {
+        return Err("the covariance's diagonal must be > 0".into());
+    }
+    // A C that is not positive definite has no real B D (its negative eigenvalues would be
+    // clamped to 0 and the search would silently lose directions). Checked on states read
+    // from outside; the update keeps C positive definite (the active update's negative
+    // weights are rescaled for it), so `tell` skips the O(n^3) cost.
+    if definite && DMatrix::from_column_slice(n, n, c).cholesky().is_none() {
+        return Err("the covariance is not positive definite".into());
+    }
+    Ok(())
 }
 
 impl Optimizer for Cmaes {
@@ -463,25 +868,52 @@ impl Optimizer for Cmaes {
     }
 
     /// x_k = m + sigma B D z_k, z_k ~ N(0, I) from the stream (seed, generation, k)
-    /// (the tutorial's Eqs. 38-40).
+    /// (the tutorial's Eqs. 38-40), with the B and D of the last decomposition, which runs
+    /// first when the lazy schedule finds it due; sep-CMA-ES: x_k = m + sigma D z_k with
+    /// D = sqrt(diag C) (Ros and Hansen 2008).
     fn ask(&mut self) -> &Candidates {
         if self.state.pending.is_none() {
+            let diagonal = self.state.config.diagonal;
+            if !diagonal && self.decomposition_due() {
+                self.decompose();
+            }
             let (n, lambda) = (self.state.mean.len(), self.state.config.lambda());
             let (seed, generation) = (self.state.config.seed, self.state.generation);
-            let eigen = self.eigen().clone();
-            let (b, d) = (&eigen.basis, &eigen.scales);
+            let (d, b): (Vec<f64>, Option<&DMatrix<f64>>) = if diagonal {
+                (
+                    self.state.variances.iter().map(|v| v.sqrt()).collect(),
+                    None,
+                )
+            } else {
+                let eigen = self.eigen.as_ref().expect("decomposed above");
+                (eigen.scales.clone(), Some(&eigen.basis))
+            };
             let (mean, sigma) = (&self.state.mean, self.state.sigma);
             let mut c = Candidates::zeros(lambda, n);
             let mut dz = vec![0.0; n];
+            let mut y = vec![0.0; n];
             for (k, row) in c.iter_mut().enumerate() {
                 let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, k as u64]);
                 for (j, v) in dz.iter_mut().enumerate() {
                     let z: f64 = StandardNormal.sample(&mut rng);
                     *v = d[j] * z;
                 }
-                for (i, x) in row.iter_mut().enumerate() {
-                    let y: f64 = (0..n).map(|j| b[j * n + i] * dz[j]).sum();
-                    *x = mean[i] + sigma * y;
+                match b {
+                    None => y.copy_from_slice(&dz),
+                    Some(b) => {
+                        // y = B (D z), column by column: y_i = sum_j B_ij (D z)_j summed
+                        // over j in order, as the row-by-row dot product did, but reading
+                        // B contiguously.
+                        y.fill(-0.0);
+                        for (column, &s) in b.as_slice().chunks_exact(n).zip(&dz) {
+                            for (v, &b) in y.iter_mut().zip(column) {
+                                *v += b * s;
+                            }
+                        }
+                    }
+                }
+                for ((x, m), v) in row.iter_mut().zip(mean).zip(&y) {
+                    *x = m + sigma * v;
                 }
             }
             let config = &self.state.config;
@@ -500,28 +932,47 @@ impl Optimizer for Cmaes {
 
     /// sigma max(|p_c,i|, sqrt(C_ii)), pycma's TolX quantity.
     fn step_scales(&self) -> Option<Vec<f64>> {
-        let (st, n) = (&self.state, self.state.mean.len());
+        let st = &self.state;
         Some(
-            (0..n)
-                .map(|i| st.sigma * st.path_c[i].abs().max(st.covariance[i * n + i].sqrt()))
+            (0..st.mean.len())
+                .map(|i| st.sigma * st.path_c[i].abs().max(self.c_ii(i).sqrt()))
                 .collect(),
         )
     }
 
-    /// (max D / min D)^2 of C = B D^2 B'.
+    /// (max D / min D)^2 of the current C = B D^2 B' (computed afresh, not the lazy B and D).
     fn condition_number(&self) -> Option<f64> {
         let n = self.state.mean.len();
-        let eig = DMatrix::from_column_slice(n, n, &self.state.covariance).symmetric_eigenvalues();
-        let (lo, hi) = eig
-            .iter()
-            .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
+        let (lo, hi) = if self.state.config.diagonal {
+            self.state
+                .variances
+                .iter()
+                .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)))
+        } else {
+            DMatrix::from_column_slice(n, n, &self.state.covariance)
+                .symmetric_eigenvalues()
+                .iter()
+                .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)))
+        };
         Some(if lo > 0.0 { hi / lo } else { f64::INFINITY })
     }
 
+    /// The tutorial's Eqs. 41-47 (see the module doc), with C^(-1/2) = B D^-1 B' from the
+    /// B and D the candidates were sampled with.
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
         let returns = &*oriented(returns, self.state.config.minimize);
         check_tell(self.state.generation, self.state.pending.as_ref(), returns)?;
-        let eigen = self.eigen().clone();
+        if self.state.config.diagonal {
+            let (report, next) = self.tell_diagonal(returns)?;
+            *self = next;
+            return Ok(report);
+        }
+        if self.eigen.is_none() {
+            // Candidates handed out by a version that decomposed every generation (a state
+            // without the schedule): they were drawn with the current C's B and D.
+            self.decompose();
+        }
+        let eigen = self.eigen.as_ref().expect("decomposed above");
         let st = &self.state;
         let candidates = st.pending.as_ref().expect("checked by check_tell");
         let n = st.mean.len();
@@ -556,8 +1007,8 @@ impl Optimizer for Cmaes {
             .map(|(m, y)| m + sigma * y)
             .collect();
         // C^(-1/2) y_w = B D^-1 B' y_w.
-        let b = DMatrix::from_column_slice(n, n, &eigen.basis);
-        let c_inv_sqrt_y = inverse_sqrt(&b, &eigen.scales, &y_w);
+        let b = &eigen.basis;
+        let c_inv_sqrt_y = inverse_sqrt(b, &eigen.scales, &y_w);
         // p_sigma (Eq. 43) and sigma (Eq. 44).
         let ps_coef = (p.c_sigma * (2.0 - p.c_sigma) * p.mu_eff).sqrt();
         let path_sigma: Vec<f64> = st
@@ -569,10 +1020,7 @@ impl Optimizer for Cmaes {
         let ps_norm = path_sigma.iter().map(|v| v * v).sum::<f64>().sqrt();
         let new_sigma = sigma * ((p.c_sigma / p.d_sigma) * (ps_norm / p.chi_n - 1.0)).exp();
         // h_sigma (the stall of p_c when ||p_sigma|| is large) and p_c (Eq. 45).
-        let g = (st.generation + 1) as f64;
-        let h_sigma = ps_norm / (1.0 - (1.0 - p.c_sigma).powf(2.0 * g)).sqrt()
-            < (1.4 + 2.0 / (n as f64 + 1.0)) * p.chi_n;
-        let h = if h_sigma { 1.0 } else { 0.0 };
+        let h = self.h_sigma(ps_norm);
         let pc_coef = h * (p.c_c * (2.0 - p.c_c) * p.mu_eff).sqrt();
         let path_c: Vec<f64> = st
             .path_c
@@ -580,60 +1028,63 @@ impl Optimizer for Cmaes {
             .zip(y_w.iter())
             .map(|(pc, y)| (1.0 - p.c_c) * pc + pc_coef * y)
             .collect();
-        // C' = (1 + c_1 delta(h) - c_1 - c_mu) C + c_1 p_c p_c' + c_mu sum w_i y_i y_i'
-        // (Eq. 47 with positive weights summing to 1; delta(h) = (1 - h) c_c (2 - c_c)).
+        // C' = (1 + c_1 delta(h) - c_1 - c_mu sum w_j) C + c_1 p_c p_c' + c_mu sum w_i y_i y_i'
+        // (Eq. 47; delta(h) = (1 - h) c_c (2 - c_c)); the active update's negative weights
+        // are rescaled to w_i n / ||C^(-1/2) y_i||^2 (Eq. 46).
         let delta = (1.0 - h) * p.c_c * (2.0 - p.c_c);
-        let c_old = DMatrix::from_column_slice(n, n, &st.covariance);
-        let pc = DVector::from_column_slice(&path_c);
-        // The active update (Eq. 47 with all lambda weights): the factor of C has
-        // c_mu sum_j w_j, and a negative weight is rescaled to w_i n / ||C^(-1/2) y_i||^2
-        // (Eq. 46), which bounds what one bad candidate can remove from C.
-        // A clipped candidate is not a draw from N(m, sigma^2 C), so the rescaling does not
-        // bound its effect: it would shrink C along the box's faces until sigma diverges.
-        // Such candidates, and a y_i at the mean (no direction), get weight 0, in the sum
-        // of the factor too, so that the update stays neutral in expectation [our choice].
-        let faces = crate::bounds::resolved(st.config.bounds.as_ref(), &st.config.initial_mean);
-        let mut negative = Vec::new();
-        for ((y, &w), &k) in ys[p.mu..]
-            .iter()
-            .zip(&p.negative_weights)
-            .zip(&order[p.mu..])
-        {
-            if faces.as_ref().is_some_and(|f| f.touches(candidates.get(k))) {
-                continue;
-            }
-            let norm2 = inverse_sqrt(&b, &eigen.scales, y).norm_squared();
-            if norm2 > 0.0 {
-                negative.push((y, w, norm2));
-            }
-        }
-        let decay = if p.negative_weights.is_empty() {
-            p.c_mu
-        } else {
-            let total: f64 = p
-                .weights
-                .iter()
-                .chain(negative.iter().map(|(_, w, _)| w))
-                .sum();
-            p.c_mu * total
-        };
-        let mut c = c_old * (1.0 + p.c_1 * delta - p.c_1 - decay) + (&pc * pc.transpose()) * p.c_1;
+        let negative = self.negative_updates(&ys, &order, |y| {
+            inverse_sqrt(b, &eigen.scales, &DVector::from_column_slice(y)).norm_squared()
+        });
+        let decay = self.decay(&negative);
+        let factor = 1.0 + p.c_1 * delta - p.c_1 - decay;
+        // The rank-one and rank-mu terms, one rank-one update after the other on the lower
+        // triangle (each entry gets the same operations in the same order as the sum of
+        // outer products did), then mirrored: C stays exactly symmetric.
+        let mut terms: Vec<(&[f64], f64)> = Vec::with_capacity(ranked);
         for (y, &w) in ys.iter().zip(&p.weights) {
-            c += (y * y.transpose()) * (p.c_mu * w);
+            terms.push((y.as_slice(), p.c_mu * w));
         }
-        for (y, w, norm2) in negative {
-            c += (y * y.transpose()) * (p.c_mu * w * n as f64 / norm2);
+        for &(i, w, norm2) in &negative {
+            terms.push((ys[i].as_slice(), p.c_mu * w * n as f64 / norm2));
         }
-        // Keep C exactly symmetric against rounding.
-        let c = (&c + c.transpose()) * 0.5;
-        // The next state is checked as strictly as a loaded one: an overflowed C, sigma or
-        // mean is an error and leaves this optimizer unchanged.
-        let next = Cmaes::assemble(
-            CmaesState {
+        let c_old = &st.covariance;
+        let mut c = vec![0.0; n * n];
+        for i in 0..n {
+            let row = &mut c[i * n..i * n + i + 1];
+            let (old, pci) = (&c_old[i * n..i * n + i + 1], path_c[i]);
+            for ((v, &o), &pcj) in row.iter_mut().zip(old).zip(&path_c) {
+                *v = o * factor + (pci * pcj) * p.c_1;
+            }
+            for &(y, coef) in &terms {
+                let yi = y[i];
+                for (v, &yj) in row.iter_mut().zip(y) {
+                    *v += (yi * yj) * coef;
+                }
+            }
+            // Keep C exactly symmetric against rounding ((C + C') / 2, as before).
+            for v in row.iter_mut() {
+                *v = (*v + *v) * 0.5;
+            }
+        }
+        for i in 0..n {
+            for j in 0..i {
+                c[j * n + i] = c[i * n + j];
+            }
+        }
+        // The schedule goes on: the next state keeps the B and D of `decomposed_at`, and
+        // the C they decompose (for its checkpoint) once that is no longer the current one.
+        let decomposed_covariance = match st.decomposed_at {
+            Some(at) if at == st.generation => Some(st.covariance.clone()),
+            _ => st.decomposed_covariance.clone(),
+        };
+        let next = CmaesState {
             config: st.config.clone(),
             mean,
             sigma: new_sigma,
-            covariance: c.as_slice().to_vec(),
+            covariance: c,
+            variances: Vec::new(),
+            decomposed_at: st.decomposed_at,
+            decomposed_covariance,
             path_sigma,
             path_c,
             generation: st.generation + 1,
@@ -642,29 +1093,9 @@ impl Optimizer for Cmaes {
             scales: Dropped,
             std: Dropped,
             params: Dropped,
-            },
-            false,
-        )
-        .map_err(|e| match e {
-            // Name the real cause (an overflow, C no longer positive definite, ...).
-            Error::InvalidState(cause) => Error::InvalidState(format!(
-                "{cause}; this update was refused and the optimizer is unchanged (rescale the parameters or lower initial_std)"
-            )),
-            other => other,
-        })?;
-        let report = Report {
-            generation: st.generation,
-            returns: ReturnStats::of(returns),
-            best_candidate: candidates.get(order[0]).to_vec(),
-            mean: next.state.mean.clone(),
-            std: Some(next.std.clone()),
-            details: Details::Cmaes {
-                elite_threshold: returns[order[p.mu - 1]],
-                sigma: new_sigma,
-                path_ratio: ps_norm / p.chi_n,
-            },
-        }
-        .check_finite("cmaes")?;
+        };
+        let (report, mut next) = self.finish(next, returns, &order, ps_norm, new_sigma)?;
+        next.eigen = self.eigen.take();
         *self = next;
         Ok(report)
     }

@@ -134,3 +134,22 @@ mod tests {
         }
     }
 }
+
+/// An optional packed matrix (`None` is not written: use it with `default` and
+/// `skip_serializing_if = "Option::is_none"`).
+pub mod optional {
+    use serde::{Deserializer, Serializer};
+
+    /// Writes `Some(m)` as [`super::serialize`] does, `None` as null.
+    pub fn serialize<S: Serializer>(m: &Option<Vec<f64>>, s: S) -> Result<S::Ok, S::Error> {
+        match m {
+            Some(m) => super::serialize(m, s),
+            None => s.serialize_none(),
+        }
+    }
+
+    /// Reads a packed matrix (or a full JSON array) into `Some`.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<f64>>, D::Error> {
+        super::deserialize(d).map(Some)
+    }
+}

@@ -1,0 +1,261 @@
+//! CMA-ES's lazy eigendecomposition (the tutorial's section B.2, pycma's schedule) and
+//! sep-CMA-ES (Ros and Hansen 2008): the schedule against a hand-computed gap, checkpoints
+//! that resume bit for bit, older state files, sep-CMA-ES's learning rates and its solving,
+//! and the evaluations the lazy schedule costs on the sphere and the ellipsoid.
+
+use ephe::{Cmaes, CmaesConfig, Optimizer};
+
+fn sphere(x: &[f64]) -> f64 {
+    x.iter().map(|v| v * v).sum()
+}
+
+fn ellipsoid(x: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    x.iter()
+        .enumerate()
+        .map(|(i, v)| 1e6f64.powf(i as f64 / (n - 1.0)) * v * v)
+        .sum()
+}
+
+/// One generation on `f` (minimised).
+fn step(opt: &mut Cmaes, f: fn(&[f64]) -> f64) {
+    let costs: Vec<f64> = opt.ask().iter().map(f).collect();
+    opt.tell(&costs).unwrap();
+}
+
+/// Evaluations until the best cost of a generation is below 1e-8 (None within `budget`).
+fn evaluations_to_target(config: CmaesConfig, f: fn(&[f64]) -> f64, budget: u64) -> Option<u64> {
+    let mut opt = config.build().unwrap();
+    let mut evaluations = 0;
+    while evaluations < budget {
+        let costs: Vec<f64> = opt.ask().iter().map(f).collect();
+        evaluations += costs.len() as u64;
+        if costs.iter().copied().fold(f64::INFINITY, f64::min) < 1e-8 {
+            return Some(evaluations);
+        }
+        opt.tell(&costs).unwrap();
+    }
+    None
+}
+
+fn median(mut v: Vec<u64>) -> u64 {
+    v.sort();
+    v[v.len() / 2]
+}
+
+#[test]
+fn the_gap_is_pycmas_and_the_schedule_follows_it() {
+    // n = 100, lambda = 10 (mu = 5), active: by hand, w'_i = ln(5.5) - ln i, mu_eff =
+    // (sum w')^2 / sum w'^2, c_1 = 2 / ((n + 1.3)^2 + mu_eff), c_mu = 2 (1/4 + mu_eff - 2
+    // + 1/mu_eff) / ((n + 2)^2 + mu_eff), gap = 1 / (10 n (c_1 + c_mu)) generations.
+    let n = 100.0f64;
+    let w: Vec<f64> = (1..=5).map(|i| 5.5f64.ln() - (i as f64).ln()).collect();
+    let mu_eff = w.iter().sum::<f64>().powi(2) / w.iter().map(|v| v * v).sum::<f64>();
+    let c_1 = 2.0 / ((n + 1.3).powi(2) + mu_eff);
+    let c_mu = 2.0 * (0.25 + mu_eff - 2.0 + 1.0 / mu_eff) / ((n + 2.0).powi(2) + mu_eff);
+    let gap = 1.0 / (10.0 * n * (c_1 + c_mu));
+    assert!((gap - 1.8947).abs() < 1e-3, "{gap}");
+    let mut opt = CmaesConfig::new(vec![1.0; 100], 0.5)
+        .population(10)
+        .minimize(true)
+        .build()
+        .unwrap();
+    assert!((opt.parameters().decomposition_gap - gap).abs() < 1e-12 * gap);
+    // Nothing is decomposed before the first ask; then every 2 generations (the first
+    // generation at least 1.89 after the last).
+    assert_eq!(opt.decomposed_at(), None);
+    let mut seen = Vec::new();
+    for _ in 0..7 {
+        opt.ask();
+        seen.push(opt.decomposed_at().unwrap());
+        step(&mut opt, sphere);
+    }
+    assert_eq!(seen, [0, 0, 2, 2, 4, 4, 6]);
+
+    // A wait set by hand (2.5 generations) in 5 dimensions: 0, 3, 6, 9.
+    let mut opt = CmaesConfig::new(vec![1.0; 5], 0.5)
+        .decomposition_wait(2.5)
+        .minimize(true)
+        .build()
+        .unwrap();
+    let mut seen = Vec::new();
+    for _ in 0..10 {
+        opt.ask();
+        seen.push(opt.decomposed_at().unwrap());
+        step(&mut opt, sphere);
+    }
+    assert_eq!(seen, [0, 0, 0, 3, 3, 3, 6, 6, 6, 9]);
+    // Below ~90 dimensions the default gap is under one generation: every generation.
+    let small = CmaesConfig::new(vec![1.0; 10], 0.5).build().unwrap();
+    assert!(small.parameters().decomposition_gap < 1.0);
+    let wait = CmaesConfig::new(vec![1.0; 10], 0.5).decomposition_wait(-1.0);
+    assert!(wait.build().is_err());
+}
+
+/// Saves `opt` as JSON and loads it back.
+fn reloaded(opt: &Cmaes) -> Cmaes {
+    serde_json::from_str(&serde_json::to_string(opt).unwrap()).unwrap()
+}
+
+#[test]
+fn a_checkpoint_mid_schedule_resumes_bit_for_bit() {
+    for config in [
+        CmaesConfig::new(vec![1.0; 100], 0.5).population(10),
+        CmaesConfig::new(vec![1.0; 6], 0.5).decomposition_wait(2.5),
+        CmaesConfig::new(vec![1.0; 6], 0.5).diagonal(true),
+    ] {
+        let config = config.minimize(true).seed(11);
+        let mut straight = config.clone().build().unwrap();
+        for _ in 0..12 {
+            step(&mut straight, ellipsoid);
+        }
+        // Cut after every tell and after every ask (pending candidates) of a second run.
+        for cut in 0..12 {
+            let mut a = config.clone().build().unwrap();
+            for _ in 0..cut {
+                step(&mut a, ellipsoid);
+            }
+            let mut b = reloaded(&a);
+            assert_eq!(a, b);
+            b.ask();
+            let mut b = reloaded(&b);
+            let costs: Vec<f64> = b.ask().iter().map(ellipsoid).collect();
+            b.tell(&costs).unwrap();
+            for _ in cut + 1..12 {
+                b = reloaded(&b);
+                step(&mut b, ellipsoid);
+            }
+            assert_eq!(b, straight, "cut at {cut}");
+            let bits = |o: &Cmaes| o.mean().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&b), bits(&straight));
+        }
+    }
+}
+
+#[test]
+fn a_state_without_the_schedule_loads_and_is_decomposed() {
+    // A state written before the lazy schedule: the same JSON without `decomposed_at` and
+    // `decomposed_covariance`. That version decomposed every generation, which
+    // `decomposition_wait = 0` does too; its pending candidates are updated with the current
+    // C's B and D, exactly as it would have.
+    let config = CmaesConfig::new(vec![1.0; 4], 0.5)
+        .decomposition_wait(0.0)
+        .minimize(true);
+    let mut opt = config.build().unwrap();
+    for _ in 0..3 {
+        step(&mut opt, ellipsoid);
+    }
+    for pending in [false, true] {
+        let mut now = opt.clone();
+        if pending {
+            now.ask();
+        }
+        let mut json = serde_json::to_value(&now).unwrap();
+        let object = json.as_object_mut().unwrap();
+        assert!(object.remove("decomposed_at").is_some());
+        // After a tell the schedule's C is the previous generation's, after an ask the
+        // current one.
+        assert_eq!(object.remove("decomposed_covariance").is_some(), !pending);
+        let mut old: Cmaes = serde_json::from_value(json).unwrap();
+        assert_eq!(old.decomposed_at(), None);
+        for _ in 0..5 {
+            step(&mut old, ellipsoid);
+            step(&mut now, ellipsoid);
+        }
+        assert_eq!(old, now);
+    }
+    // A schedule that does not fit is refused.
+    let mut json = serde_json::to_value(&opt).unwrap();
+    json["decomposed_at"] = serde_json::json!(99);
+    assert!(serde_json::from_value::<Cmaes>(json).is_err());
+}
+
+#[test]
+fn sep_cmaes_rates_are_the_papers() {
+    // n = 10, lambda = 10, active: the full C's c_1 = 2 / (11.3^2 + mu_eff) and c_mu (see
+    // tests/cmaes.rs, pycma's values), times (n + 2) / 3 = 4 (Ros and Hansen 2008).
+    let full = CmaesConfig::new(vec![0.0; 10], 1.0).build().unwrap();
+    let sep = CmaesConfig::new(vec![0.0; 10], 1.0)
+        .diagonal(true)
+        .build()
+        .unwrap();
+    let (f, s) = (full.parameters(), sep.parameters());
+    assert!((s.c_1 - 4.0 * 0.015283824524751714).abs() < 1e-15);
+    assert!((s.c_mu - 4.0 * 0.02355177665041747).abs() < 1e-15);
+    assert_eq!(
+        (f.weights.clone(), f.mu_eff, f.c_sigma),
+        (s.weights.clone(), s.mu_eff, s.c_sigma)
+    );
+    // c_mu is at most 1 - c_1: in 2 dimensions with lambda = 40, 2 (1/4 + mu_eff - 2 +
+    // 1/mu_eff) / (16 + mu_eff) (n + 2) / 3 would exceed it.
+    let sep2 = CmaesConfig::new(vec![0.0; 2], 1.0)
+        .population(40)
+        .diagonal(true)
+        .build()
+        .unwrap();
+    let p = sep2.parameters();
+    assert_eq!(p.c_mu, 1.0 - p.c_1);
+    // Its C is its variances; nothing is decomposed, and the state holds no n x n matrix.
+    assert!(sep.covariance().is_empty());
+    assert_eq!(sep.variances(), vec![1.0; 10]);
+    let json = serde_json::to_string(&sep).unwrap();
+    assert!(json.contains("\"variances\""));
+}
+
+#[test]
+fn sep_cmaes_solves_the_30d_sphere_and_ellipsoid() {
+    for f in [sphere as fn(&[f64]) -> f64, ellipsoid] {
+        let config = CmaesConfig::new(vec![1.0; 30], 0.5)
+            .diagonal(true)
+            .minimize(true)
+            .seed(2);
+        let evaluations = evaluations_to_target(config, f, 200_000);
+        assert!(evaluations.is_some(), "sep-CMA-ES did not reach 1e-8");
+    }
+    // The separable ellipsoid is where sep-CMA-ES beats the full C (fewer evaluations).
+    let sep = CmaesConfig::new(vec![1.0; 30], 0.5)
+        .diagonal(true)
+        .minimize(true);
+    let full = CmaesConfig::new(vec![1.0; 30], 0.5).minimize(true);
+    let (s, f) = (
+        evaluations_to_target(sep, ellipsoid, 200_000).unwrap(),
+        evaluations_to_target(full, ellipsoid, 200_000).unwrap(),
+    );
+    assert!(s < f, "sep {s} vs full {f}");
+}
+
+#[test]
+fn the_lazy_schedule_costs_no_evaluations() {
+    // The median over 5 seeds of the evaluations to 1e-8 within 10 % of decomposing every
+    // generation: at n = 100 on the sphere (pycma's gap, 1.17 generations at the default
+    // lambda), and on the 10-d ellipsoid with a wait of 3 generations (beyond the default
+    // gap of 0.26, which decomposes every generation there).
+    let cases: [(usize, fn(&[f64]) -> f64, Option<f64>); 2] =
+        [(100, sphere, None), (10, ellipsoid, Some(3.0))];
+    for (n, f, wait) in cases {
+        let runs = |lazy: bool| {
+            median(
+                (0..5)
+                    .map(|seed| {
+                        let mut c = CmaesConfig::new(vec![1.0; n], 0.5)
+                            .minimize(true)
+                            .seed(seed);
+                        c = match (lazy, wait) {
+                            (false, _) => c.decomposition_wait(0.0),
+                            (true, Some(w)) => c.decomposition_wait(w),
+                            (true, None) => c,
+                        };
+                        evaluations_to_target(c, f, 1_000_000).unwrap()
+                    })
+                    .collect(),
+            )
+        };
+        let (every, lazy) = (runs(false), runs(true));
+        let ratio = lazy as f64 / every as f64;
+        assert!(
+            (0.9..=1.1).contains(&ratio),
+            "n = {n}: lazy {lazy} vs every generation {every} evaluations"
+        );
+        eprintln!("n = {n}: lazy {lazy}, every generation {every} evaluations");
+    }
+}
