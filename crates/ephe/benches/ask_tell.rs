@@ -1,5 +1,6 @@
 //! One ask + tell at dim = 256, N = 20 for each method (no environment), and CMA-ES at
-//! dim 16, 64 and 256 with its default lambda and with lambda = 20.
+//! dim 16, 64 and 256 with its default lambda and with lambda = 20, with the full C and as
+//! sep-CMA-ES (`diagonal`).
 use criterion::{Criterion, criterion_group, criterion_main};
 use ephe::{CmaesConfig, EpheConfig, FdConfig, MethodConfig, Optimizer, PgpeConfig};
 use std::hint::black_box;
@@ -47,11 +48,13 @@ fn cmaes(c: &mut Criterion) {
         if default != 20 {
             lambdas.push(20);
         }
-        for lambda in lambdas {
-            let config = CmaesConfig::new(vec![0.0; dim], 1.0).population(lambda);
+        for (lambda, kind) in lambdas.iter().flat_map(|&l| [(l, "full"), (l, "sep")]) {
+            let config = CmaesConfig::new(vec![0.0; dim], 1.0)
+                .population(lambda)
+                .diagonal(kind == "sep");
             let mut opt = config.clone().build().unwrap();
             let r = returns(lambda);
-            group.bench_function(format!("full/dim{dim}/lambda{lambda}"), |b| {
+            group.bench_function(format!("{kind}/dim{dim}/lambda{lambda}"), |b| {
                 b.iter(|| {
                     if opt.generation() == 200 {
                         opt = config.clone().build().unwrap();

@@ -351,8 +351,8 @@ pub struct Cmaes {
     /// sigma sqrt(C_ii), for reports; derived.
     std: Vec<f64>,
     /// B and D of the C of generation `state.decomposed_at`, once computed (never for
-    /// sep-CMA-ES).
-    eigen: Option<Eigen>,
+    /// sep-CMA-ES); boxed, to keep `AnyOptimizer` small.
+    eigen: Option<Box<Eigen>>,
 }
 
 /// What a CMA-ES checkpoint holds: everything that cannot be derived.
@@ -512,7 +512,7 @@ impl Cmaes {
                 .decomposed_covariance
                 .as_deref()
                 .unwrap_or(&opt.state.covariance);
-            opt.eigen = Some(Eigen::of(n, c));
+            opt.eigen = Some(Box::new(Eigen::of(n, c)));
         }
         Ok(opt)
     }
@@ -627,7 +627,7 @@ impl Cmaes {
     /// schedule.
     fn decompose(&mut self) {
         let n = self.state.mean.len();
-        self.eigen = Some(Eigen::of(n, &self.state.covariance));
+        self.eigen = Some(Box::new(Eigen::of(n, &self.state.covariance)));
         self.state.decomposed_at = Some(self.state.generation);
         self.state.decomposed_covariance = None;
     }

@@ -5,6 +5,9 @@
 
 use ephe::{Cmaes, CmaesConfig, Optimizer};
 
+/// A cost function.
+type Cost = fn(&[f64]) -> f64;
+
 fn sphere(x: &[f64]) -> f64 {
     x.iter().map(|v| v * v).sum()
 }
@@ -18,13 +21,13 @@ fn ellipsoid(x: &[f64]) -> f64 {
 }
 
 /// One generation on `f` (minimised).
-fn step(opt: &mut Cmaes, f: fn(&[f64]) -> f64) {
+fn step(opt: &mut Cmaes, f: Cost) {
     let costs: Vec<f64> = opt.ask().iter().map(f).collect();
     opt.tell(&costs).unwrap();
 }
 
 /// Evaluations until the best cost of a generation is below 1e-8 (None within `budget`).
-fn evaluations_to_target(config: CmaesConfig, f: fn(&[f64]) -> f64, budget: u64) -> Option<u64> {
+fn evaluations_to_target(config: CmaesConfig, f: Cost, budget: u64) -> Option<u64> {
     let mut opt = config.build().unwrap();
     let mut evaluations = 0;
     while evaluations < budget {
@@ -204,7 +207,7 @@ fn sep_cmaes_rates_are_the_papers() {
 
 #[test]
 fn sep_cmaes_solves_the_30d_sphere_and_ellipsoid() {
-    for f in [sphere as fn(&[f64]) -> f64, ellipsoid] {
+    for f in [sphere as Cost, ellipsoid] {
         let config = CmaesConfig::new(vec![1.0; 30], 0.5)
             .diagonal(true)
             .minimize(true)
@@ -230,8 +233,7 @@ fn the_lazy_schedule_costs_no_evaluations() {
     // generation: at n = 100 on the sphere (pycma's gap, 1.17 generations at the default
     // lambda), and on the 10-d ellipsoid with a wait of 3 generations (beyond the default
     // gap of 0.26, which decomposes every generation there).
-    let cases: [(usize, fn(&[f64]) -> f64, Option<f64>); 2] =
-        [(100, sphere, None), (10, ellipsoid, Some(3.0))];
+    let cases: [(usize, Cost, Option<f64>); 2] = [(100, sphere, None), (10, ellipsoid, Some(3.0))];
     for (n, f, wait) in cases {
         let runs = |lazy: bool| {
             median(
