@@ -223,10 +223,17 @@ def _trim_log(path: str, told: int) -> None:
         return
     if csv and len(keep) == 1:
         keep = []  # only the header is left: the log starts again, header included
-    text = b"".join(line + b"\n" for line in keep)
-    tmp = f"{path}.{os.getpid()}.tmp"
+    write_atomically(path, b"".join(line + b"\n" for line in keep))
+
+
+def write_atomically(path: str | os.PathLike[str], data: bytes) -> None:
+    """``data`` to a hidden temporary file beside ``path``, synced, then renamed over it
+    (a crash leaves the old file or the new one, never a torn one)."""
+    path = os.fspath(path)
+    head, name = os.path.split(path)
+    tmp = os.path.join(head, f".{name}.{os.getpid()}.tmp")
     with open(tmp, "wb") as f:
-        f.write(text)
+        f.write(data)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)

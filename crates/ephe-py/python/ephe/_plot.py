@@ -48,6 +48,30 @@ class Curve:
     eval_generation: list[int] = field(default_factory=list)
     eval_return: list[float] = field(default_factory=list)
 
+    def rows(self, not_evaluated: float | None = math.nan) -> list[dict[str, Any]]:
+        """The curve as curves.csv-style rows, one dict per generation: ``iteration``
+        (from 1), ``mean_return``, ``max_return``, ``min_return``, ``eval_return``,
+        ``mean_std`` (None for FD) and ``episodes``.
+
+        Args:
+            not_evaluated: the ``eval_return`` of a generation whose mean was not
+                evaluated (NaN, as :attr:`ephe.ray.RayResult.rows` has it; None for
+                :class:`ephe.results.Row`).
+        """
+        evals = dict(zip(self.eval_generation, self.eval_return))
+        return [
+            {
+                "iteration": g + 1,
+                "mean_return": self.mean_return[k],
+                "max_return": self.max_return[k],
+                "min_return": self.min_return[k],
+                "eval_return": evals.get(g + 1, not_evaluated),
+                "mean_std": None if math.isnan(self.mean_std[k]) else self.mean_std[k],
+                "episodes": self.episodes[k],
+            }
+            for k, g in enumerate(self.generation)
+        ]
+
     def _evaluation(self, e: dict[str, Any]) -> None:
         self.eval_episodes.append(int(e["episodes"]))
         self.eval_generation.append(int(e["generation"]))

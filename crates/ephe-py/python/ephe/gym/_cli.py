@@ -20,7 +20,6 @@ import argparse
 import hashlib
 import json
 import math
-import os
 import shutil
 import sys
 import time
@@ -31,7 +30,7 @@ import numpy as np
 
 from .. import _optimizers as opts
 from .._ephe import EpheError
-from .._loop import OptimizeResult
+from .._loop import OptimizeResult, write_atomically
 from .._loop import optimize as optimize_here
 from .._plot import curve
 from ..results import FinalEvaluation, Row, RunRecord, write_results
@@ -183,19 +182,8 @@ def _digest(config: dict[str, Any]) -> str:
 
 def rows_of_log(path: Path) -> list[Row]:
     """The curves.csv rows of a run's log (``log.jsonl``)."""
-    c = curve(path)
-    evals = dict(zip(c.eval_generation, c.eval_return))
-    return [
-        Row(
-            iteration=g + 1,
-            mean_return=c.mean_return[k],
-            max_return=c.max_return[k],
-            min_return=c.min_return[k],
-            eval_return=evals.get(g + 1),
-            mean_std=None if math.isnan(c.mean_std[k]) else c.mean_std[k],
-        )
-        for k, g in enumerate(c.generation)
-    ]
+    rows = curve(path).rows(not_evaluated=None)
+    return [Row(**{k: v for k, v in r.items() if k != "episodes"}) for r in rows]
 
 
 def main(argv: list[str] | None = None, *, prog: str = "python -m ephe.gym",
@@ -232,18 +220,8 @@ def _prepare(a: argparse.Namespace, config: dict[str, Any]) -> Path:
                 "give --fresh to start over or another --out"
             )
     out.mkdir(parents=True, exist_ok=True)
-    _write_atomically(marker, digest + "\n")
+    write_atomically(marker, (digest + "\n").encode())
     return out
-
-
-def _write_atomically(path: Path, text: str) -> None:
-    """``text`` to a temporary file beside ``path``, synced, then renamed over it."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _main(a: argparse.Namespace) -> int:

@@ -173,20 +173,7 @@ def _mean_std(std: Any) -> float | None:
 def rows_from_log(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
     """The curve rows (see :attr:`RayResult.rows`) of a JSON-lines log of
     :func:`ephe.optimize`."""
-    c = curve(path)
-    evals = dict(zip(c.eval_generation, c.eval_return))
-    return [
-        {
-            "iteration": g + 1,
-            "mean_return": c.mean_return[k],
-            "max_return": c.max_return[k],
-            "min_return": c.min_return[k],
-            "eval_return": evals.get(g + 1, math.nan),
-            "mean_std": None if math.isnan(c.mean_std[k]) else c.mean_std[k],
-            "episodes": c.episodes[k],
-        }
-        for k, g in enumerate(c.generation)
-    ]
+    return curve(path).rows()
 
 
 def optimize(
