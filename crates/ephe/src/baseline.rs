@@ -23,7 +23,7 @@ use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 
 /// The adaptive baseline's settings (`baseline = { ... }` of an EPHE config).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Baseline {
     /// c in b = m + c sqrt(v) (default 0: the mean of the history).

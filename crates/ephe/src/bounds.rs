@@ -17,7 +17,7 @@ use crate::param::{Candidates, PerParam};
 use serde::{Deserialize, Serialize};
 
 /// Lower and upper bounds per parameter (or one scalar for all).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Bounds {
     /// lower_i, finite.

@@ -62,7 +62,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 /// The settings of CMA-ES; [`build`](CmaesConfig::build) validates them.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CmaesConfig {
     /// lambda, candidates per generation (>= 2; default 4 + floor(3 ln n)).
@@ -810,11 +810,11 @@ impl Cmaes {
             best_candidate: candidates.get(order[0]).to_vec(),
             mean: next.state.mean.clone(),
             std: Some(next.std.clone()),
-            details: Details::Cmaes {
+            details: Details::Cmaes(CmaesDetails {
                 elite_threshold: returns[order[p.mu - 1]],
                 sigma: new_sigma,
                 path_ratio: ps_norm / p.chi_n,
-            },
+            }),
         }
         .check_finite("cmaes")?;
         Ok((report, next))
@@ -1111,4 +1111,53 @@ fn inverse_sqrt(b: &DMatrix<f64>, scales: &[f64], y: &DVector<f64>) -> DVector<f
             .map(|(v, d)| if *d > 0.0 { v / d } else { 0.0 }),
     );
     b * scaled
+}
+
+/// CMA-ES's figures of one generation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CmaesDetails {
+    /// The mu-th best return: the smallest that entered the update.
+    pub elite_threshold: f64,
+    /// The global step size after the update.
+    pub sigma: f64,
+    /// ||p_sigma|| / E||N(0, I)||: above 1 sigma grows, below it shrinks.
+    pub path_ratio: f64,
+}
+
+impl crate::optimizer::MethodDetails for CmaesDetails {
+    fn figures(&self) -> Vec<f64> {
+        vec![self.elite_threshold, self.sigma, self.path_ratio]
+    }
+}
+
+impl crate::registry::Settings for CmaesConfig {
+    crate::registry::common_settings!();
+    fn scale_std(&mut self, factor: f64) {
+        self.initial_std = self.initial_std.scaled(factor);
+    }
+    fn scale_population(&mut self, factor: usize) -> Option<()> {
+        self.population = Some(self.lambda().checked_mul(factor)?);
+        Some(())
+    }
+}
+
+impl crate::registry::Method for Cmaes {
+    type Config = CmaesConfig;
+    const NAME: &'static str = "cmaes";
+    const CLASS: &'static str = "CMAES";
+    const SUMMARY: &'static str = "CMA-ES (Hansen's tutorial, arXiv:1604.00772) with the active covariance update and pycma's lazy eigendecomposition; sep-CMA-ES (Ros and Hansen 2008) with diagonal = true.";
+    const ARGUMENTS: &'static [&'static str] = &["initial_mean", "initial_std"];
+    fn build(config: CmaesConfig) -> Result<Self> {
+        config.build()
+    }
+    fn config(&self) -> &CmaesConfig {
+        Cmaes::config(self)
+    }
+    fn validate(&self) -> Result<()> {
+        Cmaes::validate(self)
+    }
+    fn example() -> CmaesConfig {
+        CmaesConfig::new(vec![0.0; 2], 1.0)
+    }
 }

@@ -33,7 +33,9 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 /// How the elite's returns become weights.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Weights {
     /// w_k = R_k, the paper's choice; every elite return must be > 0.
@@ -58,7 +60,9 @@ pub enum Weights {
 /// (1 - sum_k w^_k^2) sigma^2: it shrinks sigma by sqrt(1 - 1/mu_eff), mu_eff = 1 / sum w^^2,
 /// every generation whatever the landscape, which is most of EPHE's collapse. The other two
 /// estimates are unbiased under that null [our extension; issue 13].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum SigmaEstimate {
     /// sigma'^2 = sum_k w^_k (theta^k - eta')^2 around the new mean eta' (Eq. 9, second
@@ -103,7 +107,7 @@ impl SigmaEstimate {
 /// The settings of EPHE; [`build`](EpheConfig::build) validates them and gives diagonal
 /// EPHE, [`build_full`](EpheConfig::build_full) the full-covariance variant
 /// ([`EpheFull`](crate::EpheFull), `method = "ephe_full"`) from the same settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EpheConfig {
     /// N, candidates per generation (>= 1). The paper: 20.
@@ -466,14 +470,14 @@ impl Optimizer for Ephe {
             best_candidate: candidates.get(order[0]).to_vec(),
             mean: mean.clone(),
             std: Some(std.clone()),
-            details: Details::Ephe {
+            details: Details::Ephe(EpheDetails {
                 elite_threshold: threshold,
                 weight_sum: if weights.is_empty() {
                     0.0
                 } else {
                     relative_weight_sum(&weights, weight_sum)
                 },
-            },
+            }),
         }
         .check_finite("ephe")?;
         self.mean = mean;
@@ -632,5 +636,55 @@ pub(crate) fn elite_weights(
             let top = (k as f64 + 0.5).ln();
             Ok((1..=k).map(|rank| top - (rank as f64).ln()).collect())
         }
+    }
+}
+
+/// EPHE's figures of one generation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpheDetails {
+    /// The K-th best return: the smallest return that entered the update.
+    pub elite_threshold: f64,
+    /// Sum of the elite's weights divided by the largest of them: from 1 (one candidate
+    /// carries the update) to K (all weigh the same). Only the weights' ratios enter
+    /// Eq. 9, so this is scale-free and always finite.
+    pub weight_sum: f64,
+}
+
+impl crate::optimizer::MethodDetails for EpheDetails {
+    fn figures(&self) -> Vec<f64> {
+        vec![self.elite_threshold, self.weight_sum]
+    }
+}
+
+impl crate::registry::Settings for EpheConfig {
+    crate::registry::common_settings!();
+    fn scale_std(&mut self, factor: f64) {
+        self.initial_std = self.initial_std.scaled(factor);
+    }
+    fn scale_population(&mut self, factor: usize) -> Option<()> {
+        self.population = self.population.checked_mul(factor)?;
+        self.elite = self.elite.checked_mul(factor)?;
+        Some(())
+    }
+}
+
+impl crate::registry::Method for Ephe {
+    type Config = EpheConfig;
+    const NAME: &'static str = "ephe";
+    const CLASS: &'static str = "EPHE";
+    const SUMMARY: &'static str = "EPHE (Wang, Uchibe and Doya 2016): N candidates from a diagonal Gaussian; the K best, weighted by their returns, set the new mean and std (Eq. 9); no learning rate.";
+    const ARGUMENTS: &'static [&'static str] = &["initial_mean", "initial_std"];
+    fn build(config: EpheConfig) -> Result<Self> {
+        config.build()
+    }
+    fn config(&self) -> &EpheConfig {
+        Ephe::config(self)
+    }
+    fn validate(&self) -> Result<()> {
+        Ephe::validate(self)
+    }
+    fn example() -> EpheConfig {
+        EpheConfig::new(vec![0.0; 2], 1.0)
     }
 }

@@ -356,13 +356,33 @@ impl Optimizer for EpheFull {
             best_candidate: candidates.get(order[0]).to_vec(),
             mean: next.state.mean.clone(),
             std: Some(next.std.clone()),
-            details: Details::Ephe {
+            details: Details::EpheFull(crate::ephe::EpheDetails {
                 elite_threshold: returns[order[k - 1]],
                 weight_sum: relative_weight_sum(&weights, weight_sum),
-            },
+            }),
         }
         .check_finite("ephe_full")?;
         *self = next;
         Ok(report)
+    }
+}
+
+impl crate::registry::Method for EpheFull {
+    type Config = EpheConfig;
+    const NAME: &'static str = "ephe_full";
+    const CLASS: &'static str = "EPHEFull";
+    const SUMMARY: &'static str = "EPHE with a full covariance matrix, the paper's future work: the K best's return-weighted covariance replaces Eq. 9's variances; the settings are EPHE's.";
+    const ARGUMENTS: &'static [&'static str] = &["initial_mean", "initial_std"];
+    fn build(config: EpheConfig) -> Result<Self> {
+        config.build_full()
+    }
+    fn config(&self) -> &EpheConfig {
+        EpheFull::config(self)
+    }
+    fn validate(&self) -> Result<()> {
+        EpheFull::validate(self)
+    }
+    fn example() -> EpheConfig {
+        EpheConfig::new(vec![0.0; 2], 1.0)
     }
 }

@@ -34,7 +34,7 @@ use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 /// The settings of finite differences; [`build`](FdConfig::build) validates them.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FdConfig {
     /// N, perturbations per generation (>= 1). The paper: 20.
@@ -306,15 +306,62 @@ impl Optimizer for FiniteDifference {
             returns: stats,
             mean: theta.clone(),
             std: None,
-            details: Details::Fd {
+            details: Details::Fd(FdDetails {
                 intercept,
                 gradient_norm: norm(&gradient),
-            },
+            }),
         }
         .check_finite("fd")?;
         self.theta = theta;
         self.generation += 1;
         self.pending = None;
         Ok(report)
+    }
+}
+
+/// Finite differences' figures of one generation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FdDetails {
+    /// The regression's intercept: the estimate of J(theta).
+    pub intercept: f64,
+    /// Euclidean norm of the gradient estimate.
+    pub gradient_norm: f64,
+}
+
+impl crate::optimizer::MethodDetails for FdDetails {
+    fn figures(&self) -> Vec<f64> {
+        vec![self.intercept, self.gradient_norm]
+    }
+}
+
+impl crate::registry::Settings for FdConfig {
+    crate::registry::common_settings!();
+    fn scale_std(&mut self, factor: f64) {
+        self.perturbation = self.perturbation.scaled(factor);
+    }
+    fn scale_population(&mut self, factor: usize) -> Option<()> {
+        self.population = self.population.checked_mul(factor)?;
+        Some(())
+    }
+}
+
+impl crate::registry::Method for FiniteDifference {
+    type Config = FdConfig;
+    const NAME: &'static str = "fd";
+    const CLASS: &'static str = "FD";
+    const SUMMARY: &'static str = "Finite-difference policy gradient (Peters and Schaal 2008, section 3.1): N uniform perturbations in (-b, b), a least-squares gradient estimate, a step of theta along it.";
+    const ARGUMENTS: &'static [&'static str] = &["initial_mean", "perturbation", "learning_rate"];
+    fn build(config: FdConfig) -> Result<Self> {
+        config.build()
+    }
+    fn config(&self) -> &FdConfig {
+        FiniteDifference::config(self)
+    }
+    fn validate(&self) -> Result<()> {
+        FiniteDifference::validate(self)
+    }
+    fn example() -> FdConfig {
+        FdConfig::new(vec![0.0; 2], 0.5, 0.1)
     }
 }

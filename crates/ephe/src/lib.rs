@@ -1,4 +1,5 @@
-//! Black-box policy search behind one ask/tell interface: EPHE, PGPE and finite differences.
+//! Black-box policy search behind one ask/tell interface: EPHE (diagonal and full
+//! covariance), PGPE, finite differences, CMA-ES and restarts of any of them.
 //!
 //! # How the pieces connect
 //! - A method is configured by a validated, serde-able config ([`EpheConfig`],
@@ -58,6 +59,7 @@ pub mod optimizer;
 pub mod packed;
 pub mod param;
 pub mod pgpe;
+pub mod registry;
 pub mod restart;
 pub mod runner;
 pub mod seed;
@@ -70,10 +72,11 @@ pub use crate::ephe::{Ephe, EpheConfig, SigmaEstimate, Weights};
 pub use crate::ephe_full::EpheFull;
 pub use crate::error::{Error, Result};
 pub use crate::fd::{FdConfig, FiniteDifference};
-pub use crate::method::{AnyOptimizer, MethodConfig};
-pub use crate::optimizer::{Details, Optimizer, Report, ReturnStats};
+pub use crate::method::{AnyOptimizer, MethodConfig, methods};
+pub use crate::optimizer::{Details, MethodDetails, Optimizer, Report, ReturnStats};
 pub use crate::param::{Candidates, PerParam};
 pub use crate::pgpe::{Pgpe, PgpeConfig};
+pub use crate::registry::{Method, MethodInfo, Settings};
 pub use crate::runner::{
     EvalContext, Outcome, RunOptions, RunOutcome, Runner, StopReason, StopRules, generation,
     generation_batched, run,

@@ -1,6 +1,7 @@
 //! The ask/tell interface shared by every method, and the report of one generation.
 
 use crate::error::{Error, Result};
+pub use crate::method::Details;
 use crate::param::Candidates;
 use serde::{Deserialize, Serialize};
 
@@ -73,54 +74,10 @@ impl ReturnStats {
     }
 }
 
-/// Figures particular to one method.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "method", rename_all = "lowercase")]
-#[non_exhaustive]
-pub enum Details {
-    /// EPHE.
-    Ephe {
-        /// The K-th best return: the smallest return that entered the update.
-        elite_threshold: f64,
-        /// Sum of the elite's weights divided by the largest of them: from 1 (one candidate
-        /// carries the update) to K (all weigh the same). Only the weights' ratios enter
-        /// Eq. 9, so this is scale-free and always finite.
-        weight_sum: f64,
-    },
-    /// PGPE.
-    Pgpe {
-        /// The baseline b subtracted from the returns.
-        baseline: f64,
-        /// Euclidean norm of the mean's gradient estimate.
-        mean_gradient_norm: f64,
-        /// Euclidean norm of the std's gradient estimate.
-        std_gradient_norm: f64,
-    },
-    /// Finite differences.
-    Fd {
-        /// The regression's intercept: the estimate of J(theta).
-        intercept: f64,
-        /// Euclidean norm of the gradient estimate.
-        gradient_norm: f64,
-    },
-    /// CMA-ES.
-    Cmaes {
-        /// The mu-th best return: the smallest that entered the update.
-        elite_threshold: f64,
-        /// The global step size after the update.
-        sigma: f64,
-        /// ||p_sigma|| / E||N(0, I)||: above 1 sigma grows, below it shrinks.
-        path_ratio: f64,
-    },
-    /// Restarts of another method.
-    Restarts {
-        /// Restarts so far (after this tell).
-        restarts: u32,
-        /// The population of the run in progress (a multiple of the batch size).
-        run_population: usize,
-        /// True when this batch completed a generation of the run and updated it.
-        updated: bool,
-    },
+/// A method's own figures of one generation: the type inside a [`Details`] variant.
+pub trait MethodDetails {
+    /// Every number it holds, for the check that a report is finite.
+    fn figures(&self) -> Vec<f64>;
 }
 
 /// What one `tell` did.
@@ -153,27 +110,7 @@ impl Report {
     /// Rejects a report holding a number that is not finite, so that no state or file is
     /// ever written with one (JSON would turn it into `null`).
     pub(crate) fn check_finite(self, method: &'static str) -> Result<Report> {
-        let d = match self.details {
-            Details::Ephe {
-                elite_threshold,
-                weight_sum,
-            } => [elite_threshold, weight_sum, 0.0],
-            Details::Pgpe {
-                baseline,
-                mean_gradient_norm,
-                std_gradient_norm,
-            } => [baseline, mean_gradient_norm, std_gradient_norm],
-            Details::Fd {
-                intercept,
-                gradient_norm,
-            } => [intercept, gradient_norm, 0.0],
-            Details::Cmaes {
-                elite_threshold,
-                sigma,
-                path_ratio,
-            } => [elite_threshold, sigma, path_ratio],
-            Details::Restarts { .. } => [0.0; 3],
-        };
+        let d = self.details.figures();
         let r = &self.returns;
         let figures = [r.mean, r.max, r.min].into_iter().chain(d);
         let vectors = self

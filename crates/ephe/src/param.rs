@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 ///
 /// In TOML and JSON a scalar is written as a number (`initial_std = 1.0`) and a vector as an
 /// array (`initial_std = [1.0, 0.5]`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(untagged)]
 pub enum PerParam {
     /// The same value for every parameter.

@@ -35,7 +35,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 /// The settings of PGPE; [`build`](PgpeConfig::build) validates them.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PgpeConfig {
     /// N, candidates per generation (>= 1; even with symmetric sampling). The paper: 20.
@@ -384,11 +384,11 @@ impl Optimizer for Pgpe {
             best_candidate,
             mean: mean.clone(),
             std: Some(std.clone()),
-            details: Details::Pgpe {
+            details: Details::Pgpe(PgpeDetails {
                 baseline: b / s,
                 mean_gradient_norm: norm(&g_mean),
                 std_gradient_norm: norm(&g_std),
-            },
+            }),
         }
         .check_finite("pgpe")?;
         self.mean = mean;
@@ -396,5 +396,65 @@ impl Optimizer for Pgpe {
         self.generation += 1;
         self.pending = None;
         Ok(report)
+    }
+}
+
+/// PGPE's figures of one generation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PgpeDetails {
+    /// The baseline b subtracted from the returns.
+    pub baseline: f64,
+    /// Euclidean norm of the mean's gradient estimate.
+    pub mean_gradient_norm: f64,
+    /// Euclidean norm of the std's gradient estimate.
+    pub std_gradient_norm: f64,
+}
+
+impl crate::optimizer::MethodDetails for PgpeDetails {
+    fn figures(&self) -> Vec<f64> {
+        vec![
+            self.baseline,
+            self.mean_gradient_norm,
+            self.std_gradient_norm,
+        ]
+    }
+}
+
+impl crate::registry::Settings for PgpeConfig {
+    crate::registry::common_settings!();
+    fn scale_std(&mut self, factor: f64) {
+        self.initial_std = self.initial_std.scaled(factor);
+    }
+    fn scale_population(&mut self, factor: usize) -> Option<()> {
+        self.population = self.population.checked_mul(factor)?;
+        Some(())
+    }
+}
+
+impl crate::registry::Method for Pgpe {
+    type Config = PgpeConfig;
+    const NAME: &'static str = "pgpe";
+    const CLASS: &'static str = "PGPE";
+    const SUMMARY: &'static str = "PGPE (Sehnke et al. 2010): samples like EPHE, but moves mean and std along a likelihood-ratio gradient estimate with learning rates (the EPHE paper's Eqs. 7 and 8).";
+    const ARGUMENTS: &'static [&'static str] = &[
+        "initial_mean",
+        "initial_std",
+        "learning_rate_mean",
+        "learning_rate_std",
+    ];
+    fn build(config: PgpeConfig) -> Result<Self> {
+        config.build()
+    }
+    fn config(&self) -> &PgpeConfig {
+        Pgpe::config(self)
+    }
+    fn validate(&self) -> Result<()> {
+        Pgpe::validate(self)
+    }
+    fn example() -> PgpeConfig {
+        PgpeConfig::new(vec![0.0; 2], 1.0)
+            .learning_rate_mean(0.1)
+            .learning_rate_std(0.05)
     }
 }

@@ -67,7 +67,9 @@ use crate::seed;
 use serde::{Deserialize, Serialize};
 
 /// Where a restarted run starts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum RestartFrom {
     /// The final mean of the best run so far.
@@ -78,7 +80,7 @@ pub enum RestartFrom {
 }
 
 /// The settings of a restarting optimizer; [`build`](RestartsConfig::build) checks them.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RestartsConfig {
     /// The method that is restarted (any but `restarts`), with its first run's settings.
@@ -663,14 +665,74 @@ impl Optimizer for Restarts {
             best_candidate,
             mean: next.mean().to_vec(),
             std: next.std().map(<[f64]>::to_vec),
-            details: Details::Restarts {
+            details: Details::Restarts(RestartsDetails {
                 restarts: next.restarts,
                 run_population: next.current.population(),
                 updated,
-            },
+            }),
         }
         .check_finite("restarts")?;
         *self = next;
         Ok(report)
+    }
+}
+
+/// The figures of one batch of a restarting optimizer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RestartsDetails {
+    /// Restarts so far (after this tell).
+    pub restarts: u32,
+    /// The population of the run in progress (a multiple of the batch size).
+    pub run_population: usize,
+    /// True when this batch completed a generation of the run and updated it.
+    pub updated: bool,
+}
+
+impl crate::optimizer::MethodDetails for RestartsDetails {
+    fn figures(&self) -> Vec<f64> {
+        Vec::new()
+    }
+}
+
+impl crate::registry::Settings for RestartsConfig {
+    fn seed(&self) -> u64 {
+        self.base.seed()
+    }
+    fn set_seed(&mut self, seed: u64) {
+        *self.base = self.base.as_ref().clone().with_seed(seed);
+    }
+    fn minimizes(&self) -> bool {
+        self.base.minimizes()
+    }
+    fn scale_std(&mut self, _factor: f64) {}
+    fn scale_population(&mut self, _factor: usize) -> Option<()> {
+        None
+    }
+    fn set_initial_mean(&mut self, mean: Vec<f64>) {
+        *self.base = self.base.as_ref().clone().with_initial_mean(mean);
+    }
+}
+
+impl crate::registry::Method for Restarts {
+    type Config = RestartsConfig;
+    const NAME: &'static str = "restarts";
+    const CLASS: &'static str = "Restarts";
+    const SUMMARY: &'static str = "Restarts of another method (Auger and Hansen 2005): IPOP (each run's population doubled), BIPOP or plain restarts, when a run's std collapses or its returns stall.";
+    const ARGUMENTS: &'static [&'static str] = &["base"];
+    fn build(config: RestartsConfig) -> Result<Self> {
+        config.build()
+    }
+    fn config(&self) -> &RestartsConfig {
+        Restarts::config(self)
+    }
+    fn validate(&self) -> Result<()> {
+        Restarts::validate(self)
+    }
+    fn example() -> RestartsConfig {
+        RestartsConfig::ipop(MethodConfig::Ephe(crate::EpheConfig::new(
+            vec![0.0; 2],
+            1.0,
+        )))
     }
 }

@@ -32,9 +32,9 @@ fn tell(o: &mut Ephe, returns: &[f64]) -> ephe::Report {
 
 fn threshold(r: &ephe::Report) -> f64 {
     match r.details {
-        Details::Ephe {
+        Details::Ephe(ephe::ephe::EpheDetails {
             elite_threshold, ..
-        } => elite_threshold,
+        }) => elite_threshold,
         _ => unreachable!(),
     }
 }

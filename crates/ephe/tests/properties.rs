@@ -184,7 +184,7 @@ proptest! {
             .map(|x| x.iter().zip(&theta0).map(|(a, t)| a - t).collect())
             .collect();
         let report = opt.tell(&r).unwrap();
-        let Details::Fd { intercept: c, gradient_norm } = report.details else {
+        let Details::Fd(ephe::fd::FdDetails { intercept: c, gradient_norm }) = report.details else {
             panic!("not an FD report: {:?}", report.details);
         };
         // The step taken is alpha times the fitted gradient; the fit reproduces every

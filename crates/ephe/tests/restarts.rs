@@ -114,11 +114,11 @@ fn ipop_keeps_the_batch_size_and_doubles_the_run() {
         assert_eq!(x.len(), 8);
         let costs: Vec<f64> = x.iter().map(rastrigin).collect();
         let r = opt.tell(&costs).unwrap();
-        let ephe::Details::Restarts {
+        let ephe::Details::Restarts(ephe::restart::RestartsDetails {
             run_population,
             updated,
             ..
-        } = r.details
+        }) = r.details
         else {
             panic!("not a restarts report")
         };

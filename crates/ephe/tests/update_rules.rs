@@ -32,10 +32,10 @@ fn ephe_raw_weights_match_eq9_by_hand() {
     assert_close(&[r.returns.mean], &[1.625], TOL);
     assert_eq!(r.best_candidate, vec![3.0, 0.0]);
     match r.details {
-        Details::Ephe {
+        Details::Ephe(ephe::ephe::EpheDetails {
             elite_threshold,
             weight_sum,
-        } => {
+        }) => {
             assert_eq!(elite_threshold, 2.0);
             // Reported relative to the largest weight: (3 + 2) / 3.
             assert_close(&[weight_sum], &[5.0 / 3.0], TOL);
@@ -93,11 +93,11 @@ fn pgpe_update_matches_eqs_7_8_by_hand() {
     assert_close(opt.mean(), &[0.1 * 2.0 / 3.0, 0.1 / 6.0], TOL);
     assert_close(opt.std().unwrap(), &[1.0, 2.0 + 0.01 / 6.0], TOL);
     match r.details {
-        Details::Pgpe {
+        Details::Pgpe(ephe::pgpe::PgpeDetails {
             baseline,
             mean_gradient_norm,
             std_gradient_norm,
-        } => {
+        }) => {
             assert_close(&[baseline], &[2.0], TOL);
             assert_close(
                 &[mean_gradient_norm],
@@ -214,7 +214,9 @@ fn fd_step_follows_the_regressed_gradient() {
     assert_close(opt.mean(), &[1.2, 1.8, 3.15], 1e-10);
     assert!(opt.std().is_none());
     match r.details {
-        Details::Fd { intercept, .. } => assert_close(&[intercept], &[5.0], 1e-10),
+        Details::Fd(ephe::fd::FdDetails { intercept, .. }) => {
+            assert_close(&[intercept], &[5.0], 1e-10)
+        }
         other => panic!("wrong details {other:?}"),
     }
 }
@@ -248,7 +250,9 @@ fn ephe_rank_weights_match_eq9_with_log_rank_weights_by_hand() {
         TOL,
     );
     match r.details {
-        Details::Ephe { weight_sum, .. } => assert_close(&[weight_sum], &[s / w1], TOL),
+        Details::Ephe(ephe::ephe::EpheDetails { weight_sum, .. }) => {
+            assert_close(&[weight_sum], &[s / w1], TOL)
+        }
         other => panic!("wrong details {other:?}"),
     }
     // Negative returns are fine with rank weights, and the ranks are all that count.
