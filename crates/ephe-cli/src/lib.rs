@@ -9,6 +9,7 @@ pub mod experiment;
 pub mod fuzzing;
 pub mod io;
 pub mod lock;
+pub mod methods;
 pub mod plot;
 pub mod policy;
 pub mod protocol;

@@ -1,7 +1,7 @@
 //! The `ephe` command line: glue between the optimizers (`ephe`), the tasks (`ephe-envs`),
 //! files and plots.
 
-use ephe_cli::{experiment, io, plot, policy, protocol_cli, simulate};
+use ephe_cli::{experiment, io, methods, plot, policy, protocol_cli, simulate};
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -10,7 +10,8 @@ use ephe_envs::TaskKind;
 use std::io::Write;
 use std::path::PathBuf;
 
-/// Black-box policy search on robot controllers: EPHE, PGPE and finite differences.
+/// Black-box policy search on robot controllers: EPHE, PGPE, finite differences, CMA-ES and
+/// restarts, the paper's tasks, ask/tell for outside evaluators.
 #[derive(Parser)]
 #[command(name = "ephe", version, about)]
 struct Cli {
@@ -109,6 +110,18 @@ enum Command {
     },
     /// Run an evaluator program (JSON lines on stdin/stdout) for a number of generations.
     Drive(protocol_cli::DriveFlags),
+    /// List the methods with every setting and its default (from the library's registry).
+    Methods {
+        /// The registry as JSON (settings with their docs and JSON Schemas).
+        #[arg(long, conflicts_with = "markdown")]
+        json: bool,
+        /// The reference of docs/methods.md (Markdown).
+        #[arg(long)]
+        markdown: bool,
+        /// The table of Python classes of docs/python.md (Markdown).
+        #[arg(long, conflicts_with_all = ["json", "markdown"])]
+        python_table: bool,
+    },
     /// Run one recorded episode; write its trajectory as CSV and a plot.
     Simulate {
         /// pendulum, cartpole or robot.
@@ -287,6 +300,22 @@ fn dispatch(cli: Cli) -> Result<()> {
             seed,
             out,
         } => simulate::simulate(task, &params, seed, &out),
+        Command::Methods {
+            json,
+            markdown,
+            python_table,
+        } => {
+            let text = if json {
+                serde_json::to_string_pretty(&ephe::methods())?
+            } else if markdown {
+                methods::reference()
+            } else if python_table {
+                methods::python_table()
+            } else {
+                methods::summary()
+            };
+            io::print_line(text.trim_end_matches('\n'))
+        }
     }
 }
 

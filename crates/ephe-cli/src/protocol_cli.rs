@@ -79,41 +79,41 @@ pub struct MethodFlags {
     /// A TOML file with the method's config (`method = "ephe"`, `initial_mean = [...]`, ...).
     #[arg(long, conflicts_with = "method")]
     pub config: Option<PathBuf>,
-    /// ephe, ephe_full (full covariance), pgpe, fd or cmaes.
-    #[arg(long)]
+    /// The method (`ephe methods` lists each with its settings).
+    #[arg(long, value_parser = crate::methods::parser())]
     pub method: Option<String>,
-    /// Initial mean (theta_0 for fd): a JSON array, e.g. "\[1, 1, 10, 1\]".
-    #[arg(long)]
+    /// A JSON array, e.g. "\[1, 1, 10, 1\]".
+    #[arg(long, help = crate::methods::flag_help("initial_mean"))]
     pub initial_mean: Option<String>,
-    /// Initial std (ephe, pgpe): a number or a JSON array.
-    #[arg(long)]
+    /// A number or a JSON array.
+    #[arg(long, help = crate::methods::flag_help("initial_std"))]
     pub initial_std: Option<String>,
-    /// Population N.
-    #[arg(long)]
+    /// N.
+    #[arg(long, help = crate::methods::flag_help("population"))]
     pub population: Option<usize>,
-    /// Elite K (ephe).
-    #[arg(long)]
+    /// K.
+    #[arg(long, help = crate::methods::flag_help("elite"))]
     pub elite: Option<usize>,
-    /// raw, shifted or rank (ephe, ephe_full).
-    #[arg(long)]
+    /// EPHE's weights.
+    #[arg(long, help = crate::methods::flag_help("weights"))]
     pub weights: Option<String>,
-    /// alpha_eta (pgpe): a number or a JSON array.
-    #[arg(long)]
+    /// A number or a JSON array.
+    #[arg(long, help = crate::methods::flag_help("learning_rate_mean"))]
     pub learning_rate_mean: Option<String>,
-    /// alpha_sigma (pgpe): a number or a JSON array.
-    #[arg(long)]
+    /// A number or a JSON array.
+    #[arg(long, help = crate::methods::flag_help("learning_rate_std"))]
     pub learning_rate_std: Option<String>,
-    /// Symmetric sampling (pgpe).
-    #[arg(long)]
+    /// PGPE's symmetric sampling.
+    #[arg(long, help = crate::methods::flag_help("symmetric"))]
     pub symmetric: bool,
     /// Tell costs (lower is better) instead of returns: tell negates them.
-    #[arg(long)]
+    #[arg(long, help = crate::methods::flag_help("minimize"))]
     pub minimize: bool,
-    /// Perturbation bounds (fd): a number or a JSON array.
-    #[arg(long)]
+    /// A number or a JSON array.
+    #[arg(long, help = crate::methods::flag_help("perturbation"))]
     pub perturbation: Option<String>,
-    /// Learning rate alpha (fd): a number or a JSON array.
-    #[arg(long)]
+    /// A number or a JSON array.
+    #[arg(long, help = crate::methods::flag_help("learning_rate"))]
     pub learning_rate: Option<String>,
     /// Seed of the optimizer's sampling.
     #[arg(long, default_value_t = 0)]
@@ -156,7 +156,12 @@ impl MethodFlags {
         } else {
             let Some(method) = &self.method else {
                 bail!(
-                    "give --config <file.toml> or --method ephe|ephe_full|pgpe|fd|cmaes with its settings"
+                    "give --config <file.toml> or --method {} with its settings (`ephe methods` lists them)",
+                    ephe::methods()
+                        .iter()
+                        .map(|m| m.name)
+                        .collect::<Vec<_>>()
+                        .join("|")
                 );
             };
             let mut obj = Map::new();

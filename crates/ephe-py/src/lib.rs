@@ -36,6 +36,14 @@ pub(crate) fn error(e: impl std::fmt::Display) -> PyErr {
     EpheError::new_err(e.to_string())
 }
 
+/// The registry of methods ([`ephe::methods`]): a list of dicts, for each method its name,
+/// Python class, summary, arguments and settings (key, doc, default, kind, JSON Schema).
+/// The Python package generates its method classes from it.
+#[pyfunction]
+fn methods(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
+    pythonize::pythonize(py, &ephe::methods()).map_err(error)
+}
+
 /// The module `ephe._ephe`.
 #[pymodule]
 fn _ephe(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -43,6 +51,7 @@ fn _ephe(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<state::PyState>()?;
     m.add_class::<tasks::PyTask>()?;
+    m.add_function(wrap_pyfunction!(methods, m)?)?;
     m.add_function(wrap_pyfunction!(run::run, m)?)?;
     m.add_function(wrap_pyfunction!(report::write_results, m)?)?;
     m.add_function(wrap_pyfunction!(bench::bench_ask_tell, m)?)?;

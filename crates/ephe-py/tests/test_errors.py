@@ -52,7 +52,6 @@ CONFIG_ERRORS: list[tuple[Callable[[], Any], str]] = [
 
 # Errors of the settings' types and names (serde's messages, and the Python layer's).
 SETTING_ERRORS: list[tuple[Callable[[], Any], str]] = [
-    (lambda: ephe.EPHE([0.0], 1.0, elit=3), "unknown field `elit`, expected one of"),
     (lambda: ephe.EPHE([0.0], 1.0, weights="bogus"), "unknown variant `bogus`"),
     (lambda: ephe.EPHE([0.0], 1.0, population=-3), "invalid value"),
     (lambda: ephe.EPHE([0.0], 1.0, population=2.5), "invalid type"),

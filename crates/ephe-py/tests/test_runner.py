@@ -1,6 +1,7 @@
 """ephe.optimize on the Rust runner (ephe._ephe.run): every stopping rule reachable from
 Python, exceptions as invalid episodes or as the end of the run, and the numbers of the
-Python loop it replaced, bit for bit."""
+Python loop it replaced, bit for bit (two cases re-pinned on a machine-independent
+objective, see OLD_LOOP)."""
 
 from __future__ import annotations
 
@@ -24,6 +25,16 @@ def told(opt: ephe.Optimizer) -> dict[str, Any]:
 
 def value(params: np.ndarray, seed: int) -> float:
     return float(1.0 + np.exp(-((params - 0.5) ** 2).sum()) + (seed % 1000) * 1e-6)
+
+
+def value_exact(params: np.ndarray, seed: int) -> float:
+    """``value`` with a rational peak instead of exp, in plain float operations summed in a
+    fixed order: the same bits on every machine (numpy's and libm's exp may differ in the
+    last bit between CPUs, which linear update rules such as PGPE's and FD's carry on)."""
+    d2 = 0.0
+    for p in params.tolist():
+        d2 += (p - 0.5) * (p - 0.5)
+    return 1.0 + 1.0 / (1.0 + d2) + (seed % 1000) * 1e-6
 
 
 def flaky(params: np.ndarray, seed: int) -> float | None:
@@ -79,21 +90,25 @@ OLD_LOOP: list[tuple[str, Callable[[], ephe.Optimizer], Any, dict[str, Any], tup
          ["0x1.015caaca61fbep+0", "0x1.000ce48635413p+0", "0x1.ff2daf1ffaac7p-1",
           "0x1.ff3674463c164p-1"]),
     ),
+    # PGPE and FD carry the last bit of each return into the mean, and exp's last bit
+    # differs between CPUs (these two were pinned from the replaced loop on an AVX-512
+    # machine and came out an ulp apart on an AMD one); so they run on value_exact, pinned
+    # from the runner (the code before and after the method registry agree on them).
     (
         "pgpe, target",
         lambda: ephe.PGPE(np.zeros(3), 1.0, 0.2, 0.1, population=10, seed=4, episode_seed=9),
-        value,
+        value_exact,
         {"generations": 15, "target": 1.9},
-        ("target_reached", 40, 0, 4, "0x1.efec02a4d2ff4p+0",
-         ["0x1.3b8a14b83377dp-4", "0x1.63406eadee7d6p-5", "0x1.a7d0f4fbfdbe9p-7"]),
+        ("target_reached", 40, 0, 4, "0x1.f07f2d7962c4fp+0",
+         ["0x1.42b9a71e35eb0p-4", "0x1.7216c17a24d99p-5", "0x1.2c9548ca76f72p-7"]),
     ),
     (
         "fd, episode budget",
         lambda: ephe.FD(np.zeros(3), 0.1, 0.5, population=6, seed=1, episode_seed=2),
-        value,
+        value_exact,
         {"generations": 10, "max_episodes": 40},
-        ("episode_budget", 36, 0, 6, "0x1.0006d3b80f3c7p+1",
-         ["0x1.0bdc00e32e7acp-1", "0x1.09eaad7fbb138p-1", "0x1.e726aaa0fb785p-2"]),
+        ("episode_budget", 36, 0, 6, "0x1.000497df4b772p+1",
+         ["0x1.0baebc5c66c78p-1", "0x1.09f7995ccd24dp-1", "0x1.e7b502ee548aep-2"]),
     ),
     (
         "ephe, the cart-pole's batched Rust episodes",

@@ -21,7 +21,7 @@ macro_rules! methods {
         #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
         #[serde(tag = "method", rename_all = "snake_case")]
         pub enum MethodConfig {
-            $($(#[$doc])* $variant(<$ty as Method>::Config),)*
+            $(#[doc = concat!("The config of ", stringify!($ty), ".")] $(#[$doc])* $variant(<$ty as Method>::Config),)*
         }
 
         /// An optimizer of any method; its serde form is a complete, resumable checkpoint.
@@ -29,7 +29,7 @@ macro_rules! methods {
         #[serde(tag = "method", rename_all = "snake_case")]
         #[allow(clippy::large_enum_variant)]
         pub enum AnyOptimizer {
-            $($(#[$doc])* $variant($ty),)*
+            $(#[doc = concat!("An optimizer of ", stringify!($ty), ".")] $(#[$doc])* $variant($ty),)*
         }
 
         /// Figures particular to one method, tagged by its name.
@@ -37,7 +37,7 @@ macro_rules! methods {
         #[serde(tag = "method", rename_all = "snake_case")]
         #[non_exhaustive]
         pub enum Details {
-            $($(#[$doc])* $variant($details),)*
+            $(#[doc = concat!("The figures of ", stringify!($ty), ".")] $(#[$doc])* $variant($details),)*
         }
 
         impl MethodConfig {

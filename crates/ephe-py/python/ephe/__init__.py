@@ -13,8 +13,9 @@ in the TOML experiment files of the ``ephe`` command line::
         report = opt.tell(returns)               # any 1-D array-like of length N
     opt.save("run.json")                         # the CLI's state file (`ephe status`)
 
-- :class:`EPHE`, :class:`EPHEFull`, :class:`PGPE`, :class:`FD`, :class:`CMAES`: the methods;
-  :class:`Restarts` restarts any of them (IPOP);
+- :class:`EPHE`, :class:`EPHEFull`, :class:`PGPE`, :class:`FD`, :class:`CMAES`: the methods,
+  generated from the Rust registry (:func:`methods` lists them with every setting and
+  default); :class:`Restarts` restarts any of them (IPOP);
   :func:`from_json` and :func:`load` restore any of them from a state file.
 - :mod:`ephe.tasks`: the paper's pendulum, cart-pole and robot, on numpy arrays.
 - :func:`optimize`: a generation loop for Python objectives (invalid episodes, stopping
@@ -29,16 +30,14 @@ message is the Rust library's and says what to change.
 
 from __future__ import annotations
 
-from . import tasks
+from typing import Any
+
+from . import _ephe, _methods, tasks
 from ._ephe import EpheError, __version__
 from ._loop import OptimizeResult, optimize
+from ._methods import *  # noqa: F403  (the method classes, generated from the registry)
 from ._optimizers import (
-    CMAES,
-    EPHE,
-    FD,
-    PGPE,
     Best,
-    EPHEFull,
     Optimizer,
     Report,
     Restarts,
@@ -49,13 +48,9 @@ from ._optimizers import (
 from ._plot import Curve, curve, plot
 
 __all__ = [
-    "CMAES",
-    "EPHE",
-    "FD",
-    "PGPE",
+    *_methods.__all__,
     "Best",
     "Curve",
-    "EPHEFull",
     "EpheError",
     "OptimizeResult",
     "Optimizer",
@@ -65,11 +60,19 @@ __all__ = [
     "curve",
     "from_json",
     "load",
+    "methods",
     "open",
     "optimize",
     "plot",
     "tasks",
 ]
+
+
+def methods() -> list[dict[str, Any]]:
+    """The library's methods: for each its ``name`` (the ``method`` key of configs and state
+    files), Python ``class``, ``summary``, positional ``arguments`` and ``settings`` (each
+    with ``key``, ``doc``, ``default``, ``required``, ``kind`` and its JSON ``schema``)."""
+    return _ephe.methods()
 
 
 def __dir__() -> list[str]:

@@ -9,6 +9,9 @@ import numpy.typing as npt
 
 __version__: str
 
+def methods() -> list[dict[str, Any]]:
+    """The registry of methods (``ephe::methods``): name, class, summary, arguments, settings."""
+
 class EpheError(ValueError):
     """An invalid setting, input or state; the message is the Rust library's."""
 

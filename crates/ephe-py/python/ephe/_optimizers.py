@@ -115,7 +115,7 @@ class Optimizer:
     @staticmethod
     def _wrap(state: _ephe.State) -> Optimizer:
         """The optimizer of the right class around a native state."""
-        cls = _CLASSES[state.method]
+        cls = _classes()[state.method]
         opt = cls.__new__(cls)
         opt._state = state
         return opt
@@ -375,246 +375,6 @@ def _seed(value: int, name: str) -> int:
     return int(value)
 
 
-class EPHE(Optimizer):
-    """EM-based Policy Hyper Parameter Exploration (Wang, Uchibe and Doya 2016).
-
-    Each generation draws N parameter vectors from N(mean, diag std^2), keeps the K best
-    and sets mean and std to the return-weighted averages over them (the paper's Eq. 9).
-    No learning rate.
-    """
-
-    method = "ephe"
-
-    def __init__(
-        self,
-        initial_mean: Any,
-        initial_std: Any,
-        *,
-        population: int | None = None,
-        elite: int | None = None,
-        weights: str | None = None,
-        std_floor: float | None = None,
-        seed: int | None = None,
-        minimize: bool | None = None,
-        bounds: Any = None,
-        sigma_estimate: str | None = None,
-        step_size_control: bool | None = None,
-        baseline: dict[str, Any] | None = None,
-        episode_seed: int = 0,
-        **settings: Any,
-    ) -> None:
-        """Builds EPHE; None leaves a setting at its Rust default.
-
-        Args:
-            initial_mean: eta_0, one value per parameter (its length is the dimension).
-            initial_std: sigma_0 (> 0): one number, or one per parameter.
-            population: N, candidates per generation (default 20, the paper's).
-            elite: K, the best candidates that enter the update, 1 <= K <= N (default 10).
-            weights: "raw" (w = R, the paper's; returns must be > 0; default), "shifted"
-                (w = R - R_(K+1): any finite returns) or "rank" (w_k = ln(K + 1/2) - ln k:
-                invariant to any increasing transform of the returns).
-            std_floor: lower bound on each sigma after an update (default 1e-12).
-            seed: seed of the candidate sampling (default 0).
-            minimize: tell takes costs to minimise instead of returns (default False).
-            bounds: box bounds ``(lower, upper)`` on the candidates (numbers or one per
-                parameter; candidates are clipped into them in ask), or None.
-            sigma_estimate: how sigma is re-estimated: "new_mean" (Eq. 9 around the new
-                mean, the paper's; default), "unbiased" (Eq. 9 divided by 1 - sum w^2, without
-                its shrinking bias) or "old_mean" (around the old mean, as CMA-ES's rank-mu).
-            step_size_control: multiply every sigma by CMA-ES's cumulative step-size factor
-                after Eq. 9 (default False; diagonal EPHE only).
-            baseline: the adaptive baseline of the authors' 2017 follow-up,
-                ``{"std_multiple": c, "rate": gamma}`` (both optional; ``{}`` is b = the mean
-                of past returns): the candidates above b, at most K, weighted R - b; needs
-                ``weights="raw"`` (default None: the paper's fixed K; diagonal EPHE only).
-            episode_seed: root of the candidates' episode seeds (default 0).
-            **settings: further keys of the Rust config as the library adds them.
-        """
-        super().__init__(
-            initial_mean=initial_mean,
-            initial_std=initial_std,
-            population=population,
-            elite=elite,
-            weights=weights,
-            std_floor=std_floor,
-            seed=seed,
-            minimize=minimize,
-            bounds=bounds,
-            sigma_estimate=sigma_estimate,
-            step_size_control=step_size_control,
-            baseline=baseline,
-            episode_seed=episode_seed,
-            **settings,
-        )
-
-
-class EPHEFull(EPHE):
-    """EPHE with a full covariance matrix (``method = "ephe_full"``, the paper's future work).
-
-    The same settings as :class:`EPHE`; ``std`` reports the square roots of the
-    covariance's diagonal.
-    """
-
-    method = "ephe_full"
-
-
-class PGPE(Optimizer):
-    """Policy Gradients with Parameter-based Exploration (Sehnke et al. 2010).
-
-    Samples like EPHE, but moves mean and std along a likelihood-ratio gradient estimate
-    with learning rates (the EPHE paper's Eqs. 7 and 8, batch-mean baseline).
-    """
-
-    method = "pgpe"
-
-    def __init__(
-        self,
-        initial_mean: Any,
-        initial_std: Any,
-        learning_rate_mean: Any,
-        learning_rate_std: Any,
-        *,
-        population: int | None = None,
-        symmetric: bool | None = None,
-        std_floor: float | None = None,
-        seed: int | None = None,
-        minimize: bool | None = None,
-        bounds: Any = None,
-        episode_seed: int = 0,
-        **settings: Any,
-    ) -> None:
-        """Builds PGPE; None leaves a setting at its Rust default.
-
-        Args:
-            initial_mean: eta_0, one value per parameter.
-            initial_std: sigma_0 (> 0): one number, or one per parameter.
-            learning_rate_mean: alpha_eta (> 0): one number, or one per parameter.
-            learning_rate_std: alpha_sigma (> 0): one number, or one per parameter.
-            population: N (default 20; even with symmetric sampling).
-            symmetric: sample in pairs mean +- epsilon (default False, as in the paper).
-            std_floor: lower bound on each sigma after an update (default 1e-3).
-            seed: seed of the candidate sampling (default 0).
-            minimize: tell takes costs to minimise instead of returns (default False).
-            bounds: box bounds ``(lower, upper)`` on the candidates (numbers or one per
-                parameter; candidates are clipped into them in ask), or None.
-            episode_seed: root of the candidates' episode seeds (default 0).
-            **settings: further keys of the Rust config as the library adds them.
-        """
-        super().__init__(
-            initial_mean=initial_mean,
-            initial_std=initial_std,
-            learning_rate_mean=learning_rate_mean,
-            learning_rate_std=learning_rate_std,
-            population=population,
-            symmetric=symmetric,
-            std_floor=std_floor,
-            seed=seed,
-            minimize=minimize,
-            bounds=bounds,
-            episode_seed=episode_seed,
-            **settings,
-        )
-
-
-class FD(Optimizer):
-    """Finite-difference policy gradient (Peters and Schaal 2008, section 3.1).
-
-    Each generation perturbs theta by N uniform steps in (-b, b), regresses the returns on
-    the perturbations by least squares and steps theta along the estimated gradient.
-    ``mean`` is theta; ``std`` is None.
-    """
-
-    method = "fd"
-
-    def __init__(
-        self,
-        initial_mean: Any,
-        perturbation: Any,
-        learning_rate: Any,
-        *,
-        population: int | None = None,
-        seed: int | None = None,
-        minimize: bool | None = None,
-        bounds: Any = None,
-        episode_seed: int = 0,
-        **settings: Any,
-    ) -> None:
-        """Builds finite differences; None leaves a setting at its Rust default.
-
-        Args:
-            initial_mean: theta_0, one value per parameter.
-            perturbation: b (> 0), the half-width of the uniform perturbations: one number,
-                or one per parameter.
-            learning_rate: alpha (> 0): one number, or one per parameter.
-            population: N, perturbations per generation (default 20).
-            seed: seed of the perturbations (default 0).
-            minimize: tell takes costs to minimise instead of returns (default False).
-            bounds: box bounds ``(lower, upper)`` on the candidates (numbers or one per
-                parameter; candidates are clipped into them in ask), or None.
-            episode_seed: root of the candidates' episode seeds (default 0).
-            **settings: further keys of the Rust config as the library adds them.
-        """
-        super().__init__(
-            initial_mean=initial_mean,
-            perturbation=perturbation,
-            learning_rate=learning_rate,
-            population=population,
-            seed=seed,
-            minimize=minimize,
-            bounds=bounds,
-            episode_seed=episode_seed,
-            **settings,
-        )
-
-
-class CMAES(Optimizer):
-    """CMA-ES (Hansen's tutorial, arXiv:1604.00772) with the active covariance update by
-    default (pycma's default weights), for comparison; maximises."""
-
-    method = "cmaes"
-
-    def __init__(
-        self,
-        initial_mean: Any,
-        initial_std: Any,
-        *,
-        population: int | None = None,
-        seed: int | None = None,
-        minimize: bool | None = None,
-        bounds: Any = None,
-        active: bool | None = None,
-        episode_seed: int = 0,
-        **settings: Any,
-    ) -> None:
-        """Builds CMA-ES; None leaves a setting at its Rust default.
-
-        Args:
-            initial_mean: m_0, one value per parameter.
-            initial_std: the initial std (> 0), one number or one per parameter:
-                sigma_0 is their mean and C_0 = diag((std / sigma_0)^2).
-            population: lambda >= 2 (default 4 + floor(3 ln dim)).
-            seed: seed of the candidate sampling (default 0).
-            minimize: tell takes costs to minimise instead of returns (default False).
-            bounds: box bounds ``(lower, upper)`` on the candidates (numbers or one per
-                parameter; candidates are clipped into them in ask), or None.
-            active: the active covariance update with negative weights for the worse half
-                (default True); False is the positive-only update.
-            episode_seed: root of the candidates' episode seeds (default 0).
-            **settings: further keys of the Rust config as the library adds them.
-        """
-        super().__init__(
-            initial_mean=initial_mean,
-            initial_std=initial_std,
-            population=population,
-            seed=seed,
-            minimize=minimize,
-            bounds=bounds,
-            active=active,
-            episode_seed=episode_seed,
-            **settings,
-        )
-
-
 class Restarts(Optimizer):
     """Restarts of another method: IPOP (``population_factor=2``, the default), BIPOP
     (``bipop=True``) or plain restarts (``population_factor=1``), each run started from the
@@ -682,9 +442,12 @@ class Restarts(Optimizer):
         return 0 if report is None else int(report.details.get("restarts", 0))
 
 
-_CLASSES: dict[str, type[Optimizer]] = {
-    c.method: c for c in (EPHE, EPHEFull, PGPE, FD, CMAES, Restarts)
-}
+def _classes() -> dict[str, type[Optimizer]]:
+    """Every method's class by its name: the generated ones (``_methods``) and Restarts."""
+    from . import _methods
+
+    classes = [getattr(_methods, name) for name in _methods.__all__] + [Restarts]
+    return {c.method: c for c in classes}
 
 
 def from_json(text: str) -> Optimizer:

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _ephe
 from .. import _optimizers as opts
 from .._ephe import EpheError
 from .._loop import OptimizeResult, write_atomically
@@ -36,8 +37,8 @@ from .._plot import curve
 from ..results import FinalEvaluation, Row, RunRecord, write_results
 from . import GymObjective
 
-#: The methods (``restarts`` wraps ``--base``).
-METHODS = ("ephe", "ephe_full", "pgpe", "cmaes", "fd", "restarts")
+#: The methods, from the library's registry (``restarts`` wraps ``--base``).
+METHODS = tuple(m["name"] for m in _ephe.methods())
 
 #: The generation whose episode seeds evaluate the mean (``ephe::seed::EVALUATION_GENERATION``);
 #: the final evaluation uses attempt 1 of it, so its episodes differ from the loop's.
@@ -58,7 +59,7 @@ def parser(prog: str = "python -m ephe.gym", ray_default: bool = False) -> argpa
     )
     p.add_argument("--env", required=True, help="gymnasium id, e.g. CartPole-v1, Swimmer-v5")
     p.add_argument("--method", choices=METHODS, default="ephe")
-    p.add_argument("--base", choices=METHODS[:-1], default="ephe",
+    p.add_argument("--base", choices=[m for m in METHODS if m != "restarts"], default="ephe",
                    help="the restarted method (--method restarts)")  # fmt: skip
     p.add_argument("--generations", type=int, help="generations of the whole run")
     p.add_argument("--max-episodes", type=int, help="training episodes of the whole run")
@@ -66,7 +67,9 @@ def parser(prog: str = "python -m ephe.gym", ray_default: bool = False) -> argpa
     p.add_argument("--elite", type=int, help="K (EPHE)")
     p.add_argument("--weights", help="EPHE's weights: raw, shifted, rank (default rank here: "
                    "gymnasium returns can be negative)")  # fmt: skip
-    p.add_argument("--initial-std", type=float, default=0.5, help="sigma0 (FD: unused)")
+    p.add_argument(
+        "--initial-std", type=float, default=0.5, help="sigma0 (the methods with initial_std)"
+    )
     p.add_argument("--seed", type=int, default=1, help="sampling and episode seed")
     p.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
                    help="another setting of the method, e.g. sigma_estimate=\"unbiased\", "
@@ -127,9 +130,10 @@ def run_config(a: argparse.Namespace) -> dict[str, Any]:
         "seed": a.seed,
     }
     base = a.base if a.method == "restarts" else a.method
-    if base != "fd":
+    keys = {s["key"] for m in _ephe.methods() if m["name"] == base for s in m["settings"]}
+    if "initial_std" in keys:
         method["initial_std"] = a.initial_std
-    if base in ("ephe", "ephe_full"):
+    if "weights" in keys:
         method["weights"] = a.weights or "rank"
     method.update(_settings(a.set, "--set"))
     config: dict[str, Any] = {
@@ -160,14 +164,10 @@ def make_optimizer(config: dict[str, Any], dim: int) -> opts.Optimizer:
     settings = dict(config["optimizer"])
     base = config.get("base", config["method"])
     mean = np.zeros(dim)
-    cls = opts._CLASSES[base]
+    cls = opts._classes()[base]
     seed = {"episode_seed": config["episode_seed"]}
     try:
-        if base == "fd":
-            built = cls(mean, **settings, **seed)
-        else:
-            std = settings.pop("initial_std")
-            built = cls(mean, std, **settings, **seed)
+        built = cls(initial_mean=mean, **settings, **seed)
     except TypeError as e:
         raise EpheError(f"{base}: {e} (give the missing settings with --set KEY=JSON)") from e
     if config["method"] == "restarts":
