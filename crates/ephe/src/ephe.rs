@@ -659,6 +659,10 @@ impl crate::optimizer::MethodDetails for EpheDetails {
 
 impl crate::registry::Settings for EpheConfig {
     crate::registry::common_settings!();
+    fn needs_positive_returns(&self) -> bool {
+        // (A full-covariance config with a baseline is refused when it is built.)
+        self.weights == Weights::Raw && self.baseline.is_none()
+    }
     fn scale_std(&mut self, factor: f64) {
         self.initial_std = self.initial_std.scaled(factor);
     }

@@ -337,6 +337,9 @@ impl crate::optimizer::MethodDetails for FdDetails {
 
 impl crate::registry::Settings for FdConfig {
     crate::registry::common_settings!();
+    fn spread_is_fixed(&self) -> bool {
+        true
+    }
     fn scale_std(&mut self, factor: f64) {
         self.perturbation = self.perturbation.scaled(factor);
     }

@@ -156,6 +156,8 @@ trait SettingsView {
     fn scale_std(&mut self, factor: f64);
     fn scale_population(&mut self, factor: usize) -> Option<()>;
     fn set_initial_mean(&mut self, mean: Vec<f64>);
+    fn needs_positive_returns(&self) -> bool;
+    fn spread_is_fixed(&self) -> bool;
 }
 
 impl<S: Settings> SettingsView for S {
@@ -176,6 +178,12 @@ impl<S: Settings> SettingsView for S {
     }
     fn set_initial_mean(&mut self, mean: Vec<f64>) {
         Settings::set_initial_mean(self, mean)
+    }
+    fn needs_positive_returns(&self) -> bool {
+        Settings::needs_positive_returns(self)
+    }
+    fn spread_is_fixed(&self) -> bool {
+        Settings::spread_is_fixed(self)
     }
 }
 
@@ -214,6 +222,16 @@ impl MethodConfig {
     pub fn with_initial_mean(mut self, mean: Vec<f64>) -> Self {
         self.settings_mut().set_initial_mean(mean);
         self
+    }
+
+    /// True when the update needs positive returns (EPHE with the paper's raw weights).
+    pub fn needs_positive_returns(&self) -> bool {
+        self.settings().needs_positive_returns()
+    }
+
+    /// True when the candidates' spread never changes (finite differences, ARS).
+    pub fn spread_is_fixed(&self) -> bool {
+        self.settings().spread_is_fixed()
     }
 }
 

@@ -38,6 +38,16 @@ pub trait Settings: Clone + Serialize + DeserializeOwned + JsonSchema {
     fn scale_population(&mut self, factor: usize) -> Option<()>;
     /// Sets the initial mean (theta_0 for finite differences).
     fn set_initial_mean(&mut self, mean: Vec<f64>);
+    /// True when the update needs positive returns (EPHE with the paper's raw weights), so
+    /// that restarts must not hand it shifted ones.
+    fn needs_positive_returns(&self) -> bool {
+        false
+    }
+    /// True when the spread of the candidates never changes (FD's perturbation, ARS's
+    /// noise), so that a restart on a shrunken std could never fire.
+    fn spread_is_fixed(&self) -> bool {
+        false
+    }
 }
 
 /// A method: an optimizer built from a config, with the names and docs the front ends show.

@@ -164,10 +164,10 @@ impl RestartsConfig {
     /// Checks every setting and builds the optimizer.
     pub fn build(self) -> Result<Restarts> {
         self.check()?;
-        // Finite differences keep a fixed perturbation: a std ratio could never fire.
+        // Finite differences and ARS keep a fixed spread: a std ratio could never fire.
         // Checked when a run is built, not when one is loaded (older states still load).
-        if matches!(*self.base, MethodConfig::Fd(_)) && self.min_std_ratio > 0.0 {
-            return Err(Error::InvalidSetting("restarts: finite differences keep a fixed perturbation, so min_std_ratio can never fire; set min_std_ratio = 0 (patience and tol_fun work)".into()));
+        if self.base.spread_is_fixed() && self.min_std_ratio > 0.0 {
+            return Err(Error::InvalidSetting(format!("restarts: {} keeps a fixed spread (finite differences' perturbation, ARS's noise), so min_std_ratio can never fire; set min_std_ratio = 0 (patience and tol_fun work)", self.base.name())));
         }
         let current = self.base.clone().build()?;
         let batch = current.population();
@@ -319,15 +319,6 @@ pub struct Restarts {
     /// BIPOP's regimes.
     #[serde(default)]
     regimes: Regimes,
-}
-
-/// True for a base whose update needs positive returns: EPHE with the paper's raw weights.
-fn needs_positive_returns(base: &MethodConfig) -> bool {
-    match base {
-        MethodConfig::Ephe(c) => c.weights == crate::Weights::Raw && c.baseline.is_none(),
-        MethodConfig::EpheFull(c) => c.weights == crate::Weights::Raw,
-        _ => false,
-    }
 }
 
 /// The largest std of an optimizer, or its largest step scale when it has no std.
@@ -607,7 +598,7 @@ impl Optimizer for Restarts {
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
         let batch = check_tell(self.generation, self.pending.as_ref(), returns)?;
         let oriented_returns = oriented(returns, self.config.base.minimizes());
-        if needs_positive_returns(&self.config.base)
+        if self.config.base.needs_positive_returns()
             && let Some(index) = oriented_returns.iter().position(|&r| r <= 0.0)
         {
             return Err(Error::NonPositiveReturn {
