@@ -44,6 +44,10 @@ CASES: dict[str, tuple[list[str], Callable[[], ephe.Optimizer]]] = {
         ["--method", "cmaes", "--initial-std", "0.7"],
         lambda: ephe.CMAES(MEAN, 0.7, seed=11, episode_seed=5),
     ),
+    "ars": (
+        ["--method", "ars", "--set", "directions=3", "--set", "top=2", "--set", "noise=0.2"],
+        lambda: ephe.ARS(MEAN, directions=3, top=2, noise=0.2, seed=11, episode_seed=5),
+    ),
 }  # fmt: skip
 
 

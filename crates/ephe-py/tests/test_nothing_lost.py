@@ -104,6 +104,7 @@ BUILDERS: dict[str, Callable[[list[float], float], ephe.Optimizer]] = {
     "pgpe_symmetric": lambda m, s: ephe.PGPE(m, s, 0.1, 0.05, population=6, symmetric=True),
     "fd": lambda m, s: ephe.FD(m, s, 0.1, population=6),
     "cmaes": lambda m, s: ephe.CMAES(m, s),
+    "ars": lambda m, s: ephe.ARS(m, noise=s, directions=3),
 }
 
 

@@ -16,6 +16,7 @@ BUILDERS: dict[str, Callable[[], ephe.Optimizer]] = {
     "pgpe": lambda: ephe.PGPE(np.zeros(5), 1.0, 0.1, 0.05, seed=3),
     "fd": lambda: ephe.FD(np.zeros(5), 0.5, 0.1, seed=3),
     "cmaes": lambda: ephe.CMAES(np.zeros(5), 1.0, seed=3),
+    "ars": lambda: ephe.ARS(np.zeros(5), directions=3, seed=3),
 }
 
 

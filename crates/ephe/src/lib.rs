@@ -46,6 +46,7 @@
 //! # Ok::<(), ephe::Error>(())
 //! ```
 
+pub mod ars;
 pub mod baseline;
 pub mod bounds;
 pub mod cmaes;

@@ -146,6 +146,7 @@ methods! {
     Cmaes(crate::Cmaes, crate::cmaes::CmaesDetails),
     /// Restarts of another method (`method = "restarts"`): IPOP, BIPOP or plain restarts.
     Restarts(crate::restart::Restarts, crate::restart::RestartsDetails),
+    Ars(crate::ars::Ars, crate::ars::ArsDetails),
 }
 
 /// [`Settings`] as a trait object (its generic supertraits left out).

@@ -167,7 +167,10 @@ impl RestartsConfig {
         // Finite differences and ARS keep a fixed spread: a std ratio could never fire.
         // Checked when a run is built, not when one is loaded (older states still load).
         if self.base.spread_is_fixed() && self.min_std_ratio > 0.0 {
-            return Err(Error::InvalidSetting(format!("restarts: {} keeps a fixed spread (finite differences' perturbation, ARS's noise), so min_std_ratio can never fire; set min_std_ratio = 0 (patience and tol_fun work)", self.base.name())));
+            return Err(Error::InvalidSetting(format!(
+                "restarts: {} keeps a fixed spread (finite differences' perturbation, ARS's noise), so min_std_ratio can never fire; set min_std_ratio = 0 (patience and tol_fun work)",
+                self.base.name()
+            )));
         }
         let current = self.base.clone().build()?;
         let batch = current.population();

@@ -16,7 +16,15 @@ fn every_method_is_listed_once_with_its_serde_tag() {
     let names: Vec<&str> = methods().iter().map(|m| m.name).collect();
     assert_eq!(
         names,
-        ["ephe", "ephe_full", "pgpe", "fd", "cmaes", "restarts"]
+        [
+            "ephe",
+            "ephe_full",
+            "pgpe",
+            "fd",
+            "cmaes",
+            "restarts",
+            "ars"
+        ]
     );
     // The tag a config file carries is the registry's name: a config of each method,
     // from its arguments alone, reads back as that method.

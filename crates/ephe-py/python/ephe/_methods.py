@@ -10,7 +10,7 @@ from typing import Any, Literal
 
 from ._optimizers import Optimizer
 
-__all__ = ["CMAES", "EPHE", "FD", "PGPE", "EPHEFull"]
+__all__ = ["ARS", "CMAES", "EPHE", "FD", "PGPE", "EPHEFull"]
 
 
 class EPHE(Optimizer):
@@ -319,5 +319,51 @@ class CMAES(Optimizer):
             minimize=minimize,
             population=population,
             seed=seed,
+            episode_seed=episode_seed,
+        )
+
+
+class ARS(Optimizer):
+    """Augmented Random Search (Mania, Guy and Recht 2018): N antithetic pairs theta +- nu delta;
+    the best b directions by max(r+, r-) step theta by alpha / (b sigma_R) sum (r+ - r-) delta."""
+
+    method = "ars"
+
+    def __init__(
+        self,
+        initial_mean: Any,
+        *,
+        directions: int | None = None,
+        minimize: bool | None = None,
+        noise: float | None = None,
+        seed: int | None = None,
+        step_size: float | None = None,
+        top: int | None = None,
+        episode_seed: int = 0,
+    ) -> None:
+        """Builds ARS; None leaves a setting at its default.
+
+        Args:
+            initial_mean: theta_0, the initial parameters (the paper starts from 0).
+            directions: N, directions per generation (>= 1); each is evaluated twice, so a
+                generation has 2N candidates. Default: 8.
+            minimize: Tell costs instead of returns: `tell` negates what it is given, so minimising
+                f is maximising -f bit for bit; reports and stop rules then see the returns -f.
+                Default: False.
+            noise: nu (> 0), the standard deviation of the exploration noise. Default: 0.03.
+            seed: Seed of the direction streams. Default: 0.
+            step_size: alpha (> 0), the step size. Default: 0.02.
+            top: b, the best directions that enter the update (1 <= b <= N); None (the default)
+                keeps all N (the paper's V1 and V2; b < N is V1-t and V2-t). Default: None.
+            episode_seed: root of the candidates' episode seeds (default 0).
+        """
+        super().__init__(
+            initial_mean=initial_mean,
+            directions=directions,
+            minimize=minimize,
+            noise=noise,
+            seed=seed,
+            step_size=step_size,
+            top=top,
             episode_seed=episode_seed,
         )
