@@ -109,6 +109,21 @@ enum Command {
     },
     /// Run an evaluator program (JSON lines on stdin/stdout) for a number of generations.
     Drive(protocol_cli::DriveFlags),
+    /// Serve a live, read-only web page of the runs under PATHS (drive and ask/tell states,
+    /// experiment and Python run directories) on 127.0.0.1; see docs/serve.md.
+    Serve {
+        /// Files and directories to search for runs (default: the current directory).
+        paths: Vec<PathBuf>,
+        /// The address to listen on; any address but loopback needs a token (printed).
+        #[arg(long, default_value = "127.0.0.1")]
+        bind: std::net::IpAddr,
+        /// The port (0: any free port; the address is printed).
+        #[arg(long, default_value_t = 8765)]
+        port: u16,
+        /// The token every request must carry (default: random off loopback, none on it).
+        #[arg(long)]
+        token: Option<String>,
+    },
     /// Run one recorded episode; write its trajectory as CSV and a plot.
     Simulate {
         /// pendulum, cartpole or robot.
@@ -281,6 +296,24 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Tell { state, returns } => protocol_cli::tell(&state, &returns),
         Command::Status { state } => protocol_cli::show_status(&state),
         Command::Drive(flags) => protocol_cli::drive_command(&flags),
+        Command::Serve {
+            paths,
+            bind,
+            port,
+            token,
+        } => {
+            let roots = if paths.is_empty() {
+                vec![".".into()]
+            } else {
+                paths
+            };
+            ephe_serve::run(ephe_serve::Options {
+                roots,
+                bind: std::net::SocketAddr::new(bind, port),
+                token,
+            })
+            .map_err(|e| anyhow::anyhow!("ephe serve: {e}"))
+        }
         Command::Simulate {
             task,
             params,

@@ -301,8 +301,9 @@ pub fn summarise(runs: &[RunRecord], iterations: u64) -> Vec<MethodSummary> {
 }
 
 /// Mean ± standard error curves, one series per method, over the iterations some run
-/// reached (`count` > 0).
-fn curve_chart(
+/// reached (`count` > 0): the chart of `curves.svg` (pick `train`, `train_n`) and
+/// `eval_curves.svg` (pick `eval`, `eval_n`), also drawn by the live page of `ephe serve`.
+pub fn curve_chart(
     title: String,
     y_label: &str,
     summaries: &[MethodSummary],

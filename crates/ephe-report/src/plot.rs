@@ -95,13 +95,7 @@ pub trait Figure {
 pub fn save(figure: &impl Figure, dir: &Path, stem: &str, note: &str) -> Result<Vec<PathBuf>> {
     register_font();
     let size = figure.size();
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
-        figure.draw(&root)?;
-        draw_note(&root, note)?;
-        root.present().map_err(pe)?;
-    }
+    let svg = render_svg(figure, note)?;
     let svg_path = dir.join(format!("{stem}.svg"));
     ephe::files::write_atomically(&svg_path, svg.as_bytes(), true)?;
     let png_path = dir.join(format!("{stem}.png"));
@@ -117,6 +111,22 @@ pub fn save(figure: &impl Figure, dir: &Path, stem: &str, note: &str) -> Result<
         source,
     })?;
     Ok(vec![svg_path, png_path])
+}
+
+/// Draws `figure` as SVG text in memory, exactly as [`save`] writes its `.svg` file (the
+/// same size, styles and corner `note`): what the live page of `ephe serve` shows.
+///
+/// # Errors
+/// [`Error::Draw`] when plotters fails.
+pub fn render_svg(figure: &impl Figure, note: &str) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, figure.size()).into_drawing_area();
+        figure.draw(&root)?;
+        draw_note(&root, note)?;
+        root.present().map_err(pe)?;
+    }
+    Ok(svg)
 }
 
 fn draw_note<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, note: &str) -> Result<()>
