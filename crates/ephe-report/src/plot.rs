@@ -119,6 +119,7 @@ pub fn save(figure: &impl Figure, dir: &Path, stem: &str, note: &str) -> Result<
 /// # Errors
 /// [`Error::Draw`] when plotters fails.
 pub fn render_svg(figure: &impl Figure, note: &str) -> Result<String> {
+    register_font();
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, figure.size()).into_drawing_area();

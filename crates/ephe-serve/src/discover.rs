@@ -177,9 +177,7 @@ fn walk(
         let name = name.to_string_lossy();
         let Ok(ty) = entry.file_type() else { continue };
         let path = entry.path();
-        if name == "curves.csv" && ty.is_file() {
-            experiment = true;
-        } else if name == ".checkpoint" && ty.is_dir() {
+        if (name == "curves.csv" && ty.is_file()) || (name == ".checkpoint" && ty.is_dir()) {
             experiment = true;
         } else if ty.is_dir() {
             if !name.starts_with('.') && name != "target" && name != "node_modules" {

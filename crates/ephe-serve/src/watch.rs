@@ -403,18 +403,17 @@ impl Watch {
         {
             self.log = Some(Tail::new(log));
         }
-        if let Some(tail) = &mut self.log {
-            if let Ok(polled) = tail.poll() {
-                if polled.reset {
-                    self.points.clear();
-                    changed = true;
-                }
-                changed |= !polled.records.is_empty();
-                for r in polled.records {
-                    if let Some(row) = log_row(&r) {
-                        let p = point_of(&row);
-                        self.insert_point(p);
-                    }
+        if let Some(tail) = &mut self.log
+            && let Ok(polled) = tail.poll()
+        {
+            if polled.reset {
+                self.points.clear();
+                changed = true;
+            }
+            changed |= !polled.records.is_empty();
+            for r in polled.records {
+                if let Some(row) = log_row(&r) {
+                    self.insert_point(point_of(&row));
                 }
             }
         }
@@ -779,9 +778,10 @@ impl Watch {
         let config = self.config.as_ref();
         let labels = config.map(method_labels).unwrap_or_default();
         view.task = config
-            .and_then(|c| find_key(c, "task"))
-            .and_then(|v| v.as_str().map(str::to_owned))
-            .unwrap_or_default();
+            .and_then(|c| c.get("task"))
+            .and_then(|v| v.as_str().or_else(|| v.get("task")?.as_str()))
+            .unwrap_or_default()
+            .to_owned();
         let iterations = config
             .and_then(|c| find_key(c, "iterations"))
             .and_then(toml::Value::as_integer);
@@ -798,10 +798,11 @@ impl Watch {
                 .iter()
                 .filter_map(|(p, (_, rows))| {
                     let (m, r) = job_of(p)?;
-                    let label = labels
-                        .get(m)
-                        .cloned()
-                        .unwrap_or_else(|| format!("method {m}"));
+                    let label = labels.get(m).cloned().unwrap_or_else(|| {
+                        // Before config.toml is written: the job's own state names its method.
+                        let name = job_method(&p.with_extension("json"));
+                        format!("method {m} ({})", name.as_deref().unwrap_or("?"))
+                    });
                     Some(RunRecord {
                         label,
                         run: r,
@@ -854,6 +855,22 @@ fn lock_holder(lock: &Path) -> Option<u32> {
     let text = std::fs::read_to_string(lock).ok()?;
     let pid: u32 = text.trim().parse().ok()?;
     Path::new(&format!("/proc/{pid}")).exists().then_some(pid)
+}
+
+/// The method of a job's state file, from its first 512 bytes (`"config":{"method":"X"`).
+fn job_method(state: &Path) -> Option<String> {
+    use std::io::Read;
+    let mut head = Vec::new();
+    std::fs::File::open(state)
+        .ok()?
+        .take(512)
+        .read_to_end(&mut head)
+        .ok()?;
+    let head = String::from_utf8_lossy(&head);
+    let rest = &head[head.find("\"method\":\"")? + 10..];
+    let name = &rest[..rest.find('"')?];
+    (name.len() <= 40 && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+        .then(|| name.to_string())
 }
 
 /// `(method, run)` of a job log `method<m>-run<r>.jsonl`.
