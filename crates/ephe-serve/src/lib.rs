@@ -182,14 +182,15 @@ pub fn run(options: Options) -> std::io::Result<()> {
         .collect();
     let running = start(options)?;
     let runs = running.catalog.snapshot().runs.len();
-    let mut out = std::io::stdout().lock();
-    writeln!(out, "ephe serve: {}", running.url())?;
-    writeln!(
-        out,
-        "ephe serve: {runs} run(s) under {}; read-only, refreshed every {} ms; Ctrl-C stops",
+    // One write, so a reader that takes the first line and goes does not end the server.
+    let text = format!(
+        "ephe serve: {}\nephe serve: {runs} run(s) under {}; read-only, refreshed every {} ms; Ctrl-C stops\n",
+        running.url(),
         roots.join(", "),
         catalog::REFRESH.as_millis()
-    )?;
+    );
+    let mut out = std::io::stdout().lock();
+    out.write_all(text.as_bytes())?;
     out.flush()?;
     drop(out);
     running.wait();
