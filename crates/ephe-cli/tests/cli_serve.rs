@@ -497,3 +497,104 @@ fn a_browser_sees_a_generation_appear_without_a_reload() {
     assert!(non_white * 100 > area, "the chart is blank");
     assert!(blue > 50, "no curve in the mean-return colour");
 }
+
+/// `ephe run` in progress (job logs under `.checkpoint/`), then finished (`curves.csv`),
+/// while served; and a loop's run directory (`state.json` and `log.jsonl`).
+#[test]
+fn experiments_in_progress_and_finished() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../experiments/fig2_cartpole.toml"
+    );
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "run",
+            file,
+            "--runs",
+            "2",
+            "--iterations",
+            "6",
+            "--threads",
+            "1",
+            "--out",
+            "results",
+        ];
+        args.extend_from_slice(extra);
+        ephe(dir.path(), &args, None);
+    };
+    run(&["--stop-after", "3"]);
+    // A loop's run directory, as the gym command line writes it: a state and its log.
+    let gym = dir.path().join("gym");
+    std::fs::create_dir(&gym).unwrap();
+    let checkpoint = dir.path().join("results/fig2_cartpole/.checkpoint");
+    std::fs::copy(checkpoint.join("method0-run0.json"), gym.join("state.json")).unwrap();
+    std::fs::copy(checkpoint.join("method0-run0.jsonl"), gym.join("log.jsonl")).unwrap();
+
+    let server = serve(dir.path());
+    let runs = get_json(&format!("{}/api/runs", server.base));
+    let find = |runs: &Value, name: &str| -> Value {
+        runs["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["name"] == name)
+            .cloned()
+            .unwrap_or_else(|| panic!("no {name} in {runs}"))
+    };
+    let exp = find(&runs, "results/fig2_cartpole");
+    assert_eq!(exp["source"], "experiment (in progress)");
+    assert_eq!(
+        exp["method"],
+        "method 0 (ephe), method 1 (pgpe), method 2 (fd)"
+    );
+    assert_eq!(exp["generation"], 3 * 2 * 3);
+    let id = exp["id"].as_str().unwrap().to_string();
+    let view = get_json(&format!("{}/api/run/{id}", server.base));
+    assert_eq!(view["runs_per_method"], 2);
+    assert_eq!(view["iteration"], 3);
+
+    let loop_run = find(&runs, "gym/state.json");
+    assert_eq!(loop_run["source"], "loop (Python, Ray)");
+    let v = get_json(&format!(
+        "{}/api/run/{}",
+        server.base,
+        loop_run["id"].as_str().unwrap()
+    ));
+    let curve = v["curve"].as_array().unwrap();
+    assert_eq!(curve.len(), 3);
+    assert!(
+        curve
+            .iter()
+            .all(|p| p["std"].as_f64().is_some() && p["min"].as_f64().is_some())
+    );
+    assert!(
+        curve.iter().any(|p| p["eval"].as_f64().is_some()),
+        "{curve:?}"
+    );
+
+    // Finished while served: the same id, now from curves.csv with the labels.
+    run(&["--resume"]);
+    let view = eventually("the finished experiment", || {
+        let v = get_json(&format!("{}/api/run/{id}", server.base));
+        (v["finished"] == true).then_some(v)
+    });
+    assert_eq!(view["method"], "EPHE, PGPE, FD");
+    assert_eq!(view["task"], "cartpole");
+    assert_eq!(view["generation"], 6 * 2 * 3);
+    for chart in ["curve", "eval"] {
+        let url = format!("{}/api/run/{id}/chart/{chart}", server.base);
+        let mut r = agent().get(&url).call().unwrap();
+        let svg = r.body_mut().read_to_string().unwrap();
+        assert!(
+            svg.contains("EPHE"),
+            "{chart}: {}",
+            &svg[..svg.len().min(600)]
+        );
+        assert!(
+            svg.contains("(2 runs)") && svg.contains("Fig. 2: cart-pole balancing"),
+            "{chart}: {}",
+            &svg[..svg.len().min(600)]
+        );
+    }
+}

@@ -120,7 +120,8 @@ async function pollRun() {
     fact(facts, "kind", run.source);
     fact(facts, "method", run.method || "–");
     if (run.task) fact(facts, "task", run.task);
-    fact(facts, "generations", run.generation);
+    fact(facts, run.kind === "experiment" ? "generations (all jobs)" : "generations", run.generation);
+    if (run.kind === "experiment") fact(facts, "runs per method", run.runs_per_method);
     fact(facts, "best return", num(run.best));
     const last = (run.curve || [])[run.curve.length - 1];
     if (last) {
@@ -131,8 +132,9 @@ async function pollRun() {
     fact(facts, "episode time", run.episode_seconds ? num(run.episode_seconds, 3) + " s (mean of the last journaled)" : "–");
     fact(facts, "time per generation", run.generation_seconds ? duration(run.generation_seconds) + " (measured while serving)" : "–");
     if (run.budget) fact(facts, "budget", run.budget + " generations");
-    fact(facts, "time left", run.seconds_left !== null && run.seconds_left !== undefined ? duration(run.seconds_left)
-      : (run.budget ? "–" : "unknown (no generation budget in the run's files)"));
+    fact(facts, "time left", run.finished ? "none: finished"
+      : run.seconds_left !== null && run.seconds_left !== undefined ? duration(run.seconds_left)
+      : (run.budget ? "measuring…" : "unknown (no generation budget in the run's files)"));
     fact(facts, "last update", ago(run.updated));
     const st = el("tr");
     st.appendChild(el("th", "state"));
@@ -180,7 +182,7 @@ async function pollRun() {
         body.appendChild(tr);
       }
     }
-    setStatus("iteration " + (last ? last.iteration : 0) + ", updated " + new Date().toLocaleTimeString());
+    setStatus("iteration " + run.iteration + ", updated " + new Date().toLocaleTimeString());
   } catch (e) {
     setStatus("cannot reach the server (" + e.message + "); retrying");
   }

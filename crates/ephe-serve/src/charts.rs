@@ -52,10 +52,10 @@ fn draw(view: &RunView, name: &str) -> String {
                 .max()
                 .unwrap_or(0);
             let sums = summarise(&view.records, iterations);
-            let runs = view.records.len();
+            let runs = view.runs_per_method;
             if name == "eval" {
                 curve_chart(
-                    format!("{}: the mean policy, evaluated ({runs} runs)", view.name),
+                    format!("{}: the mean policy, evaluated ({runs} runs)", view.title),
                     "evaluation return",
                     &sums,
                     |s| (&s.eval, &s.eval_n),
@@ -64,7 +64,7 @@ fn draw(view: &RunView, name: &str) -> String {
                 curve_chart(
                     format!(
                         "{}: return per iteration, mean ± s.e. ({runs} runs)",
-                        view.name
+                        view.title
                     ),
                     "return",
                     &sums,

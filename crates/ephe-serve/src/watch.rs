@@ -107,6 +107,14 @@ pub struct RunView {
     pub task: String,
     /// Generations told (the sum over jobs for an experiment).
     pub generation: u64,
+    /// The last iteration shown (the furthest job's, for an experiment).
+    pub iteration: u64,
+    /// An experiment whose results are written (`curves.csv`): nothing more will come.
+    pub finished: bool,
+    /// The title of the charts (an experiment's `title`, else the run's name).
+    pub title: String,
+    /// Runs per method (an experiment; the figures' "(n runs)").
+    pub runs_per_method: usize,
     /// Best return so far, where known.
     pub best: Option<f64>,
     /// Last change of any of its files, seconds since the Unix epoch.
@@ -662,6 +670,10 @@ impl Watch {
             method: String::new(),
             task: String::new(),
             generation: 0,
+            iteration: 0,
+            finished: false,
+            title: self.found.name.clone(),
+            runs_per_method: 1,
             best: None,
             updated: self.updated(),
             activity: self.activity(),
@@ -700,7 +712,11 @@ impl Watch {
         } else {
             "ask-tell".into()
         };
-        view.task = "external".into();
+        view.task = if self.journaled {
+            "external (evaluator)".into()
+        } else {
+            String::new()
+        };
         let mut points = self.points.clone();
         match &self.state {
             Ok(info) => {
@@ -768,6 +784,7 @@ impl Watch {
             }
         }
         view.curve = points.into_values().collect();
+        view.iteration = view.curve.last().map_or(0, |p| p.iteration);
         if !self.episode_times.is_empty() {
             let n = self.episode_times.len() as f64;
             view.episode_seconds = Some(self.episode_times.iter().sum::<f64>() / n);
@@ -788,8 +805,15 @@ impl Watch {
         let runs = config
             .and_then(|c| find_key(c, "runs"))
             .and_then(toml::Value::as_integer);
+        if let Some(title) = config
+            .and_then(|c| c.get("title"))
+            .and_then(toml::Value::as_str)
+        {
+            view.title = title.to_string();
+        }
         if let Some(records) = &self.csv {
             view.source = "results (finished)".into();
+            view.finished = true;
             view.records = records.clone();
         } else {
             view.source = "experiment (in progress)".into();
@@ -835,6 +859,17 @@ impl Watch {
             }
         }
         view.method = methods.join(", ");
+        view.runs_per_method = methods
+            .iter()
+            .map(|m| view.records.iter().filter(|r| r.label == *m).count())
+            .max()
+            .unwrap_or(0);
+        view.iteration = view
+            .records
+            .iter()
+            .map(|r| r.rows.len() as u64)
+            .max()
+            .unwrap_or(0);
         view.generation = view.records.iter().map(|r| r.rows.len() as u64).sum();
         view.best = view
             .records
