@@ -293,7 +293,7 @@ impl Driver {
             "browserName": "chrome",
             "goog:chromeOptions": {"binary": CHROMIUM, "args": [
                 "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                "--window-size=1280,1500"]}}}});
+                "--window-size=1280,2300"]}}}});
         let v = driver.post("/session", caps);
         driver.session = Some(v["sessionId"].as_str().expect("a session").to_string());
         driver
@@ -444,6 +444,11 @@ fn a_browser_sees_a_generation_appear_without_a_reload() {
         text.contains("generations\t13") || text.contains("generations 13"),
         "{text}"
     );
+
+    // The next generation asked: its candidates are listed, pending.
+    ephe(dir.path(), &["ask", "--state", "run.json"], None);
+    let text = driver.wait_text("generation 13 in progress: 0 of 6 returned");
+    assert!(text.contains("pending"), "{text}");
 
     // Let the chart's new image settle, then the screenshot: its chart area is not blank.
     std::thread::sleep(Duration::from_millis(500));

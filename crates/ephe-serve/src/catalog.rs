@@ -1,6 +1,6 @@
 //! The runs being watched, refreshed by one background thread: every
-//! [`REFRESH`](crate::catalog::REFRESH) it polls each run's files and, every
-//! [`RESCAN`](crate::catalog::RESCAN), looks for runs that appeared or went. Requests read
+//! [`REFRESH`] it polls each run's files and, every
+//! [`RESCAN`], looks for runs that appeared or went. Requests read
 //! the last published [`Snapshot`] only, so a request never touches the file system and
 //! many clients cost no more reading than one.
 

@@ -1,5 +1,5 @@
 //! One run watched: its files re-read when they change (the state file whenever its size,
-//! time or inode changes; journals and logs by [`Tail`](crate::tail::Tail)), folded into a
+//! time or inode changes; journals and logs by [`Tail`]), folded into a
 //! [`RunView`] the pages show.
 //!
 //! What each file gives:
