@@ -603,3 +603,98 @@ fn experiments_in_progress_and_finished() {
         );
     }
 }
+
+/// A `drive` in progress, served: running with its pid (the lock file names it), the
+/// generation's candidates returned, invalid with the evaluator's reason, or pending.
+#[test]
+fn a_running_drive_and_its_candidates() {
+    let dir = tempfile::tempdir().unwrap();
+    ephe(
+        dir.path(),
+        &[
+            "init",
+            "--state",
+            "run.json",
+            "--method",
+            "ephe",
+            "--initial-mean",
+            "[1, 1, 10, 1]",
+            "--initial-std",
+            "35",
+            "--population",
+            "8",
+            "--elite",
+            "4",
+            "--seed",
+            "3",
+        ],
+        None,
+    );
+    let evaluator = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../examples/cartpole_evaluator.py"
+    );
+    // The evaluator answers 5 requests (every third id invalid at its first attempt), then
+    // hangs: the generation stays in progress.
+    let mut drive = Command::new(EPHE)
+        .args([
+            "drive",
+            "--state",
+            "run.json",
+            "--generations",
+            "2",
+            "--workers",
+            "1",
+            "--timeout",
+            "600",
+            "--",
+            "python3",
+            evaluator,
+            "--invalid-every",
+            "3",
+            "--hang-after",
+            "5",
+        ])
+        .current_dir(dir.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let server = serve(dir.path());
+    let view = eventually("the drive's five replies", || {
+        let run = the_run(&server);
+        let id = run["id"].as_str()?.to_string();
+        let v = get_json(&format!("{}/api/run/{id}", server.base));
+        let c = v["candidates"].as_array()?;
+        let answered = c
+            .iter()
+            .map(|c| c["attempts"].as_u64().unwrap_or(0))
+            .sum::<u64>();
+        (answered == 5).then_some(v)
+    });
+    let pid = drive.id();
+    assert_eq!(
+        view["activity"],
+        json!({"state": "running", "pid": pid}),
+        "{view}"
+    );
+    assert_eq!(view["pending_generation"], 0);
+    let c = view["candidates"].as_array().unwrap();
+    assert_eq!(c.len(), 8);
+    let with = |s: &str| c.iter().filter(|c| c["status"] == s).count();
+    assert!(with("returned") >= 1 && with("pending") >= 1, "{c:?}");
+    assert!(
+        c.iter()
+            .any(|c| c["reason"] == "simulated fall off the table"),
+        "{c:?}"
+    );
+    assert!(view["episode_seconds"].as_f64().is_some());
+    // Stop the drive (SIGTERM: it shuts its evaluator down) and wait for it.
+    let _ = Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status();
+    let _ = drive.wait();
+    eventually("the run to be idle or active", || {
+        (the_run(&server)["activity"]["state"] != "running").then_some(())
+    });
+}
