@@ -118,8 +118,13 @@ impl Drop for Server {
 }
 
 fn serve(dir: &Path) -> Server {
+    serve_with(dir, &[])
+}
+
+fn serve_with(dir: &Path, extra: &[&str]) -> Server {
     let mut child = Command::new(EPHE)
         .args(["serve", ".", "--port", "0"])
+        .args(extra)
         .current_dir(dir)
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
@@ -133,6 +138,7 @@ fn serve(dir: &Path) -> Server {
         .strip_prefix("ephe serve: ")
         .unwrap_or_else(|| panic!("unexpected first line {line:?}"));
     assert!(url.starts_with("http://127.0.0.1:"), "{url}");
+    let url = url.split('?').next().unwrap_or(url);
     Server {
         child,
         base: url.trim_end_matches('/').to_string(),
@@ -218,8 +224,14 @@ fn serving_leaves_the_run_as_it_was_and_tell_still_works() {
 
 // ---- The browser test -------------------------------------------------------------
 
-const CHROMIUM: &str = "/usr/bin/chromium";
-const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+/// The browser and its driver: Debian's paths, or `EPHE_CHROMIUM` / `EPHE_CHROMEDRIVER`.
+fn chromium() -> String {
+    std::env::var("EPHE_CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into())
+}
+
+fn chromedriver() -> String {
+    std::env::var("EPHE_CHROMEDRIVER").unwrap_or_else(|_| "/usr/bin/chromedriver".into())
+}
 
 /// chromedriver and the browsers it started, stopped by their pids when dropped.
 struct Driver {
@@ -270,7 +282,7 @@ fn descendants(pid: u32) -> Vec<u32> {
 impl Driver {
     fn start() -> Driver {
         let port = free_port();
-        let child = Command::new(CHROMEDRIVER)
+        let child = Command::new(chromedriver())
             .arg(format!("--port={port}"))
             .stdout(Stdio::null())
             .stderr(Stdio::null())
@@ -291,7 +303,7 @@ impl Driver {
         });
         let caps = json!({"capabilities": {"alwaysMatch": {
             "browserName": "chrome",
-            "goog:chromeOptions": {"binary": CHROMIUM, "args": [
+            "goog:chromeOptions": {"binary": chromium(), "args": [
                 "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
                 "--window-size=1280,2300"]}}}});
         let v = driver.post("/session", caps);
@@ -386,8 +398,11 @@ fn decode_png(bytes: &[u8]) -> (usize, usize, Vec<[u8; 3]>) {
 
 #[test]
 fn a_browser_sees_a_generation_appear_without_a_reload() {
-    for (path, package) in [(CHROMIUM, "chromium"), (CHROMEDRIVER, "chromium-driver")] {
-        if !Path::new(path).exists() {
+    for (path, package) in [
+        (chromium(), "chromium"),
+        (chromedriver(), "chromium-driver"),
+    ] {
+        if !Path::new(&path).exists() {
             eprintln!(
                 "SKIPPED a_browser_sees_a_generation_appear_without_a_reload: {path} is missing \
                  (install Debian's {package}: apt-get install -y chromium chromium-driver)"
@@ -501,6 +516,17 @@ fn a_browser_sees_a_generation_appear_without_a_reload() {
     assert!(colours.len() > 10, "the chart is (nearly) one colour");
     assert!(non_white * 100 > area, "the chart is blank");
     assert!(blue > 50, "no curve in the mean-return colour");
+
+    // With a token: refused without it; the printed link sets the cookie, and the page's
+    // own requests then carry it.
+    let guarded = serve_with(dir.path(), &["--token", "t0ken-for-the-test"]);
+    driver.goto(&format!("{}/", guarded.base));
+    let text = driver.wait_text("needs its token");
+    assert!(!text.contains("run.json"), "{text}");
+    driver.goto(&format!("{}/?token=t0ken-for-the-test", guarded.base));
+    driver.wait_text("1 run(s)");
+    driver.goto(&format!("{}/run/{id}", guarded.base));
+    driver.wait_text("iteration 13");
 }
 
 /// `ephe run` in progress (job logs under `.checkpoint/`), then finished (`curves.csv`),

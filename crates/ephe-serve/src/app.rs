@@ -34,6 +34,8 @@ pub struct AppState {
     pub catalog: Arc<Catalog>,
     /// The token every request must carry, if any.
     pub token: Option<String>,
+    /// The port listened on (it names the token's cookie).
+    pub port: u16,
 }
 
 /// The application: every route behind the token check and the security headers.
@@ -72,7 +74,7 @@ async fn guard(State(state): State<Arc<AppState>>, request: Request, next: Next)
     let h = response.headers_mut();
     if verdict == Verdict::AllowedSetCookie
         && let Some(token) = &state.token
-        && let Ok(v) = HeaderValue::from_str(&auth::set_cookie(token))
+        && let Ok(v) = HeaderValue::from_str(&auth::set_cookie(token, state.port))
     {
         h.insert(header::SET_COOKIE, v);
     }

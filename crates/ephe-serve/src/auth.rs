@@ -3,8 +3,10 @@
 //! - **With a token** (always when bound to an address other than loopback; `--token`
 //!   otherwise): a request is served only when it carries the token, as the query parameter
 //!   `token=` (the link printed at start; the answer then sets an `HttpOnly`,
-//!   `SameSite=Strict` cookie so the page's own requests carry it), the cookie
-//!   `ephe_token`, or the header `Authorization: Bearer <token>`. Anything else gets 401.
+//!   `SameSite=Strict` cookie so the page's own requests carry it), that cookie
+//!   (`ephe_token_<port>`: cookies ignore ports, so two servers on one host keep one each;
+//!   any `ephe_token...` cookie holding the token is accepted), or the header
+//!   `Authorization: Bearer <token>`. Anything else gets 401.
 //! - **Without a token** (the default, bound to 127.0.0.1): a request whose `Host` header is
 //!   not a loopback name (`localhost`, `127.0.0.1`, `[::1]`, with any port) gets 403, so a
 //!   web page elsewhere cannot read the runs through DNS rebinding.
@@ -13,7 +15,7 @@
 
 use axum::http::{HeaderMap, HeaderValue, header};
 
-/// The cookie that carries the token after the first request.
+/// The prefix of the cookie that carries the token after the first request.
 pub const COOKIE: &str = "ephe_token";
 
 /// A new random token: 32 hex digits from the operating system's generator.
@@ -54,13 +56,17 @@ fn query_token(query: Option<&str>) -> Option<&str> {
     query?.split('&').find_map(|kv| kv.strip_prefix("token="))
 }
 
-fn cookie_token(headers: &HeaderMap) -> Option<&str> {
+/// The values of the `ephe_token...` cookies.
+fn cookie_tokens(headers: &HeaderMap) -> impl Iterator<Item = &str> {
     headers
         .get_all(header::COOKIE)
         .iter()
         .filter_map(|v| v.to_str().ok())
         .flat_map(|v| v.split(';'))
-        .find_map(|c| c.trim().strip_prefix(COOKIE)?.strip_prefix('='))
+        .filter_map(|c| {
+            let (name, value) = c.trim().split_once('=')?;
+            name.starts_with(COOKIE).then_some(value)
+        })
 }
 
 fn bearer_token(headers: &HeaderMap) -> Option<&str> {
@@ -94,7 +100,7 @@ pub fn check(token: Option<&str>, query: Option<&str>, headers: &HeaderMap) -> V
         };
     };
     let given = |t: Option<&str>| t.is_some_and(|t| same(t, token));
-    if given(cookie_token(headers)) || given(bearer_token(headers)) {
+    if cookie_tokens(headers).any(|t| given(Some(t))) || given(bearer_token(headers)) {
         Verdict::Allowed
     } else if given(query_token(query)) {
         Verdict::AllowedSetCookie
@@ -103,9 +109,9 @@ pub fn check(token: Option<&str>, query: Option<&str>, headers: &HeaderMap) -> V
     }
 }
 
-/// The `Set-Cookie` value that keeps the token.
-pub fn set_cookie(token: &str) -> String {
-    format!("{COOKIE}={token}; Path=/; HttpOnly; SameSite=Strict")
+/// The `Set-Cookie` value that keeps the token of the server on `port`.
+pub fn set_cookie(token: &str, port: u16) -> String {
+    format!("{COOKIE}_{port}={token}; Path=/; HttpOnly; SameSite=Strict")
 }
 
 #[cfg(test)]
@@ -133,6 +139,10 @@ mod tests {
         );
         let cookie = headers(&[(header::COOKIE, "a=b; ephe_token=abc123")]);
         assert_eq!(check(t, None, &cookie), Verdict::Allowed);
+        let two = headers(&[(header::COOKIE, "ephe_token_1=zzz; ephe_token_2=abc123")]);
+        assert_eq!(check(t, None, &two), Verdict::Allowed);
+        let other = headers(&[(header::COOKIE, "other=abc123")]);
+        assert_eq!(check(t, None, &other), Verdict::NoToken);
         let wrong = headers(&[(header::COOKIE, "ephe_token=zzz")]);
         assert_eq!(check(t, None, &wrong), Verdict::NoToken);
         let bearer = headers(&[(header::AUTHORIZATION, "Bearer abc123")]);

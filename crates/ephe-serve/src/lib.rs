@@ -140,6 +140,7 @@ pub fn start(options: Options) -> std::io::Result<Running> {
     let state = Arc::new(app::AppState {
         catalog: catalog.clone(),
         token: token.clone(),
+        port: addr.port(),
     });
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
     let listener = runtime.block_on(async { tokio::net::TcpListener::from_std(listener) })?;

@@ -341,7 +341,11 @@ fn the_token_guards_every_request() {
     let r = agent().get(&url).call().unwrap();
     assert_eq!(r.status().as_u16(), 200);
     let cookie = r.headers().get("set-cookie").unwrap().to_str().unwrap();
-    assert!(cookie.starts_with("ephe_token=s3cret") && cookie.contains("HttpOnly"));
+    let name = format!("ephe_token_{}=s3cret", server.addr.port());
+    assert!(
+        cookie.starts_with(&name) && cookie.contains("HttpOnly"),
+        "{cookie}"
+    );
     let api = format!("http://{}/api/runs", server.addr);
     let r = agent()
         .get(&api)
