@@ -306,6 +306,47 @@ mod tests {
         assert_eq!(tail.skipped_bytes, text.len() as u64 - INITIAL_WINDOW);
     }
 
+    use proptest::prelude::*;
+
+    proptest! {
+        /// However the bytes arrive (cut anywhere, mid-line included), the records read
+        /// are those of one read of the whole file, and garbage never panics.
+        #[test]
+        fn records_do_not_depend_on_how_the_bytes_arrive(
+            lines in proptest::collection::vec(
+                prop_oneof![
+                    (0u64..1000).prop_map(|g| format!("{{\"generation\": {g}}}")),
+                    "[ -~]{0,30}",
+                ],
+                0..30,
+            ),
+            cuts in proptest::collection::vec(0usize..2000, 0..8),
+        ) {
+            let text = lines.join("\n") + "\n";
+            let bytes = text.as_bytes();
+            let dir = tempfile::tempdir().unwrap();
+            let whole_path = dir.path().join("whole.jsonl");
+            std::fs::write(&whole_path, bytes).unwrap();
+            let mut whole = Tail::new(&whole_path);
+            let expected = whole.poll().unwrap().records;
+            let path = dir.path().join("j.jsonl");
+            std::fs::write(&path, b"").unwrap();
+            let mut tail = Tail::new(&path);
+            let mut got = tail.poll().unwrap().records;
+            let mut cuts: Vec<usize> = cuts.into_iter().map(|c| c.min(bytes.len())).collect();
+            cuts.sort_unstable();
+            let mut at = 0;
+            for c in cuts.into_iter().chain([bytes.len()]) {
+                append(&path, &bytes[at..c]);
+                at = c;
+                got.extend(tail.poll().unwrap().records);
+            }
+            prop_assert_eq!(got, expected);
+            prop_assert_eq!(tail.garbage, whole.garbage);
+            prop_assert_eq!(tail.held_back(), 0);
+        }
+    }
+
     #[test]
     fn an_over_long_line_is_dropped_without_being_held() {
         let dir = tempfile::tempdir().unwrap();

@@ -1029,3 +1029,60 @@ fn method_labels(config: &toml::Table) -> Vec<String> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_loop_log_line_is_a_row() {
+        let line = serde_json::json!({"generation": 4, "episodes": 100, "best_return": 9.0,
+            "report": {"generation": 4, "returns": {"mean": 1.5, "max": 3.0, "min": -1.0},
+                       "std": [1.0, 3.0]},
+            "evaluation": {"generation": 5, "mean_return": 2.5}});
+        let row = log_row(&line).unwrap();
+        assert_eq!(row.iteration, 5);
+        assert_eq!(
+            (row.mean_return, row.max_return, row.min_return),
+            (1.5, 3.0, -1.0)
+        );
+        assert_eq!((row.mean_std, row.eval_return), (Some(2.0), Some(2.5)));
+        assert!(log_row(&serde_json::json!({"generation": 1})).is_none());
+        assert!(log_row(&serde_json::json!({"report": {"returns": {}}})).is_none());
+    }
+
+    #[test]
+    fn job_names_labels_and_spread() {
+        assert_eq!(job_of(Path::new("x/method2-run13.jsonl")), Some((2, 13)));
+        assert_eq!(job_of(Path::new("x/method-run1.jsonl")), None);
+        assert_eq!(job_of(Path::new("x/config-sha256")), None);
+        let config: toml::Table =
+            "[[methods]]\nlabel = \"EPHE\"\n[[methods]]\nmethod = \"pgpe\"\n[[methods]]\nx = 1"
+                .parse()
+                .unwrap();
+        assert_eq!(method_labels(&config), ["EPHE", "pgpe", "method 2"]);
+        let (a, b) = ([0.0, 10.0], [2.0, 10.0]);
+        assert_eq!(sample_std(&[&a, &b]), Some((2f64.sqrt() + 0.0) / 2.0));
+        assert_eq!(sample_std(&[&a]), None);
+        assert_eq!(sample_std(&[&a, &[1.0]]), None);
+    }
+
+    #[test]
+    fn curves_csv_is_read_back_into_runs_and_garbage_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("curves.csv");
+        std::fs::write(
+            &path,
+            "# config sha256 abc\nmethod,run,iteration,mean_return,max_return,min_return,eval_return,mean_std,diverged\n\
+             EPHE,0,1,1.0,2.0,0.5,,3.0,0\nEPHE,0,2,1.5,2.5,0.5,4.0,2.0,0\nEPHE,1,1,0.0,1.0,-1.0,,,1\n",
+        )
+        .unwrap();
+        let runs = read_curves(&path).unwrap();
+        assert_eq!(runs.len(), 2);
+        assert_eq!(runs[0].rows.len(), 2);
+        assert_eq!(runs[0].rows[1].eval_return, Some(4.0));
+        assert!(runs[1].rows[0].diverged && runs[1].rows[0].mean_std.is_none());
+        std::fs::write(&path, "method,run\nx,not a number\n").unwrap();
+        assert!(read_curves(&path).is_err());
+    }
+}
