@@ -350,7 +350,7 @@ impl Watch {
     }
 
     fn refresh_state(&mut self) -> bool {
-        let changed = self.poll_state();
+        let changed = self.poll_state() | self.refresh_config();
         let count = match &self.state {
             Ok(info) => info.generation,
             Err(_) => self.points.keys().next_back().copied().unwrap_or(0),
@@ -509,8 +509,16 @@ impl Watch {
         }
     }
 
+    /// `config.toml` of an experiment directory, or beside a state (a gym run directory).
+    fn config_path(&self) -> PathBuf {
+        match self.found.kind {
+            Kind::Experiment => self.found.path.join("config.toml"),
+            Kind::State => self.found.path.with_file_name("config.toml"),
+        }
+    }
+
     fn refresh_config(&mut self) -> bool {
-        let path = self.found.path.join("config.toml");
+        let path = self.config_path();
         let s = stamp(&path);
         if self.config_stamp == Some(s) {
             return false;
@@ -712,7 +720,9 @@ impl Watch {
         } else {
             "ask-tell".into()
         };
-        view.task = if self.journaled {
+        view.task = if let Some(task) = self.config.as_ref().and_then(config_task) {
+            task
+        } else if self.journaled {
             "external (evaluator)".into()
         } else {
             String::new()
@@ -794,11 +804,7 @@ impl Watch {
     fn build_experiment(&self, view: &mut RunView) {
         let config = self.config.as_ref();
         let labels = config.map(method_labels).unwrap_or_default();
-        view.task = config
-            .and_then(|c| c.get("task"))
-            .and_then(|v| v.as_str().or_else(|| v.get("task")?.as_str()))
-            .unwrap_or_default()
-            .to_owned();
+        view.task = config.and_then(config_task).unwrap_or_default();
         let iterations = config
             .and_then(|c| find_key(c, "iterations"))
             .and_then(toml::Value::as_integer);
@@ -999,6 +1005,14 @@ fn read_curves(path: &Path) -> Result<Vec<RunRecord>, String> {
         }
     }
     Ok(runs)
+}
+
+/// The task of a `config.toml`: `task = "..."`, or `[task]`'s `task`.
+fn config_task(config: &toml::Table) -> Option<String> {
+    let v = config.get("task")?;
+    v.as_str()
+        .or_else(|| v.get("task")?.as_str())
+        .map(str::to_owned)
 }
 
 /// The first value of `key` anywhere in `table` (breadth first).
