@@ -1,86 +1,16 @@
 //! A real server on an ephemeral loopback port, read through HTTP: the index, a run's
 //! view and charts, torn and garbage journal lines, a malformed state, a deleted run, 50
-//! runs in one directory, traversal attempts, the token, a 1 GB journal, and a short load
+//! runs in one directory, traversal attempts, the token, and a short load
 //! test (20 clients for 5 s, no error).
 
-use ephe::state::State;
-use ephe::{EpheConfig, MethodConfig};
-use ephe_serve::{Options, Running};
-use serde_json::{Value, json};
+use ephe_serve::Options;
+use serde_json::json;
 use std::io::Write;
-use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// Writes a drive-like run: the state after `generations` told generations (N = 6) and
-/// its journal (every evaluation, then the told record), as `ephe drive` writes them.
-fn make_run(path: &Path, generations: u64) -> State {
-    let config = MethodConfig::Ephe(
-        EpheConfig::new(vec![1.0, 2.0, 3.0], 2.0)
-            .population(6)
-            .elite(3),
-    );
-    let mut state = State::new(config, 11).unwrap();
-    let mut journal = String::new();
-    for _ in 0..generations {
-        tell_one(&mut state, &mut journal);
-    }
-    std::fs::write(path, state.to_json().unwrap()).unwrap();
-    std::fs::write(journal_path(path), journal).unwrap();
-    state
-}
-
-fn journal_path(state: &Path) -> std::path::PathBuf {
-    ephe_serve::discover::journal_of(state)
-}
-
-/// Asks and tells one generation of `state`, journaling it like drive.
-fn tell_one(state: &mut State, journal: &mut String) {
-    let asked = state.ask();
-    let returns: Vec<f64> = asked
-        .candidates
-        .iter()
-        .map(|c| 100.0 - c.params.iter().map(|p| p * p).sum::<f64>())
-        .collect();
-    for (c, r) in asked.candidates.iter().zip(&returns) {
-        let rec = json!({"attempt": 0, "generation": asked.generation, "id": c.id,
-            "params": c.params, "return": r, "seconds": 0.25, "seed": c.seed});
-        journal.push_str(&format!("{rec}\n"));
-    }
-    let report = state.tell(&returns).unwrap();
-    let told = json!({"generation": report.generation, "told": true,
-        "mean_return": report.returns.mean, "max_return": report.returns.max});
-    journal.push_str(&format!("{told}\n"));
-}
-
-fn start(root: &Path, token: Option<&str>) -> Running {
-    ephe_serve::start(Options {
-        roots: vec![root.to_path_buf()],
-        bind: "127.0.0.1:0".parse().unwrap(),
-        token: token.map(str::to_owned),
-    })
-    .unwrap()
-}
-
-fn agent() -> ureq::Agent {
-    ureq::Agent::config_builder()
-        .http_status_as_error(false)
-        .timeout_global(Some(Duration::from_secs(10)))
-        .build()
-        .into()
-}
-
-fn get(s: &Running, path: &str) -> (u16, String) {
-    let url = format!("http://{}{path}", s.addr);
-    let mut r = agent().get(&url).call().unwrap();
-    let status = r.status().as_u16();
-    (status, r.body_mut().read_to_string().unwrap_or_default())
-}
-
-fn get_json(s: &Running, path: &str) -> Value {
-    let (status, body) = get(s, path);
-    assert_eq!(status, 200, "{path}: {body}");
-    serde_json::from_str(&body).unwrap()
-}
+#[path = "support/runs.rs"]
+mod runs;
+use runs::*;
 
 /// Polls `f` until it returns Some, for at most 10 s (the refresh is every 0.4 s, the
 /// rescan every 2 s).
@@ -93,19 +23,6 @@ fn eventually<T>(mut f: impl FnMut() -> Option<T>) -> T {
         assert!(t.elapsed() < Duration::from_secs(10), "timed out");
         std::thread::sleep(Duration::from_millis(100));
     }
-}
-
-fn run_id(s: &Running, name: &str) -> String {
-    let runs = get_json(s, "/api/runs");
-    runs["runs"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|r| r["name"] == name)
-        .unwrap_or_else(|| panic!("no run {name} in {runs}"))["id"]
-        .as_str()
-        .unwrap()
-        .to_owned()
 }
 
 #[test]
@@ -392,49 +309,6 @@ fn a_foreign_host_header_is_refused_without_a_token() {
         .unwrap();
     assert_eq!(r.status().as_u16(), 403);
     server.stop();
-}
-
-/// A 1 GB journal (sparse: a hole, then 9 MiB of records) is opened within a second:
-/// only its last 8 MiB are read.
-#[test]
-fn a_one_gigabyte_journal_opens_within_a_second() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("big.json");
-    let mut state = make_run(&path, 0);
-    let mut text = String::new();
-    while text.len() < 9 << 20 {
-        tell_one(&mut state, &mut text);
-    }
-    std::fs::write(&path, state.to_json().unwrap()).unwrap();
-    let mut f = std::fs::File::create(journal_path(&path)).unwrap();
-    f.set_len(1 << 30).unwrap();
-    use std::io::{Seek, SeekFrom};
-    f.seek(SeekFrom::End(0)).unwrap();
-    f.write_all(text.as_bytes()).unwrap();
-    drop(f);
-    let t = Instant::now();
-    let server = start(dir.path(), None);
-    let id = run_id(&server, "big.json");
-    let view = get_json(&server, &format!("/api/run/{id}"));
-    let elapsed = t.elapsed();
-    assert!(
-        elapsed < Duration::from_secs(1),
-        "opened in {elapsed:?}, expected under 1 s"
-    );
-    let points = view["curve"].as_array().unwrap().len();
-    assert!(points > 1000, "{points}");
-    assert_eq!(
-        view["generation"].as_u64().unwrap(),
-        state_generation(&state)
-    );
-    assert!(view["skipped_bytes"].as_u64().unwrap() > 1 << 30);
-    assert!(view["warnings"].to_string().contains("only its last 8 MiB"));
-    server.stop();
-}
-
-fn state_generation(state: &State) -> u64 {
-    use ephe::Optimizer;
-    state.optimizer.generation()
 }
 
 /// 20 clients on loopback for 5 s: every request answered 200 (the 60 s version with
