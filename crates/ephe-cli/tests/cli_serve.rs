@@ -715,6 +715,10 @@ fn a_running_drive_and_its_candidates() {
         "{c:?}"
     );
     assert!(view["episode_seconds"].as_f64().is_some());
+    // Its budget from its command line; no time left until two generations are seen.
+    assert_eq!(view["drive"]["generations"], 2, "{view}");
+    assert!(view["drive"]["running_seconds"].as_f64().unwrap() < 600.0);
+    assert!(view["seconds_left"].is_null());
     // Stop the drive (SIGTERM: it shuts its evaluator down) and wait for it.
     let _ = Command::new("kill")
         .args(["-TERM", &pid.to_string()])

@@ -132,9 +132,12 @@ async function pollRun() {
     fact(facts, "episode time", run.episode_seconds ? num(run.episode_seconds, 3) + " s (mean of the last journaled)" : "–");
     fact(facts, "time per generation", run.generation_seconds ? duration(run.generation_seconds) + " (measured while serving)" : "–");
     if (run.budget) fact(facts, "budget", run.budget + " generations");
+    if (run.drive) fact(facts, "budget", "this drive: --generations " + run.drive.generations +
+      ", running for " + duration(run.drive.running_seconds));
     fact(facts, "time left", run.finished ? "none: finished"
       : run.seconds_left !== null && run.seconds_left !== undefined ? duration(run.seconds_left)
-      : (run.budget ? "measuring…" : "unknown (no generation budget in the run's files)"));
+      : (run.budget || run.drive ? "measuring… (two generations seen while serving)"
+        : "unknown (no generation budget in the run's files)"));
     fact(facts, "last update", ago(run.updated));
     const st = el("tr");
     st.appendChild(el("th", "state"));

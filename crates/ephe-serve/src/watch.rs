@@ -74,6 +74,54 @@ pub struct Candidate {
     pub seconds: Option<f64>,
 }
 
+/// What the running `drive` was asked for (read from `/proc/<pid>/cmdline` and `stat`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DriveBudget {
+    /// Its `--generations`.
+    pub generations: u64,
+    /// Seconds since it started.
+    pub running_seconds: f64,
+}
+
+/// The budget of the `drive` process `pid`, if it is one and was given `--generations`.
+fn drive_budget(pid: u32) -> Option<DriveBudget> {
+    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+    let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
+    // Only `ephe drive ...`: the arguments up to a `--` (the evaluator's own).
+    let args: Vec<String> = args
+        .iter()
+        .take_while(|a| *a != b"--")
+        .map(|a| String::from_utf8_lossy(a).into_owned())
+        .collect();
+    if !args.iter().skip(1).any(|a| a == "drive") {
+        return None;
+    }
+    let generations = args.iter().enumerate().find_map(|(i, a)| {
+        a.strip_prefix("--generations=")
+            .map(str::to_owned)
+            .or_else(|| {
+                (a == "--generations")
+                    .then(|| args.get(i + 1).cloned())
+                    .flatten()
+            })
+    })?;
+    let generations = generations.parse().ok()?;
+    // Field 22 of stat: the start time in clock ticks after boot (USER_HZ, 100 on Linux).
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let after_name = stat.rsplit_once(')')?.1;
+    let start_ticks: f64 = after_name.split_whitespace().nth(19)?.parse().ok()?;
+    let uptime: f64 = std::fs::read_to_string("/proc/uptime")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()?;
+    Some(DriveBudget {
+        generations,
+        running_seconds: (uptime - start_ticks / 100.0).max(0.0),
+    })
+}
+
 /// Is the run going on?
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "state", rename_all = "snake_case")]
@@ -144,6 +192,9 @@ pub struct RunView {
     /// The time left at [`generation_seconds`](RunView::generation_seconds), where the
     /// budget is known.
     pub seconds_left: Option<f64>,
+    /// The running `drive`'s own budget, from its command line (`--generations N`) and
+    /// its age, where the lock holder is a drive (Linux `/proc`).
+    pub drive: Option<DriveBudget>,
     /// The generations before the first shown were not read (a journal's head).
     pub skipped_bytes: u64,
     /// An experiment's runs (labels, rows).
@@ -696,6 +747,7 @@ impl Watch {
             generation_seconds: self.generation_seconds(),
             budget: None,
             seconds_left: None,
+            drive: None,
             skipped_bytes,
             records: Vec::new(),
             charts: OnceLock::new(),
@@ -706,6 +758,13 @@ impl Watch {
         }
         if let (Some(b), Some(s)) = (view.budget, view.generation_seconds) {
             view.seconds_left = Some(b.saturating_sub(view.generation) as f64 * s);
+        }
+        if let Activity::Running { pid } = view.activity {
+            view.drive = drive_budget(pid);
+            // Its N generations at the measured pace, less the time it has run.
+            if let (Some(d), Some(s)) = (view.drive, view.generation_seconds) {
+                view.seconds_left = Some((d.generations as f64 * s - d.running_seconds).max(0.0));
+            }
         }
         view
     }
