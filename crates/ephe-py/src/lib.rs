@@ -13,28 +13,19 @@
 //!   with the GIL released, on rayon.
 //! - [`bench`](mod@bench): the Rust loops the benchmark script compares the Python calls with.
 //!
-//! Every error of the Rust crates becomes `ephe.EpheError` (a `ValueError`) with the Rust
-//! message.
+//! Every error of the Rust crates becomes an `ephe.EpheError` (a `ValueError`) with the Rust
+//! message: a subclass per kind of error, with its fields as attributes ([`errors`]).
 
 use pyo3::prelude::*;
 
 pub mod bench;
+pub mod errors;
 pub mod report;
 pub mod run;
 pub mod state;
 pub mod tasks;
 
-pyo3::create_exception!(
-    ephe,
-    EpheError,
-    pyo3::exceptions::PyValueError,
-    "An invalid setting, input or state: the message is the Rust library's and says what to change."
-);
-
-/// The Python exception for any error of the Rust crates, carrying its message.
-pub(crate) fn error(e: impl std::fmt::Display) -> PyErr {
-    EpheError::new_err(e.to_string())
-}
+pub(crate) use errors::error;
 
 /// The registry of methods ([`ephe::methods`]): a list of dicts, for each method its name,
 /// Python class, summary, arguments and settings (key, doc, default, kind, JSON Schema).
@@ -47,7 +38,7 @@ fn methods(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
 /// The module `ephe._ephe`.
 #[pymodule]
 fn _ephe(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add("EpheError", m.py().get_type::<EpheError>())?;
+    errors::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<state::PyState>()?;
     m.add_class::<tasks::PyTask>()?;

@@ -498,21 +498,25 @@ pub fn run(
             if let Some(e) = failure.error.take() {
                 return Err(e);
             }
-            return Err(match e {
+            return Err(match &e {
                 Error::TooManyInvalid {
                     generation,
                     sample,
                     attempts,
                     reason,
                 } => {
-                    let err = error(format!(
-                        "candidate {sample} of generation {generation} was invalid {attempts} \
-                         times (last: {reason}); raise max_invalid or fix the objective"
-                    ));
-                    err.set_cause(py, failure.causes.remove(&sample));
+                    let err = crate::errors::library_error(
+                        &e,
+                        Some(format!(
+                            "candidate {sample} of generation {generation} was invalid \
+                             {attempts} times (last: {reason}); raise max_invalid or fix the \
+                             objective"
+                        )),
+                    );
+                    err.set_cause(py, failure.causes.remove(sample));
                     err
                 }
-                e => error(e),
+                _ => error(e),
             });
         }
     };

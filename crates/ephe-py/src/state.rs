@@ -120,10 +120,14 @@ fn resolved(path: &Path) -> PyResult<PathBuf> {
 /// it, through another optimizer, so waiting in this thread would wait for ever).
 fn lock(path: &Path, wait: bool, hint: &str) -> PyResult<ephe::files::StateLock> {
     ephe::files::StateLock::acquire(path, wait).map_err(|e| match e {
-        ephe::Error::InUse { holder, .. } if holder == Some(std::process::id()) => error(format!(
-            "{e}, this one: another optimizer holds it (an ephe.open block, or ephe.optimize writing this checkpoint); release it first, or use that optimizer"
-        )),
-        ephe::Error::InUse { .. } => error(format!("{e}; {hint}")),
+        ephe::Error::InUse { holder, .. } if holder == Some(std::process::id()) => {
+            crate::errors::library_error(&e, Some(format!(
+                "{e}, this one: another optimizer holds it (an ephe.open block, or ephe.optimize writing this checkpoint); release it first, or use that optimizer"
+            )))
+        }
+        ephe::Error::InUse { .. } => {
+            crate::errors::library_error(&e, Some(format!("{e}; {hint}")))
+        }
         other => error(other),
     })
 }

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import fcntl
 import math
+import os
 from pathlib import Path
 from typing import Any, Callable
 
@@ -216,3 +217,65 @@ def test_save_replaces_atomically_and_leaves_no_temporary_file(tmp_path: Path) -
         opt.save(state)
         assert ephe.load(state) == opt
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.json", "run.json.lock"]
+
+
+# --- structured errors: a class per kind, the Rust error's fields as attributes -----------
+
+
+def test_setting_errors_name_their_key() -> None:
+    with pytest.raises(ephe.SettingError) as e:
+        ephe.EPHE([0.0], 1.0, elite=0)
+    assert e.value.key == "elite"
+    with pytest.raises(ephe.SettingError) as e:
+        ephe.EPHE([0.0, 0.0], [1.0, -2.0])
+    assert (e.value.key, e.value.index, e.value.value) == ("initial_std", 1, -2.0)
+    with pytest.raises(ephe.SettingError) as e:
+        ephe.Restarts(fresh(), population_factor=0)
+    assert e.value.key is None
+    assert isinstance(e.value, ephe.EpheError) and isinstance(e.value, ValueError)
+
+
+def test_tell_errors_carry_the_generation_or_the_candidate() -> None:
+    opt = fresh()
+    with pytest.raises(ephe.TellError) as e:
+        opt.tell(np.ones(6))
+    assert (e.value.generation, e.value.index) == (0, None)
+    opt.ask()
+    with pytest.raises(ephe.TellError) as e:
+        opt.tell(np.ones(5))
+    assert e.value.generation == 0
+    with pytest.raises(ephe.TellError) as e:
+        opt.tell([1.0, 2.0, math.nan, 4.0, 5.0, 6.0])
+    assert e.value.index == 2 and math.isnan(e.value.value)
+    with pytest.raises(ephe.TellError) as e:
+        opt.tell([-1.0, -2.0, -3.0, -4.0, -5.0, -6.0])  # raw weights need positive returns
+    assert e.value.index is not None and e.value.value <= 0
+
+
+def test_an_update_error_names_the_method() -> None:
+    opt = ephe.PGPE([0.0], 1.0, 1e300, 1e-3, population=4, seed=1)
+    x = opt.ask()
+    with pytest.raises(ephe.UpdateError) as e:
+        opt.tell(1e300 * np.sign(x[:, 0]) + np.arange(4))
+    assert e.value.method == "pgpe"
+
+
+def test_an_invalid_episode_carries_candidate_generation_attempts_and_reason() -> None:
+    with pytest.raises(ephe.InvalidEpisode) as e:
+        ephe.optimize(lambda p, s: None, fresh(), generations=3, max_invalid=2)
+    err = e.value
+    assert (err.candidate, err.generation, err.attempts) == (0, 0, 3)
+    assert isinstance(err.reason, str) and err.reason
+
+
+def test_a_state_in_use_names_its_holder(tmp_path: Path) -> None:
+    path = tmp_path / "run.json"
+    fresh().save(path)
+    with ephe.open(path), pytest.raises(ephe.StateInUse) as e:
+        ephe.open(path)
+    assert e.value.pid == os.getpid() and e.value.path.endswith("run.json")
+
+
+def test_a_text_that_is_no_state_is_a_state_error() -> None:
+    with pytest.raises(ephe.StateError):
+        ephe.from_json('{"format": "nothing"}')

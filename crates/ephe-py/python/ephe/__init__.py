@@ -25,7 +25,11 @@ in the TOML experiment files of the ``ephe`` command line::
   :mod:`ephe.loggers`: TensorBoard and Weights & Biases callbacks.
 
 Every invalid setting or input raises :class:`EpheError`, a :class:`ValueError` whose
-message is the Rust library's and says what to change.
+message is the Rust library's and says what to change; its subclasses carry the error's
+fields: :class:`SettingError` (``key``), :class:`TellError` (``generation``, ``index``,
+``value``), :class:`UpdateError` (``method``), :class:`InvalidEpisode` (``candidate``,
+``generation``, ``attempts``, ``reason``), :class:`StateInUse` (``path``, ``pid``) and
+:class:`StateError`.
 """
 
 from __future__ import annotations
@@ -33,7 +37,16 @@ from __future__ import annotations
 from typing import Any
 
 from . import _ephe, _methods, tasks
-from ._ephe import EpheError, __version__
+from ._ephe import (
+    EpheError,
+    InvalidEpisode,
+    SettingError,
+    StateError,
+    StateInUse,
+    TellError,
+    UpdateError,
+    __version__,
+)
 from ._loop import OptimizeResult, optimize
 from ._methods import *  # noqa: F403  (the method classes, generated from the registry)
 from ._optimizers import (
@@ -52,10 +65,16 @@ __all__ = [
     "Best",
     "Curve",
     "EpheError",
+    "InvalidEpisode",
     "OptimizeResult",
     "Optimizer",
     "Report",
     "Restarts",
+    "SettingError",
+    "StateError",
+    "StateInUse",
+    "TellError",
+    "UpdateError",
     "__version__",
     "curve",
     "from_json",

@@ -15,6 +15,42 @@ def methods() -> list[dict[str, Any]]:
 class EpheError(ValueError):
     """An invalid setting, input or state; the message is the Rust library's."""
 
+class SettingError(EpheError):
+    """A setting out of its range or missing; ``key`` names it where known."""
+
+    key: str | None
+    index: int
+    value: float
+
+class TellError(EpheError):
+    """A tell the optimizer cannot take; the optimizer is unchanged."""
+
+    generation: int | None
+    index: int | None
+    value: float | None
+
+class UpdateError(EpheError):
+    """An update that diverged or overflowed; the optimizer is unchanged."""
+
+    method: str
+
+class InvalidEpisode(EpheError):
+    """A candidate's episode was invalid on every attempt."""
+
+    candidate: int
+    generation: int
+    attempts: int
+    reason: str
+
+class StateInUse(EpheError):
+    """Another process holds the state file's lock."""
+
+    path: str
+    pid: int | None
+
+class StateError(EpheError):
+    """Not a state file, an inconsistent state, or a file that failed."""
+
 class State:
     """The CLI's run state (``ephe::state::State``) with ask/tell on numpy arrays."""
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import signal
 import sys
 import time
@@ -20,7 +19,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .._ephe import EpheError
+from .._ephe import EpheError, InvalidEpisode
 from .._loop import OptimizeResult
 from .._loop import optimize as _optimize
 from .._optimizers import Optimizer, Report
@@ -323,12 +322,14 @@ def optimize(
 
 
 def _explained(e: EpheError, opt: Optimizer, reasons: dict[int, str]) -> EpheError:
-    """The runner's "invalid N times" error with the evaluator's last reason."""
-    m = re.search(r"candidate (\d+) of generation (\d+) was invalid (\d+)", str(e))
-    if not m:
+    """The runner's :class:`InvalidEpisode` with the evaluator's last reason added."""
+    if not isinstance(e, InvalidEpisode):
         return e
-    i, g, n = (int(x) for x in m.groups())
-    reason = reasons.get(opt.episode_seed(i, attempt=n - 1, generation=g))
+    seed = opt.episode_seed(e.candidate, attempt=e.attempts - 1, generation=e.generation)
+    reason = reasons.get(seed)
     if reason is None:
         return e
-    return EpheError(f"{e} (the evaluator: {reason})")
+    out = InvalidEpisode(f"{e} (the evaluator: {reason})")
+    out.candidate, out.generation, out.attempts = e.candidate, e.generation, e.attempts
+    out.reason = reason
+    return out
