@@ -208,8 +208,8 @@ fn read_state(path: &Path) -> PyResult<String> {
 impl PyState {
     /// A fresh run from the method's settings.
     ///
-    /// `settings` is a dict with `method` ("ephe", "ephe_full", "pgpe", "fd" or "cmaes") and
-    /// the keys of the method's TOML config; the Rust build checks it. `episode_seed` is the
+    /// `settings` is a dict with `method` (a name of [`ephe::methods`]) and the keys of the
+    /// method's TOML config; the Rust build checks it. `episode_seed` is the
     /// root of the candidates' episode seeds.
     #[new]
     #[pyo3(signature = (settings, episode_seed = 0))]

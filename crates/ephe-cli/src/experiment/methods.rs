@@ -38,7 +38,7 @@ pub struct MethodSpec {
     /// The paper's success rate for this method (drawn beside ours).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub paper_success: Option<f64>,
-    /// `method = "ephe" | "ephe_full" | "pgpe" | "fd" | "cmaes"` and the method's keys, as
+    /// `method = "<name>"` (any of `ephe methods`) and the method's keys, as
     /// `ephe::MethodConfig` takes them, with task-relative values (see the module docs).
     #[serde(flatten)]
     pub settings: Table,
