@@ -483,13 +483,22 @@ method = "cmaes"
 population = 20
 initial_mean = [1.0, 1.0, 10.0, 1.0]
 initial_std = 35.0
+
+[[methods]]
+label = "ARS"
+method = "ars"
+initial_mean = [1.0, 1.0, 10.0, 1.0]
+directions = 4
+top = 2
+noise = 1.0
+step_size = 0.5
 "#;
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("results");
     let o = run(tmp.path(), spec, out.to_str().unwrap(), &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let summary = std::fs::read_to_string(out.join("all_methods/summary.md")).unwrap();
-    for label in ["EPHE", "EPHE full", "PGPE", "FD", "CMA-ES"] {
+    for label in ["EPHE", "EPHE full", "PGPE", "FD", "CMA-ES", "ARS"] {
         assert!(
             summary.contains(&format!("| {label} |")),
             "{label}:\n{summary}"
