@@ -6,7 +6,7 @@
 #    extras the tests cover (matplotlib, pandas, tensorboardX, wandb) from PyPI;
 # 2. the Python package installed into it from crates/ephe-py (pip, maturin as the PEP 517
 #    backend, the [gym] extra), built in target/py-build;
-# 3. cargo test --workspace --release (which also builds target/release/ephe);
+# 3. cargo test --workspace --release (which also builds target/release/ephe, used below);
 # 4. pytest crates/ephe-py/tests (the CLI round trips use target/release/ephe).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -36,5 +36,7 @@ echo "== cargo test --workspace --release"
 cargo test --workspace --release
 
 echo "== pytest crates/ephe-py/tests"
-cargo build --release -p ephe-cli --bin ephe
+# The binary cargo test built for the CLI's tests (a separate `cargo build -p ephe-cli`
+# would build it again, with the features of ephe-cli alone).
+test -x "$root/target/release/ephe" || { echo "cargo test left no target/release/ephe" >&2; exit 1; }
 EPHE_BIN="$root/target/release/ephe" "$venv/bin/python" -m pytest -q crates/ephe-py/tests
