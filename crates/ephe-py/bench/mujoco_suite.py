@@ -1,0 +1,207 @@
+"""The MuJoCo suite (issue 20): linear policies on Swimmer, Hopper, HalfCheetah and Walker2d,
+every method on the same seeds and training-episode budgets, against ARS's thresholds.
+
+    target/py-venv/bin/python crates/ephe-py/bench/mujoco_suite.py              # everything
+    target/py-venv/bin/python crates/ephe-py/bench/mujoco_suite.py --tasks Swimmer-v5 \\
+        --methods ars,ephe_rec --seeds 0,1,2                                     # a part
+    target/py-venv/bin/python crates/ephe-py/bench/mujoco_suite.py --smoke      # a minute
+
+Each run is one ``python -m ephe.gym`` run (:func:`ephe.gym._cli.main`): a linear policy
+from zero, the observation normaliser on (so ARS is its V2 and V2-t), the mean policy
+evaluated on 3 fixed episodes about every 40 training episodes (every max(1, round(40 / N))
+generations) and on 10 at the end, none of them counted in the budget. Each run leaves its
+whole record in ``OUT/<task>/<method>/seed<k>/``, and the suite resumes where it stopped:
+run the same command again after an interruption, or later with more seeds or tasks, and
+finished runs are read, not run. ``OUT/README.md`` is the summary: per task and method, the
+runs that reached the threshold, the median and IQR of the training episodes to it, the
+final return (mean +- s.e.) and the wall time per run.
+
+The settings are in :data:`TASKS` and :data:`METHODS`, the committed config of every
+published number. ARS's settings are the V2-t hyperparameters of Mania, Guy and Recht 2018
+(arXiv:1803.07055, Table 9) for each task; its tasks were the v1 environments, so its
+published returns are not comparable to these v5 runs, only its thresholds are reused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import ephe
+
+
+@dataclass(frozen=True)
+class Task:
+    """One benchmark task: its gymnasium id, training budget and ARS's threshold."""
+
+    env: str
+    budget: int
+    threshold: float
+    #: ARS V2-t's (N directions, b kept, alpha, nu) for the task (the paper's Table 9).
+    ars: tuple[int, int, float, float]
+
+
+TASKS: dict[str, Task] = {
+    "Swimmer-v5": Task("Swimmer-v5", 2000, 325.0, (1, 1, 0.02, 0.01)),
+    "Hopper-v5": Task("Hopper-v5", 5000, 3120.0, (8, 4, 0.01, 0.025)),
+    "HalfCheetah-v5": Task("HalfCheetah-v5", 5000, 3430.0, (32, 4, 0.02, 0.03)),
+    "Walker2d-v5": Task("Walker2d-v5", 5000, 4390.0, (40, 30, 0.025, 0.01)),
+}
+
+#: Each method's flags of ``python -m ephe.gym`` (EPHE's weights are rank there: gymnasium
+#: returns can be negative). ``ars`` takes the task's settings from :data:`TASKS`.
+METHODS: dict[str, list[str]] = {
+    "ephe": ["--method", "ephe"],
+    "ephe_rec": [
+        "--method",
+        "ephe",
+        "--set",
+        'sigma_estimate="unbiased"',
+        "--set",
+        "step_size_control=true",
+    ],
+    "cmaes": ["--method", "cmaes"],
+    "ars": ["--method", "ars"],
+    "restarts": [
+        "--method",
+        "restarts",
+        "--base",
+        "ephe",
+        "--set",
+        'sigma_estimate="unbiased"',
+        "--set",
+        "step_size_control=true",
+        "--restart-set",
+        "patience=50",
+    ],
+}
+
+
+#: Episodes per generation, to evaluate every method about every 40 training episodes
+#: (CMA-ES: 4 + floor(3 ln dim) is 12 to 15 on these tasks; restarts: its first run).
+POPULATION = {"ephe": 20, "ephe_rec": 20, "cmaes": 14, "restarts": 20}
+
+
+def run_flags(task: Task, method: str, seed: int, budget: int, out: Path) -> list[str]:
+    """The command line of one run."""
+    population = 2 * task.ars[0] if method == "ars" else POPULATION[method]
+    every = max(1, round(40 / population))
+    flags = ["--env", task.env, "--max-episodes", str(budget), "--seed", str(seed),
+             "--eval-every", str(every), "--eval-episodes", "3", "--final-episodes", "10",
+             "--success-return", str(task.threshold), "--out", str(out),
+             "--no-progress"]  # fmt: skip
+    flags += METHODS[method]
+    if method == "ars":
+        n, b, alpha, nu = task.ars
+        flags += ["--set", f"directions={n}", "--set", f"top={b}",
+                  "--set", f"step_size={alpha}", "--set", f"noise={nu}"]  # fmt: skip
+    return flags
+
+
+@dataclass
+class Outcome:
+    """What one finished run gave."""
+
+    final: float
+    episodes_to: int | None
+    seconds: float
+
+
+def read_run(directory: Path, threshold: float) -> Outcome | None:
+    """The outcome of a finished run directory (None while it is not finished)."""
+    final_csv = directory / "final.csv"
+    if not final_csv.exists():
+        return None
+    lines = final_csv.read_text(encoding="utf-8").splitlines()
+    header = lines[1].split(",")
+    row = dict(zip(header, lines[2].split(",")))
+    state = ephe.load(directory / "state.json")
+    evaluations = (state.progress or {}).get("evaluations", [])
+    to = next(
+        (
+            int(e["episodes"])
+            for e in evaluations
+            if e["mean_return"] is not None and e["mean_return"] >= threshold
+        ),
+        None,
+    )
+    timing = json.loads((directory / "timing.json").read_text(encoding="utf-8"))
+    return Outcome(float(row["eval_return"]), to, float(timing["seconds"]))
+
+
+def summary(outcomes: dict[tuple[str, str], list[Outcome]], budgets: dict[str, int]) -> str:
+    """The Markdown table of the suite."""
+    out = ["# MuJoCo suite: linear policies", "",
+           "Generated by `crates/ephe-py/bench/mujoco_suite.py` (its docstring and TASKS/METHODS"
+           " give every setting). Final: the mean policy on 10 fixed episodes at the budget;"
+           " episodes to threshold: training episodes when the mean policy's 3-episode"
+           " evaluation (about every 40 training episodes) first reached it.", "",
+           "| task | method | runs | reached | median episodes to threshold (IQR) |"
+           " final return (mean +- s.e.) | wall time per run |",
+           "|---|---|---:|---:|---|---|---:|"]  # fmt: skip
+    for (env, method), runs in sorted(outcomes.items()):
+        reached = sorted(o.episodes_to for o in runs if o.episodes_to is not None)
+        if reached:
+            q = statistics.quantiles(reached, n=4) if len(reached) > 1 else [reached[0]] * 3
+            to = f"{statistics.median(reached):.0f} ({q[0]:.0f}-{q[2]:.0f})"
+        else:
+            to = "-"
+        finals = [o.final for o in runs]
+        se = statistics.stdev(finals) / math.sqrt(len(finals)) if len(finals) > 1 else 0.0
+        wall = statistics.mean(o.seconds for o in runs)
+        out.append(
+            f"| {env} ({budgets[env]} episodes) | {method} | {len(runs)} | {len(reached)} | "
+            f"{to} | {statistics.mean(finals):.1f} +- {se:.1f} | {wall:.0f} s |"
+        )
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs (or resumes) the suite and writes ``OUT/README.md``."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--tasks", default=",".join(TASKS))
+    p.add_argument("--methods", default=",".join(METHODS))
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--budget-scale", type=float, default=1.0,
+                   help="multiply every budget (a quick look; the full suite is 1)")  # fmt: skip
+    p.add_argument("--smoke", action="store_true", help="Swimmer, 2 methods, 1 seed, 60 episodes")
+    p.add_argument("--out", type=Path, default=Path("target/mujoco-suite"))
+    a = p.parse_args(argv)
+    tasks, methods, seeds = a.tasks.split(","), a.methods.split(","), a.seeds.split(",")
+    scale = a.budget_scale
+    if a.smoke:
+        tasks, methods, seeds, scale = ["Swimmer-v5"], ["ephe_rec", "ars"], ["0"], 0.03
+    budgets = {t: max(1, round(TASKS[t].budget * scale)) for t in tasks}
+    outcomes: dict[tuple[str, str], list[Outcome]] = {}
+    from ephe.gym._cli import main as gym_main
+
+    for env in tasks:
+        task = TASKS[env]
+        for method in methods:
+            for seed in seeds:
+                directory = a.out / env / method / f"seed{seed}"
+                done = read_run(directory, task.threshold)
+                if done is None:
+                    start = time.monotonic()
+                    print(f"== {env} {method} seed {seed} ({budgets[env]} episodes)", flush=True)
+                    code = gym_main(run_flags(task, method, int(seed), budgets[env], directory))
+                    if code != 0:
+                        return code
+                    done = read_run(directory, task.threshold)
+                    assert done is not None, f"{directory} has no final.csv"
+                    print(f"   {done.final:.1f} in {time.monotonic() - start:.0f} s", flush=True)
+                outcomes.setdefault((env, method), []).append(done)
+    text = summary(outcomes, budgets)
+    (a.out / "README.md").write_text(text, encoding="utf-8")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
