@@ -2,8 +2,8 @@
 //! time, generated from the one list of methods below (see [`crate::registry`]).
 //!
 //! Adding a method: write its module (its config implementing
-//! [`Settings`](crate::registry::Settings), its optimizer implementing
-//! [`Method`](crate::registry::Method) and [`Optimizer`], its details implementing
+//! [`Settings`], its optimizer implementing
+//! [`Method`] and [`Optimizer`], its details implementing
 //! [`MethodDetails`]), declare the module in `lib.rs`, and add one line to the list.
 
 use crate::error::Result;

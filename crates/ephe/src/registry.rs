@@ -6,7 +6,7 @@
 //! [`crate::method`]'s `methods!` list makes it a variant of [`MethodConfig`],
 //! [`AnyOptimizer`](crate::AnyOptimizer) and [`Details`](crate::Details). Everything else
 //! derives from that:
-//! - [`methods`] lists each method's [`MethodInfo`]: its name, summary, the settings with
+//! - [`methods`](fn@crate::method::methods) lists each method's [`MethodInfo`]: its name, summary, the settings with
 //!   their docs (the config's doc comments, through its JSON Schema), their types and the
 //!   defaults the library applies (found by building a config from the required settings
 //!   alone, so they cannot disagree with what a run gets);
