@@ -45,13 +45,17 @@ class Task:
     threshold: float
     #: ARS V2-t's (N directions, b kept, alpha, nu) for the task (the paper's Table 9).
     ars: tuple[int, int, float, float]
+    #: Subtracted from each training step's reward, for every method: the survival bonus
+    #: (``healthy_reward``, 1) that the ARS paper removes from Hopper's and Walker2d's
+    #: training rewards; evaluations use the true reward.
+    train_reward_offset: float = 0.0
 
 
 TASKS: dict[str, Task] = {
     "Swimmer-v5": Task("Swimmer-v5", 2000, 325.0, (1, 1, 0.02, 0.01)),
-    "Hopper-v5": Task("Hopper-v5", 5000, 3120.0, (8, 4, 0.01, 0.025)),
+    "Hopper-v5": Task("Hopper-v5", 5000, 3120.0, (8, 4, 0.01, 0.025), 1.0),
     "HalfCheetah-v5": Task("HalfCheetah-v5", 5000, 3430.0, (32, 4, 0.02, 0.03)),
-    "Walker2d-v5": Task("Walker2d-v5", 5000, 4390.0, (40, 30, 0.025, 0.01)),
+    "Walker2d-v5": Task("Walker2d-v5", 5000, 4390.0, (40, 30, 0.025, 0.01), 1.0),
 }
 
 #: Each method's flags of ``python -m ephe.gym`` (EPHE's weights are rank there: gymnasium
@@ -97,6 +101,8 @@ def run_flags(task: Task, method: str, seed: int, budget: int, out: Path) -> lis
              "--success-return", str(task.threshold), "--out", str(out),
              "--no-progress"]  # fmt: skip
     flags += METHODS[method]
+    if task.train_reward_offset:
+        flags += ["--train-reward-offset", str(task.train_reward_offset)]
     if method == "ars":
         n, b, alpha, nu = task.ars
         flags += ["--set", f"directions={n}", "--set", f"top={b}",

@@ -112,3 +112,19 @@ def test_ephe_learns_cartpole_through_the_adapter() -> None:
                     break
             assert steps == 500, (seed, steps)
     assert len(failures) <= CARTPOLE_FAILURES, failures
+
+
+def test_a_training_reward_offset_shifts_training_returns_only() -> None:
+    # CartPole pays 1 per step: with the offset 1 (the ARS paper's removal of a survival
+    # bonus) a training episode returns 0, while the evaluation keeps the true return.
+    plain = GymObjective("CartPole-v1", normalize=False)
+    shifted = GymObjective("CartPole-v1", normalize=False, train_reward_offset=1.0)
+    params = np.full(plain.dim, 0.1)
+    true = plain(params, 7)
+    assert true > 0
+    assert shifted(params, 7) == 0.0
+    assert shifted.evaluate_policy(params, [7]) == [true]
+    half = GymObjective("CartPole-v1", normalize=False, train_reward_offset=0.25)
+    assert half(params, 7) == true * 0.75
+    with pytest.raises(ValueError, match="finite"):
+        GymObjective("CartPole-v1", train_reward_offset=float("nan"))

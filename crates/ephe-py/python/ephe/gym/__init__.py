@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import tempfile
 import warnings
@@ -263,6 +264,7 @@ class GymObjective:
         normalize: bool = True,
         episodes: int = 1,
         max_steps: int | None = None,
+        train_reward_offset: float = 0.0,
         **make_kwargs: Any,
     ) -> None:
         """An objective on ``env``.
@@ -274,6 +276,10 @@ class GymObjective:
             episodes: episodes per evaluation (their mean return is the objective).
             max_steps: stop an episode after this many steps (besides the environment's
                 own time limit).
+            train_reward_offset: subtracted from every step's reward of the training
+                episodes (the candidates the optimizer is told), never from
+                :meth:`evaluate_policy`'s: the ARS paper's removal of Hopper's and
+                Walker2d's survival bonus (their ``healthy_reward``, 1) is 1.0.
             **make_kwargs: passed to ``gymnasium.make``.
         """
         self.env = gymnasium.make(env, **make_kwargs) if isinstance(env, str) else env()
@@ -289,6 +295,9 @@ class GymObjective:
             raise ValueError(f"episodes must be >= 1, got {episodes}")
         self.episodes = episodes
         self.max_steps = max_steps
+        if not math.isfinite(train_reward_offset):
+            raise ValueError(f"train_reward_offset must be finite, got {train_reward_offset}")
+        self.train_reward_offset = float(train_reward_offset)
         self._recorded = 0  # episodes recorded since the normaliser's last update
         self._warned = False
 
@@ -297,13 +306,16 @@ class GymObjective:
         """The number of policy parameters."""
         return self.linear.dim
 
-    def rollout(self, params: Any, seed: int, *, record: bool = True) -> float:
+    def rollout(
+        self, params: Any, seed: int, *, record: bool = True, reward_offset: float = 0.0
+    ) -> float:
         """The return of one episode from ``env.reset(seed=seed)``.
 
         Args:
             params: the policy parameters (:attr:`dim` values).
             seed: the episode seed.
             record: collect the observations for the normaliser's next update.
+            reward_offset: subtracted from every step's reward.
         """
         w, b = self.linear.weights(params)
         norm = self.normalizer
@@ -312,6 +324,8 @@ class GymObjective:
             return self.linear.act(w, b, obs if norm is None else norm.normalize(obs))
 
         total, seen = _episode(self.env, act, seed, self.max_steps)
+        if reward_offset:
+            total -= reward_offset * len(seen)  # one observation per step taken
         if record and norm is not None:
             norm.record(np.stack(seen))
             self._recorded += 1
@@ -334,7 +348,11 @@ class GymObjective:
             params: the policy parameters.
             seed: the candidate's episode seed.
         """
-        total = sum(self.rollout(params, (int(seed) + k) % 2**64) for k in range(self.episodes))
+        offset = self.train_reward_offset
+        total = sum(
+            self.rollout(params, (int(seed) + k) % 2**64, reward_offset=offset)
+            for k in range(self.episodes)
+        )
         return total / self.episodes
 
     def evaluate_policy(self, params: Any, seeds: Any) -> list[float]:

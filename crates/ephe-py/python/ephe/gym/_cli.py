@@ -79,6 +79,10 @@ def parser(prog: str = "python -m ephe.gym", ray_default: bool = False) -> argpa
     p.add_argument("--episodes", type=int, default=1, help="episodes per evaluation")
     p.add_argument("--max-steps", type=int, help="cut episodes after this many steps")
     p.add_argument("--no-normalize", action="store_true", help="raw observations")
+    p.add_argument("--train-reward-offset", type=float, default=0.0,
+                   help="subtracted from each step's training reward (1: the ARS "
+                        "paper's removal of Hopper's survival bonus); evaluations use the "
+                        "true reward")  # fmt: skip
     p.add_argument("--eval-every", type=int, default=1,
                    help="evaluate the mean every k generations (0: never)")  # fmt: skip
     p.add_argument("--eval-episodes", type=int, default=3,
@@ -143,6 +147,7 @@ def run_config(a: argparse.Namespace) -> dict[str, Any]:
         "max_episodes": a.max_episodes,
         "episodes": a.episodes,
         "max_steps": a.max_steps,
+        "train_reward_offset": a.train_reward_offset or None,
         "normalize": not a.no_normalize,
         "eval_every": a.eval_every,
         "eval_episodes": a.eval_episodes,
@@ -229,7 +234,8 @@ def _main(a: argparse.Namespace) -> int:
         a.generations = 50
     config = run_config(a)
     probe = GymObjective(a.env, normalize=not a.no_normalize, episodes=a.episodes,
-                         max_steps=a.max_steps)  # fmt: skip
+                         max_steps=a.max_steps,
+                         train_reward_offset=a.train_reward_offset)  # fmt: skip
     threshold = a.success_return
     spec = getattr(probe.env, "spec", None)
     if threshold is None and spec is not None:
@@ -319,7 +325,9 @@ def _on_ray(
             ray.init(address=a.address, logging_level="ERROR")
         started = True
     try:
-        factory = GymFactory(a.env, not a.no_normalize, a.episodes, a.max_steps)
+        factory = GymFactory(
+            a.env, not a.no_normalize, a.episodes, a.max_steps, a.train_reward_offset
+        )
         with _pool.ActorPool(factory, a.actors, timeout=a.timeout, on_timeout=a.on_timeout,
                              max_restarts=a.max_restarts, chunk=a.chunk) as pool:  # fmt: skip
             done = (opt.progress or {}).get("generations", 0)
@@ -343,7 +351,14 @@ def _on_ray(
 class GymFactory:
     """Builds a :class:`ephe.gym.GymObjective` on an actor (a picklable factory)."""
 
-    def __init__(self, env: str, normalize: bool, episodes: int, max_steps: int | None) -> None:
+    def __init__(
+        self,
+        env: str,
+        normalize: bool,
+        episodes: int,
+        max_steps: int | None,
+        train_reward_offset: float = 0.0,
+    ) -> None:
         """Remembers the arguments of :class:`ephe.gym.GymObjective`.
 
         Args:
@@ -351,10 +366,17 @@ class GymFactory:
             normalize: normalise observations.
             episodes: episodes per evaluation.
             max_steps: cut episodes after this many steps.
+            train_reward_offset: subtracted from each training step's reward.
         """
-        self.args = (env, normalize, episodes, max_steps)
+        self.args = (env, normalize, episodes, max_steps, train_reward_offset)
 
     def __call__(self) -> Any:
         """The objective (imports gymnasium on the actor)."""
-        env, normalize, episodes, max_steps = self.args
-        return GymObjective(env, normalize=normalize, episodes=episodes, max_steps=max_steps)
+        env, normalize, episodes, max_steps, offset = self.args
+        return GymObjective(
+            env,
+            normalize=normalize,
+            episodes=episodes,
+            max_steps=max_steps,
+            train_reward_offset=offset,
+        )
