@@ -178,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="multiply every budget (a quick look; the full suite is 1)")  # fmt: skip
     p.add_argument("--smoke", action="store_true", help="Swimmer, 2 methods, 1 seed, 60 episodes")
     p.add_argument("--out", type=Path, default=Path("target/mujoco-suite"))
+    p.add_argument("--summary", action="store_true",
+                   help="run nothing: write the table of the runs already finished")  # fmt: skip
     a = p.parse_args(argv)
     tasks, methods, seeds = a.tasks.split(","), a.methods.split(","), a.seeds.split(",")
     scale = a.budget_scale
@@ -193,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
             for seed in seeds:
                 directory = a.out / env / method / f"seed{seed}"
                 done = read_run(directory, task.threshold)
+                if done is None and a.summary:
+                    continue
                 if done is None:
                     start = time.monotonic()
                     print(f"== {env} {method} seed {seed} ({budgets[env]} episodes)", flush=True)
@@ -203,6 +207,9 @@ def main(argv: list[str] | None = None) -> int:
                     assert done is not None, f"{directory} has no final.csv"
                     print(f"   {done.final:.1f} in {time.monotonic() - start:.0f} s", flush=True)
                 outcomes.setdefault((env, method), []).append(done)
+    if not outcomes:
+        print("no finished run", file=sys.stderr)
+        return 1
     text = summary(outcomes, budgets)
     (a.out / "README.md").write_text(text, encoding="utf-8")
     print(text)
