@@ -10,12 +10,26 @@ use std::fmt::Write;
 
 /// The `--method` values: every method of the registry.
 pub fn parser() -> PossibleValuesParser {
-    PossibleValuesParser::new(ephe::methods().into_iter().map(|m| m.name))
+    PossibleValuesParser::new(ephe::method_names())
+}
+
+/// The help of a method flag, built only when help is asked for (`-h`, `--help`, `help`):
+/// clap builds every flag's help on every start, and the registry it comes from takes
+/// milliseconds to build, which every `ephe ask` and `ephe tell` would pay.
+pub fn flag_help(key: &str) -> String {
+    let asked = std::env::args()
+        .skip(1)
+        .any(|a| a == "-h" || a == "--help" || a == "help");
+    if asked {
+        flag_help_text(key)
+    } else {
+        String::new()
+    }
 }
 
 /// The help of the method flag for setting `key`: the first sentence of its doc, then
 /// the methods that take it, each with its default.
-pub fn flag_help(key: &str) -> String {
+pub fn flag_help_text(key: &str) -> String {
     let methods = ephe::methods();
     let with: Vec<&MethodInfo> = methods
         .iter()

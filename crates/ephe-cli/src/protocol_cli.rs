@@ -157,11 +157,7 @@ impl MethodFlags {
             let Some(method) = &self.method else {
                 bail!(
                     "give --config <file.toml> or --method {} with its settings (`ephe methods` lists them)",
-                    ephe::methods()
-                        .iter()
-                        .map(|m| m.name)
-                        .collect::<Vec<_>>()
-                        .join("|")
+                    ephe::method_names().join("|")
                 );
             };
             let mut obj = Map::new();

@@ -50,11 +50,11 @@ fn the_python_table_of_docs_python_md_is_the_registry() {
 #[test]
 fn every_method_flag_names_the_methods_that_take_it() {
     // The help of --elite names ephe and ephe_full with K's default, and no other method.
-    let help = methods::flag_help("elite");
+    let help = methods::flag_help_text("elite");
     assert!(help.contains("[ephe 10; ephe_full 10]"), "{help}");
-    let lr = methods::flag_help("learning_rate_mean");
+    let lr = methods::flag_help_text("learning_rate_mean");
     assert!(lr.ends_with("[pgpe required]"), "{lr}");
-    let std = methods::flag_help("initial_std");
+    let std = methods::flag_help_text("initial_std");
     assert!(
         std.contains("cmaes required") && !std.contains("fd"),
         "{std}"

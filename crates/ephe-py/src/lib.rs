@@ -32,7 +32,7 @@ pub(crate) use errors::error;
 /// The Python package generates its method classes from it.
 #[pyfunction]
 fn methods(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
-    pythonize::pythonize(py, &ephe::methods()).map_err(error)
+    pythonize::pythonize(py, ephe::methods()).map_err(error)
 }
 
 /// The module `ephe._ephe`.

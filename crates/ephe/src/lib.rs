@@ -73,7 +73,7 @@ pub use crate::ephe::{Ephe, EpheConfig, SigmaEstimate, Weights};
 pub use crate::ephe_full::EpheFull;
 pub use crate::error::{Error, Result};
 pub use crate::fd::{FdConfig, FiniteDifference};
-pub use crate::method::{AnyOptimizer, MethodConfig, methods};
+pub use crate::method::{AnyOptimizer, MethodConfig, method_names, methods};
 pub use crate::optimizer::{Details, MethodDetails, Optimizer, Report, ReturnStats};
 pub use crate::param::{Candidates, PerParam};
 pub use crate::pgpe::{Pgpe, PgpeConfig};

@@ -71,9 +71,17 @@ macro_rules! methods {
             }
         }
 
-        /// Every method of the library, in the order of the list: the registry.
-        pub fn methods() -> Vec<MethodInfo> {
-            vec![$(registry::info::<$ty>(|c| MethodConfig::$variant(c)),)*]
+        /// Every method of the library, in the order of the list: the registry (built on
+        /// the first call, from the configs' schemas and serde defaults, then kept).
+        pub fn methods() -> &'static [MethodInfo] {
+            static REGISTRY: std::sync::OnceLock<Vec<MethodInfo>> = std::sync::OnceLock::new();
+            REGISTRY.get_or_init(|| vec![$(registry::info::<$ty>(|c| MethodConfig::$variant(c)),)*])
+        }
+
+        /// The names of the methods, in the order of the list (without building the
+        /// registry: what a command line needs on every start).
+        pub fn method_names() -> &'static [&'static str] {
+            &[$(<$ty as Method>::NAME,)*]
         }
 
         impl AnyOptimizer {

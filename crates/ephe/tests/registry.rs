@@ -6,14 +6,16 @@ use serde_json::{Value, json};
 /// A method's entry by name.
 fn method(name: &str) -> ephe::MethodInfo {
     methods()
-        .into_iter()
+        .iter()
         .find(|m| m.name == name)
+        .cloned()
         .unwrap_or_else(|| panic!("no method {name}"))
 }
 
 #[test]
 fn every_method_is_listed_once_with_its_serde_tag() {
     let names: Vec<&str> = methods().iter().map(|m| m.name).collect();
+    assert_eq!(names, ephe::method_names());
     assert_eq!(
         names,
         [
