@@ -30,13 +30,16 @@
 //! variances are learnt, with c_1 and c_mu multiplied by (n + 2) / 3 (c_mu at most 1 - c_1);
 //! sampling and the update are O(n) per candidate and nothing is decomposed.
 //!
-//! A checkpoint stores only what cannot be derived (C, the paths, sigma, the mean, and the
-//! schedule: the generation of the last decomposition and, when C has changed since, the C
-//! it decomposed): B and D are computed again from that C when the state is loaded (the
-//! same computation on the same values, so the run continues bit for bit), and the strategy
-//! parameters and the reported stds are derived. A state written before the lazy schedule
-//! has none of it and is decomposed afresh when it is loaded, which is what that version did
-//! every generation.
+//! A checkpoint stores C, the paths, sigma, the mean and the schedule's last decomposition
+//! (its generation, B and D, packed losslessly), so that loading one decomposes nothing (an
+//! O(n^3) eigendecomposition, 20 to 50 ms at n = 256, was most of an `ephe ask` or `ephe
+//! tell` there) and the run continues bit for bit; the strategy parameters and the reported
+//! stds are derived. A loaded B and D are checked for their sizes, finite values, D >= 0,
+//! unit columns and a sampling range within f64, not for being C's eigenvectors (an O(n^3)
+//! check). Older states load too: those of the first lazy version (which stored the
+//! decomposed C, `decomposed_at` and `decomposed_covariance`) are decomposed from that C
+//! when they are loaded, those from before the lazy schedule when they are next needed,
+//! which is what that version did every generation; either is written in the new form.
 //!
 //! ```
 //! use ephe::{CmaesConfig, Optimizer};
@@ -188,6 +191,7 @@ impl CmaesConfig {
                 sigma,
                 covariance,
                 variances,
+                decomposition: None,
                 decomposed_at: None,
                 decomposed_covariance: None,
                 path_sigma: vec![0.0; n],
@@ -350,9 +354,6 @@ pub struct Cmaes {
     params: Parameters,
     /// sigma sqrt(C_ii), for reports; derived.
     std: Vec<f64>,
-    /// B and D of the C of generation `state.decomposed_at`, once computed (never for
-    /// sep-CMA-ES); boxed, to keep `AnyOptimizer` small.
-    eigen: Option<Box<Eigen>>,
 }
 
 /// What a CMA-ES checkpoint holds: everything that cannot be derived.
@@ -372,18 +373,18 @@ pub struct CmaesState {
     /// sep-CMA-ES's diagonal C (its n variances); empty for the full C.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub variances: Vec<f64>,
-    /// The lazy schedule: the generation whose C the B and D in use decompose (the last
-    /// decomposition). `None` when nothing was decomposed yet, and in states written before
-    /// the lazy schedule: then C is decomposed when it is next needed.
+    /// The lazy schedule's last decomposition: the B and D that candidates are sampled
+    /// with. `None` when nothing was decomposed yet, for sep-CMA-ES, and in states written
+    /// before the lazy schedule: then C is decomposed when it is next needed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decomposition: Option<Box<Decomposition>>,
+    /// The first lazy version's schedule, the generation of the last decomposition: read,
+    /// and converted into `decomposition` on load.
+    #[serde(default, skip_serializing)]
     pub decomposed_at: Option<u64>,
-    /// The C of generation `decomposed_at` (packed) when it is older than `covariance`;
-    /// B and D are derived from it on load.
-    #[serde(
-        default,
-        skip_serializing_if = "Option::is_none",
-        with = "crate::packed::optional"
-    )]
+    /// The first lazy version's C of generation `decomposed_at` when it was older than
+    /// `covariance`: read, decomposed on load.
+    #[serde(default, skip_serializing, with = "crate::packed::optional")]
     pub decomposed_covariance: Option<Vec<f64>>,
     /// p_sigma.
     pub path_sigma: Vec<f64>,
@@ -408,24 +409,76 @@ pub struct CmaesState {
     pub params: Dropped,
 }
 
-/// C = B D^2 B'.
-#[derive(Debug, Clone)]
-struct Eigen {
-    /// Eigenvectors of C, column-major.
-    basis: DMatrix<f64>,
-    /// Square roots of its eigenvalues.
-    scales: Vec<f64>,
+/// One decomposition of the lazy schedule: C_g = B D^2 B' for the C of generation g.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Decomposition {
+    /// g, the generation whose C this decomposes.
+    pub generation: u64,
+    /// B, the eigenvectors of C_g as columns, n x n column-major (packed).
+    #[serde(with = "crate::packed::dense")]
+    pub basis: Vec<f64>,
+    /// D, the square roots of its eigenvalues (packed).
+    #[serde(with = "crate::packed::dense")]
+    pub scales: Vec<f64>,
 }
 
-impl Eigen {
-    /// B and D of the symmetric n x n matrix `c` (rounding can make a tiny eigenvalue
-    /// negative: it is clamped at 0).
-    fn of(n: usize, c: &[f64]) -> Eigen {
+impl Decomposition {
+    /// B and D of the symmetric n x n matrix `c` of generation `generation` (rounding can
+    /// make a tiny eigenvalue negative: it is clamped at 0).
+    fn of(n: usize, c: &[f64], generation: u64) -> Decomposition {
         let eig = DMatrix::from_column_slice(n, n, c).symmetric_eigen();
-        Eigen {
+        Decomposition {
+            generation,
             scales: eig.eigenvalues.iter().map(|&v| v.max(0.0).sqrt()).collect(),
-            basis: eig.eigenvectors,
+            basis: eig.eigenvectors.as_slice().to_vec(),
         }
+    }
+
+    /// Checks a loaded decomposition against its state: the sizes, D >= 0, B's columns of
+    /// unit length, a generation not after `generation`, and x = m + sigma B D z within
+    /// f64 for |z| up to the sampling bound.
+    fn check(&self, n: usize, generation: u64, mean: &[f64], sigma: f64) -> Result<()> {
+        let bad = |what: &str| {
+            Err(Error::InvalidState(format!(
+                "CMA-ES state: decomposition: {what}"
+            )))
+        };
+        if self.basis.len() != n * n || self.scales.len() != n {
+            return bad(&format!("B must be {n} x {n} and D hold {n} values"));
+        }
+        if self.generation > generation {
+            return bad("its generation is after the current one");
+        }
+        if self.scales.iter().any(|&d| d < 0.0) {
+            return bad("D must be >= 0");
+        }
+        // Eigenvectors from the solver have unit length to within about n ulps.
+        if let Some(j) = self
+            .basis
+            .chunks_exact(n.max(1))
+            .position(|column| (column.iter().map(|b| b * b).sum::<f64>() - 1.0).abs() > 1e-8)
+        {
+            return bad(&format!("column {j} of B is not of unit length"));
+        }
+        // |(B D z)_i| <= sum_j |B_ij| D_j |z|_max.
+        let spread = (0..n).map(|i| {
+            sigma
+                * self
+                    .basis
+                    .iter()
+                    .skip(i)
+                    .step_by(n)
+                    .zip(&self.scales)
+                    .map(|(b, d)| b.abs() * d)
+                    .sum::<f64>()
+        });
+        if let Some(i) = crate::optimizer::unsampleable(mean, spread) {
+            return bad(&format!(
+                "mean[{i}] would be sampled beyond the range of f64"
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -462,7 +515,13 @@ impl Cmaes {
     /// The generation whose C the B and D in use decompose (the lazy schedule's last
     /// decomposition; `None` before the first and for sep-CMA-ES).
     pub fn decomposed_at(&self) -> Option<u64> {
-        self.state.decomposed_at
+        self.state.decomposition.as_ref().map(|d| d.generation)
+    }
+
+    /// The lazy schedule's last decomposition (B and D, the generation of the C they
+    /// decompose); `None` before the first and for sep-CMA-ES.
+    pub fn decomposition(&self) -> Option<&Decomposition> {
+        self.state.decomposition.as_deref()
     }
 
     /// C_ii.
@@ -477,12 +536,22 @@ impl Cmaes {
 
     /// Checks a state (the config, sizes, finite and symmetric C with a positive diagonal,
     /// positive sigma, paths, a sampling range within f64, pending candidates, the lazy
-    /// schedule) and derives the strategy parameters, the stds, and B and D of the last
-    /// decomposition (the only eigendecomposition a load runs).
-    fn from_parts(state: CmaesState) -> Result<Cmaes> {
+    /// schedule) and derives the strategy parameters and the stds; a state of the first
+    /// lazy version has its B and D derived (the only eigendecomposition a load runs).
+    fn from_parts(mut state: CmaesState) -> Result<Cmaes> {
         let n = state.mean.len();
         let bad = |what: &str| Err(Error::InvalidState(format!("CMA-ES state: {what}")));
         let (at, old) = (state.decomposed_at, state.decomposed_covariance.as_ref());
+        if state.decomposition.is_some() {
+            if state.config.diagonal {
+                return bad("sep-CMA-ES (diagonal) decomposes nothing: no decomposition");
+            }
+            if at.is_some() || old.is_some() {
+                return bad(
+                    "decomposed_at and decomposed_covariance (an older form) beside decomposition",
+                );
+            }
+        }
         match at {
             None if old.is_some() => {
                 return bad("decomposed_covariance without decomposed_at");
@@ -505,14 +574,14 @@ impl Cmaes {
                 Error::InvalidState(format!("CMA-ES state: decomposed_covariance: {e}"))
             })?;
         }
+        let legacy = state.decomposed_covariance.take();
         let mut opt = Cmaes::assemble(state, true)?;
-        if opt.state.decomposed_at.is_some() {
-            let c = opt
-                .state
-                .decomposed_covariance
-                .as_deref()
-                .unwrap_or(&opt.state.covariance);
-            opt.eigen = Some(Box::new(Eigen::of(n, c)));
+        if let Some(d) = &opt.state.decomposition {
+            d.check(n, opt.state.generation, &opt.state.mean, opt.state.sigma)?;
+        }
+        if let Some(at) = opt.state.decomposed_at.take() {
+            let c = legacy.as_deref().unwrap_or(&opt.state.covariance);
+            opt.state.decomposition = Some(Box::new(Decomposition::of(n, c, at)));
         }
         Ok(opt)
     }
@@ -599,7 +668,6 @@ impl Cmaes {
                 config.decomposition_wait,
             ),
             std,
-            eigen: None,
             state,
         })
     }
@@ -614,12 +682,12 @@ impl Cmaes {
     /// `decomposition_gap` generations (and at least one) have passed since the last
     /// decomposition (pycma's `GaussFullSampler.update_now`).
     fn decomposition_due(&self) -> bool {
-        match (&self.eigen, self.state.decomposed_at) {
-            (Some(_), Some(at)) => {
-                let since = self.state.generation - at;
+        match &self.state.decomposition {
+            Some(d) => {
+                let since = self.state.generation - d.generation;
                 since > 0 && since as f64 >= self.params.decomposition_gap
             }
-            _ => true,
+            None => true,
         }
     }
 
@@ -627,9 +695,11 @@ impl Cmaes {
     /// schedule.
     fn decompose(&mut self) {
         let n = self.state.mean.len();
-        self.eigen = Some(Box::new(Eigen::of(n, &self.state.covariance)));
-        self.state.decomposed_at = Some(self.state.generation);
-        self.state.decomposed_covariance = None;
+        self.state.decomposition = Some(Box::new(Decomposition::of(
+            n,
+            &self.state.covariance,
+            self.state.generation,
+        )));
     }
 
     /// sep-CMA-ES's tell: the tutorial's Eqs. 41-47 with a diagonal C (Ros and Hansen
@@ -716,6 +786,7 @@ impl Cmaes {
             sigma: new_sigma,
             covariance: Vec::new(),
             variances,
+            decomposition: None,
             decomposed_at: None,
             decomposed_covariance: None,
             path_sigma,
@@ -879,13 +950,13 @@ impl Optimizer for Cmaes {
             }
             let (n, lambda) = (self.state.mean.len(), self.state.config.lambda());
             let (seed, generation) = (self.state.config.seed, self.state.generation);
-            let (d, b): (Vec<f64>, Option<&DMatrix<f64>>) = if diagonal {
+            let (d, b): (Vec<f64>, Option<&[f64]>) = if diagonal {
                 (
                     self.state.variances.iter().map(|v| v.sqrt()).collect(),
                     None,
                 )
             } else {
-                let eigen = self.eigen.as_ref().expect("decomposed above");
+                let eigen = self.state.decomposition.as_ref().expect("decomposed above");
                 (eigen.scales.clone(), Some(&eigen.basis))
             };
             let (mean, sigma) = (&self.state.mean, self.state.sigma);
@@ -905,7 +976,7 @@ impl Optimizer for Cmaes {
                         // over j in order, as the row-by-row dot product did, but reading
                         // B contiguously.
                         y.fill(-0.0);
-                        for (column, &s) in b.as_slice().chunks_exact(n).zip(&dz) {
+                        for (column, &s) in b.chunks_exact(n).zip(&dz) {
                             for (v, &b) in y.iter_mut().zip(column) {
                                 *v += b * s;
                             }
@@ -967,12 +1038,12 @@ impl Optimizer for Cmaes {
             *self = next;
             return Ok(report);
         }
-        if self.eigen.is_none() {
+        if self.state.decomposition.is_none() {
             // Candidates handed out by a version that decomposed every generation (a state
             // without the schedule): they were drawn with the current C's B and D.
             self.decompose();
         }
-        let eigen = self.eigen.as_ref().expect("decomposed above");
+        let eigen = self.state.decomposition.as_ref().expect("decomposed above");
         let st = &self.state;
         let candidates = st.pending.as_ref().expect("checked by check_tell");
         let n = st.mean.len();
@@ -1007,8 +1078,8 @@ impl Optimizer for Cmaes {
             .map(|(m, y)| m + sigma * y)
             .collect();
         // C^(-1/2) y_w = B D^-1 B' y_w.
-        let b = &eigen.basis;
-        let c_inv_sqrt_y = inverse_sqrt(b, &eigen.scales, &y_w);
+        let (b, d) = (&eigen.basis, &eigen.scales);
+        let c_inv_sqrt_y = inverse_sqrt(b, d, y_w.as_slice());
         // p_sigma (Eq. 43) and sigma (Eq. 44).
         let ps_coef = (p.c_sigma * (2.0 - p.c_sigma) * p.mu_eff).sqrt();
         let path_sigma: Vec<f64> = st
@@ -1032,9 +1103,7 @@ impl Optimizer for Cmaes {
         // (Eq. 47; delta(h) = (1 - h) c_c (2 - c_c)); the active update's negative weights
         // are rescaled to w_i n / ||C^(-1/2) y_i||^2 (Eq. 46).
         let delta = (1.0 - h) * p.c_c * (2.0 - p.c_c);
-        let negative = self.negative_updates(&ys, &order, |y| {
-            inverse_sqrt(b, &eigen.scales, &DVector::from_column_slice(y)).norm_squared()
-        });
+        let negative = self.negative_updates(&ys, &order, |y| inverse_sqrt(b, d, y).norm_squared());
         let decay = self.decay(&negative);
         let factor = 1.0 + p.c_1 * delta - p.c_1 - decay;
         // The rank-one and rank-mu terms, one rank-one update after the other on the lower
@@ -1071,20 +1140,16 @@ impl Optimizer for Cmaes {
                 c[j * n + i] = c[i * n + j];
             }
         }
-        // The schedule goes on: the next state keeps the B and D of `decomposed_at`, and
-        // the C they decompose (for its checkpoint) once that is no longer the current one.
-        let decomposed_covariance = match st.decomposed_at {
-            Some(at) if at == st.generation => Some(st.covariance.clone()),
-            _ => st.decomposed_covariance.clone(),
-        };
         let next = CmaesState {
             config: st.config.clone(),
             mean,
             sigma: new_sigma,
             covariance: c,
             variances: Vec::new(),
-            decomposed_at: st.decomposed_at,
-            decomposed_covariance,
+            // The schedule goes on with the same B and D (moved in below).
+            decomposition: None,
+            decomposed_at: None,
+            decomposed_covariance: None,
             path_sigma,
             path_c,
             generation: st.generation + 1,
@@ -1095,22 +1160,40 @@ impl Optimizer for Cmaes {
             params: Dropped,
         };
         let (report, mut next) = self.finish(next, returns, &order, ps_norm, new_sigma)?;
-        next.eigen = self.eigen.take();
+        next.state.decomposition = self.state.decomposition.take();
         *self = next;
         Ok(report)
     }
 }
 
-/// C^(-1/2) y = B D^-1 B' y (a zero scale, from a clamped rounding error, maps to 0).
-fn inverse_sqrt(b: &DMatrix<f64>, scales: &[f64], y: &DVector<f64>) -> DVector<f64> {
-    let bt_y = b.transpose() * y;
-    let scaled = DVector::from_iterator(
-        y.len(),
-        bt_y.iter()
-            .zip(scales)
-            .map(|(v, d)| if *d > 0.0 { v / d } else { 0.0 }),
-    );
-    b * scaled
+/// C^(-1/2) y = B D^-1 B' y (a zero scale, from a clamped rounding error, maps to 0), B
+/// column-major. Both products sum over the columns in order, term by term, as
+/// nalgebra's matrix-vector product did before (the same bits), without forming B'.
+fn inverse_sqrt(basis: &[f64], scales: &[f64], y: &[f64]) -> DVector<f64> {
+    let n = scales.len();
+    let mut out = vec![0.0; n];
+    if n == 0 {
+        return DVector::from_vec(out);
+    }
+    // (B' y)_j / D_j: column j of B against y.
+    let scaled: Vec<f64> = basis
+        .chunks_exact(n)
+        .zip(scales)
+        .map(|(column, d)| {
+            let dot = column[1..]
+                .iter()
+                .zip(&y[1..])
+                .fold(y[0] * column[0], |acc, (b, v)| v * b + acc);
+            if *d > 0.0 { dot / d } else { 0.0 }
+        })
+        .collect();
+    // B (D^-1 B' y): the columns of B weighted by it, added in order.
+    for (k, (column, &s)) in basis.chunks_exact(n).zip(&scaled).enumerate() {
+        for (o, &b) in out.iter_mut().zip(column) {
+            *o = if k == 0 { s * b } else { s * b + *o };
+        }
+    }
+    DVector::from_vec(out)
 }
 
 /// CMA-ES's figures of one generation.

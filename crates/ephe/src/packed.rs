@@ -18,11 +18,33 @@ struct Packed {
     lower_f64le_base64: String,
 }
 
-#[derive(Deserialize)]
-#[serde(untagged)]
+/// The packed form or a full JSON array, told apart by their first token (serde's
+/// untagged enums would buffer a copy of the whole value first).
 enum Stored {
     Packed(Packed),
     Full(Vec<f64>),
+}
+
+impl<'de> Deserialize<'de> for Stored {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_any(StoredVisitor)
+    }
+}
+
+struct StoredVisitor;
+
+impl<'de> serde::de::Visitor<'de> for StoredVisitor {
+    type Value = Stored;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(r#"{"lower_f64le_base64": "..."} or an array of numbers"#)
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<Stored, A::Error> {
+        Packed::deserialize(serde::de::value::MapAccessDeserializer::new(map)).map(Stored::Packed)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, seq: A) -> Result<Stored, A::Error> {
+        Vec::<f64>::deserialize(serde::de::value::SeqAccessDeserializer::new(seq)).map(Stored::Full)
+    }
 }
 
 /// The side n of a square matrix of `len` values, if `len` is a square.
@@ -151,5 +173,78 @@ pub mod optional {
     /// Reads a packed matrix (or a full JSON array) into `Some`.
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<f64>>, D::Error> {
         super::deserialize(d).map(Some)
+    }
+}
+
+/// Any vector of finite f64 (a non-symmetric matrix, such as CMA-ES's eigenvectors B),
+/// packed whole: `{"f64le_base64": "..."}`, every value as a little-endian IEEE 754 double
+/// in standard base64. Lossless; the caller checks the length.
+pub mod dense {
+    use super::STANDARD;
+    use base64::Engine;
+    use serde::de::Error as _;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Dense {
+        f64le_base64: String,
+    }
+
+    /// Writes `values` packed.
+    pub fn serialize<S: Serializer>(values: &[f64], s: S) -> Result<S::Ok, S::Error> {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        Dense {
+            f64le_base64: STANDARD.encode(bytes),
+        }
+        .serialize(s)
+    }
+
+    /// Reads packed values back; a value that is not finite is an error.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        let packed = Dense::deserialize(d)?;
+        let bytes = STANDARD
+            .decode(packed.f64le_base64.as_bytes())
+            .map_err(|e| D::Error::custom(format!("the packed values are not base64: {e}")))?;
+        if !bytes.len().is_multiple_of(8) {
+            return Err(D::Error::custom(
+                "the packed values are not a whole number of f64",
+            ));
+        }
+        let values: Vec<f64> = bytes
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().expect("chunks of 8")))
+            .collect();
+        if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+            return Err(D::Error::custom(format!("the packed values hold {v}")));
+        }
+        Ok(values)
+    }
+
+    #[cfg(test)]
+    mod tests {
+        #[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
+        struct Holder {
+            #[serde(with = "super")]
+            v: Vec<f64>,
+        }
+
+        #[test]
+        fn round_trips_bit_for_bit_and_refuses_bad_packings() {
+            let h = Holder {
+                v: vec![0.1 + 0.2, -0.0, 5e-324, -1e300, 1.0 / 3.0],
+            };
+            let text = serde_json::to_string(&h).unwrap();
+            assert!(text.contains("\"f64le_base64\""), "{text}");
+            let back: Holder = serde_json::from_str(&text).unwrap();
+            let bits = |h: &Holder| h.v.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&back), bits(&h));
+            let nine = base64::Engine::encode(&super::STANDARD, [0u8; 9]);
+            let inf = base64::Engine::encode(&super::STANDARD, f64::INFINITY.to_le_bytes());
+            for s in ["not base64!", nine.as_str(), inf.as_str()] {
+                let v = serde_json::json!({ "v": { "f64le_base64": s } });
+                assert!(serde_json::from_value::<Holder>(v).is_err(), "{s}");
+            }
+        }
     }
 }

@@ -155,10 +155,7 @@ fn a_state_without_the_schedule_loads_and_is_decomposed() {
         }
         let mut json = serde_json::to_value(&now).unwrap();
         let object = json.as_object_mut().unwrap();
-        assert!(object.remove("decomposed_at").is_some());
-        // After a tell the schedule's C is the previous generation's, after an ask the
-        // current one.
-        assert_eq!(object.remove("decomposed_covariance").is_some(), !pending);
+        assert!(object.remove("decomposition").is_some());
         let mut old: Cmaes = serde_json::from_value(json).unwrap();
         assert_eq!(old.decomposed_at(), None);
         for _ in 0..5 {
@@ -169,8 +166,141 @@ fn a_state_without_the_schedule_loads_and_is_decomposed() {
     }
     // A schedule that does not fit is refused.
     let mut json = serde_json::to_value(&opt).unwrap();
-    json["decomposed_at"] = serde_json::json!(99);
+    json["decomposition"]["generation"] = serde_json::json!(99);
     assert!(serde_json::from_value::<Cmaes>(json).is_err());
+}
+
+/// The optimizer of a state file of the first lazy version (`decomposed_at` and, when C
+/// had changed since, the `decomposed_covariance` it decomposed), written by that version's
+/// `ephe` binary: n = 6, decomposition_wait = 3, seed 7, minimising the sphere for 5
+/// generations (decomposed at generations 0 and 3), then asked (`_asked`) or not (`_told`).
+fn first_lazy_version(name: &str) -> serde_json::Value {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name);
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn a_state_of_the_first_lazy_version_continues_bit_for_bit() {
+    let config = CmaesConfig::new(vec![1.0, -0.5, 2.0, 0.25, -1.5, 0.75], 0.5)
+        .decomposition_wait(3.0)
+        .minimize(true)
+        .seed(7);
+    let mut now = config.build().unwrap();
+    for _ in 0..5 {
+        step(&mut now, sphere);
+    }
+    assert_eq!(now.decomposed_at(), Some(3));
+    for (name, pending) in [
+        ("cmaes_lazy_v1_told.json", false),
+        ("cmaes_lazy_v1_asked.json", true),
+    ] {
+        let mut json = first_lazy_version(name);
+        // The optimizer's tag in the state file (the method) is not part of Cmaes's form.
+        assert_eq!(
+            json.as_object_mut().unwrap().remove("method").unwrap(),
+            "cmaes"
+        );
+        assert_eq!(json["decomposed_at"], 3, "{name}");
+        assert!(json["decomposed_covariance"].is_object(), "{name}");
+        let mut old: Cmaes = serde_json::from_value(json).unwrap();
+        let mut now = now.clone();
+        if pending {
+            now.ask();
+        }
+        // B and D of generation 3's C, decomposed on load, are the ones the run has.
+        assert_eq!(old, now, "{name}");
+        // Written in the new form, without the old keys.
+        let written = serde_json::to_value(&old).unwrap();
+        assert!(
+            written.get("decomposed_at").is_none()
+                && written.get("decomposed_covariance").is_none()
+        );
+        assert_eq!(written["decomposition"]["generation"], 3);
+        for _ in 0..6 {
+            step(&mut old, sphere);
+            step(&mut now, sphere);
+        }
+        assert_eq!(old, now, "{name}");
+    }
+}
+
+/// A change to a state's JSON.
+type Edit<'a> = Box<dyn Fn(&mut serde_json::Value) + 'a>;
+
+#[test]
+fn a_loaded_decomposition_is_checked() {
+    let mut opt = CmaesConfig::new(vec![1.0; 5], 0.5)
+        .decomposition_wait(2.0)
+        .minimize(true)
+        .build()
+        .unwrap();
+    for _ in 0..3 {
+        step(&mut opt, ellipsoid);
+    }
+    let good = serde_json::to_value(&opt).unwrap();
+    let packed = |values: &[f64]| {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        serde_json::json!({ "f64le_base64": base64::Engine::encode(&base64::engine::general_purpose::STANDARD, bytes) })
+    };
+    let b = opt.decomposition().unwrap().basis.clone();
+    let d = opt.decomposition().unwrap().scales.clone();
+    let edits: Vec<(&str, Edit)> = vec![
+        (
+            "B of the wrong size",
+            Box::new(|j| j["decomposition"]["basis"] = packed(&b[..20])),
+        ),
+        (
+            "D of the wrong size",
+            Box::new(|j| j["decomposition"]["scales"] = packed(&d[..4])),
+        ),
+        (
+            "a negative D",
+            Box::new(|j| {
+                let mut d = d.clone();
+                d[2] = -d[2];
+                j["decomposition"]["scales"] = packed(&d)
+            }),
+        ),
+        (
+            "a column of B not of unit length",
+            Box::new(|j| {
+                let mut b = b.clone();
+                b[7] *= 1.001;
+                j["decomposition"]["basis"] = packed(&b)
+            }),
+        ),
+        (
+            "a D that samples beyond f64",
+            Box::new(|j| {
+                let mut d = d.clone();
+                d[0] = 1e307;
+                j["decomposition"]["scales"] = packed(&d)
+            }),
+        ),
+        (
+            "a generation after the current one",
+            Box::new(|j| j["decomposition"]["generation"] = serde_json::json!(4)),
+        ),
+        (
+            "the older form beside it",
+            Box::new(|j| j["decomposed_at"] = serde_json::json!(2)),
+        ),
+        (
+            "an unknown key",
+            Box::new(|j| j["decomposition"]["extra"] = serde_json::json!(1)),
+        ),
+    ];
+    assert!(serde_json::from_value::<Cmaes>(good.clone()).is_ok());
+    for (what, edit) in edits {
+        let mut json = good.clone();
+        edit(&mut json);
+        assert!(
+            serde_json::from_value::<Cmaes>(json).is_err(),
+            "{what} was accepted"
+        );
+    }
 }
 
 #[test]

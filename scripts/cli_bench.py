@@ -1,0 +1,87 @@
+"""CLI ask + tell at n parameters, a process each (issue 21, item 3).
+
+For every method: `ephe init` a state of DIM parameters, then ROUNDS generations of
+`ephe ask` and `ephe tell` (returns 1 + (7 i mod N), so the distribution keeps moving),
+each timed around its own process; prints the median and the maximum of ask, tell and
+ask + tell per generation (the first generation left out: it warms the page cache), and
+the state file's size. With two binaries, both run in the same minutes, alternating.
+
+    python3 scripts/cli_bench.py [--dim 256] [--rounds 15] BINARY [BINARY ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+PGPE_RATES = ["--learning-rate-mean", "0.1", "--learning-rate-std", "0.05"]
+METHODS = {
+    "ephe": ["--method", "ephe", "--initial-std", "0.3"],
+    "ephe_full": ["--method", "ephe_full", "--initial-std", "0.3"],
+    "pgpe": ["--method", "pgpe", "--initial-std", "0.3", *PGPE_RATES],
+    "fd": ["--method", "fd", "--perturbation", "0.1", "--learning-rate", "0.01"],
+    "cmaes": ["--method", "cmaes", "--initial-std", "0.3"],
+    "ars": ["--method", "ars"],
+}
+
+
+def timed(command: list[str]) -> tuple[float, bytes]:
+    """Runs a command; its wall time in ms and its stdout."""
+    start = time.perf_counter()
+    done = subprocess.run(command, check=True, capture_output=True)
+    return (time.perf_counter() - start) * 1e3, done.stdout
+
+
+def run(binary: str, method: str, dim: int, rounds: int, directory: Path) -> dict[str, float]:
+    """One method's figures with one binary."""
+    state = directory / f"{Path(binary).name}-{method}.json"
+    mean = json.dumps([0.5] * dim)
+    subprocess.run([binary, "init", "--state", str(state), "--initial-mean", mean,
+                    *METHODS[method]], check=True, capture_output=True)  # fmt: skip
+    asks, tells = [], []
+    returns = directory / "returns.json"
+    for _ in range(rounds + 1):
+        ask, out = timed([binary, "ask", "--state", str(state)])
+        k = len(json.loads(out)["candidates"])
+        returns.write_text(json.dumps([1.0 + (7 * i) % k for i in range(k)]))
+        tell, _ = timed([binary, "tell", "--state", str(state), "--returns", str(returns)])
+        asks.append(ask)
+        tells.append(tell)
+    asks, tells = asks[1:], tells[1:]
+    both = [a + t for a, t in zip(asks, tells)]
+    return {
+        "ask": statistics.median(asks),
+        "tell": statistics.median(tells),
+        "ask+tell": statistics.median(both),
+        "max ask+tell": max(both),
+        "state kB": state.stat().st_size / 1024,
+    }
+
+
+def main() -> None:
+    """Runs the benchmark and prints its table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("binaries", nargs="+")
+    parser.add_argument("--dim", type=int, default=256)
+    parser.add_argument("--rounds", type=int, default=15)
+    parser.add_argument("--methods", default=",".join(METHODS))
+    args = parser.parse_args()
+    print(f"n = {args.dim}, {args.rounds} generations; median ms (max of ask + tell)")
+    head = ("method", "binary", "ask", "tell", "ask+tell", "max", "state kB")
+    print("{:<10} {:<28} {:>6} {:>6} {:>9} {:>6} {:>9}".format(*head))
+    with tempfile.TemporaryDirectory() as tmp:
+        for method in args.methods.split(","):
+            for binary in args.binaries:
+                r = run(binary, method, args.dim, args.rounds, Path(tmp))
+                figures = (r["ask"], r["tell"], r["ask+tell"], r["max ask+tell"], r["state kB"])
+                line = "{:<10} {:<28} {:6.1f} {:6.1f} {:9.1f} {:6.1f} {:9.0f}"
+                print(line.format(method, binary[-28:], *figures))
+
+
+if __name__ == "__main__":
+    main()
