@@ -423,15 +423,67 @@ pub struct Decomposition {
     pub scales: Vec<f64>,
 }
 
+/// From this dimension on, C is decomposed by faer's symmetric eigensolver (sequential),
+/// below it by nalgebra's: at 256 dimensions faer's takes about a third of nalgebra's time
+/// (see docs/PERFORMANCE.md), while below this size both take microseconds, and
+/// nalgebra's keeps the results of earlier versions bit for bit (the paper's tasks have
+/// at most 30 parameters). faer chooses its SIMD kernels at run time, so its bits are the
+/// same on one machine whatever the threads, but may differ on a CPU with other vector
+/// instructions.
+pub const FAER_FROM: usize = 64;
+
+/// The eigenvalues and the eigenvectors (as columns, column-major) of the symmetric n x n
+/// matrix `c` by faer, in one thread; None if it does not converge (then nalgebra's solver
+/// decomposes it).
+fn faer_eigen(n: usize, c: &[f64]) -> Option<(Vec<f64>, Vec<f64>)> {
+    use faer::linalg::evd::{ComputeEigenvectors, self_adjoint_evd, self_adjoint_evd_scratch};
+    let a = faer::MatRef::from_column_major_slice(c, n, n);
+    let mut values = faer::diag::Diag::<f64>::zeros(n);
+    let mut vectors = faer::Mat::<f64>::zeros(n, n);
+    let par = faer::Par::Seq;
+    let params = Default::default();
+    let mut scratch = faer::dyn_stack::MemBuffer::new(self_adjoint_evd_scratch::<f64>(
+        n,
+        ComputeEigenvectors::Yes,
+        par,
+        params,
+    ));
+    self_adjoint_evd(
+        a,
+        values.as_mut(),
+        Some(vectors.as_mut()),
+        par,
+        faer::dyn_stack::MemStack::new(&mut scratch),
+        params,
+    )
+    .ok()?;
+    let eigenvalues = (0..n).map(|i| values[i]).collect();
+    let basis = (0..n)
+        .flat_map(|j| (0..n).map(move |i| (i, j)))
+        .map(|(i, j)| vectors[(i, j)])
+        .collect();
+    Some((eigenvalues, basis))
+}
+
 impl Decomposition {
     /// B and D of the symmetric n x n matrix `c` of generation `generation` (rounding can
     /// make a tiny eigenvalue negative: it is clamped at 0).
     fn of(n: usize, c: &[f64], generation: u64) -> Decomposition {
-        let eig = DMatrix::from_column_slice(n, n, c).symmetric_eigen();
+        let (eigenvalues, basis) = if n >= FAER_FROM
+            && let Some(faer) = faer_eigen(n, c)
+        {
+            faer
+        } else {
+            let eig = DMatrix::from_column_slice(n, n, c).symmetric_eigen();
+            (
+                eig.eigenvalues.as_slice().to_vec(),
+                eig.eigenvectors.as_slice().to_vec(),
+            )
+        };
         Decomposition {
             generation,
-            scales: eig.eigenvalues.iter().map(|&v| v.max(0.0).sqrt()).collect(),
-            basis: eig.eigenvectors.as_slice().to_vec(),
+            scales: eigenvalues.iter().map(|&v| v.max(0.0).sqrt()).collect(),
+            basis,
         }
     }
 
@@ -1242,5 +1294,54 @@ impl crate::registry::Method for Cmaes {
     }
     fn example() -> CmaesConfig {
         CmaesConfig::new(vec![0.0; 2], 1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// B D^2 B' against C, and B' B against I, entry by entry.
+    fn errors(n: usize, c: &[f64], d: &Decomposition) -> (f64, f64) {
+        let b = |i: usize, j: usize| d.basis[j * n + i];
+        let (mut reconstruction, mut orthogonality) = (0.0f64, 0.0f64);
+        for i in 0..n {
+            for j in 0..n {
+                let bdb: f64 = (0..n)
+                    .map(|k| b(i, k) * d.scales[k].powi(2) * b(j, k))
+                    .sum();
+                reconstruction = reconstruction.max((bdb - c[i * n + j]).abs());
+                let btb: f64 = (0..n).map(|k| b(k, i) * b(k, j)).sum();
+                orthogonality = orthogonality.max((btb - if i == j { 1.0 } else { 0.0 }).abs());
+            }
+        }
+        (reconstruction, orthogonality)
+    }
+
+    #[test]
+    fn both_eigensolvers_decompose_c() {
+        // C = A A' / n + I for a fixed pseudo-random A, on each side of FAER_FROM.
+        for n in [FAER_FROM - 1, FAER_FROM, 100] {
+            let mut rng = seed::rng(5, &[n as u64]);
+            let a: Vec<f64> = (0..n * n)
+                .map(|_| StandardNormal.sample(&mut rng))
+                .collect();
+            let mut c = vec![0.0; n * n];
+            for i in 0..n {
+                for j in 0..n {
+                    let dot: f64 = (0..n).map(|k| a[i * n + k] * a[j * n + k]).sum();
+                    c[i * n + j] = dot / n as f64 + if i == j { 1.0 } else { 0.0 };
+                }
+            }
+            let d = Decomposition::of(n, &c, 7);
+            assert_eq!((d.generation, d.basis.len(), d.scales.len()), (7, n * n, n));
+            let (reconstruction, orthogonality) = errors(n, &c, &d);
+            assert!(
+                reconstruction < 1e-12 && orthogonality < 1e-12,
+                "n = {n}: {reconstruction:e}, {orthogonality:e}"
+            );
+            // The same C gives the same bits.
+            assert_eq!(Decomposition::of(n, &c, 7), d);
+        }
     }
 }
