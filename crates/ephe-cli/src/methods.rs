@@ -49,45 +49,17 @@ pub fn flag_help_text(key: &str) -> String {
     format!("{} [{}]", first_sentence(&first.doc), takers.join("; "))
 }
 
-/// The first sentence of a doc comment, on one line (a period, a space and a capital end
-/// it, so "et al. 2010" does not).
+/// The first sentence of a registry doc (plain, on one line: a period, a space and a
+/// capital end it, so "et al. 2010" does not).
 fn first_sentence(doc: &str) -> String {
-    let flat = plain(doc);
-    let end = flat
+    let end = doc
         .match_indices(". ")
         .map(|(i, _)| i)
-        .find(|&i| flat[i + 2..].chars().next().is_some_and(char::is_uppercase));
+        .find(|&i| doc[i + 2..].chars().next().is_some_and(char::is_uppercase));
     match end {
-        Some(i) => flat[..=i].to_string(),
-        None => flat,
+        Some(i) => doc[..=i].to_string(),
+        None => doc.to_string(),
     }
-}
-
-/// A doc comment as plain text on one line: intra-doc links become their names.
-fn plain(doc: &str) -> String {
-    let mut out = String::new();
-    let mut rest = doc;
-    // `[`x`](link)` and `[`x`]` become `x`.
-    while let Some(start) = rest.find("[`") {
-        out.push_str(&rest[..start]);
-        let after = &rest[start + 2..];
-        let Some(end) = after.find("`]") else {
-            out.push_str(&rest[start..]);
-            rest = "";
-            break;
-        };
-        out.push('`');
-        out.push_str(&after[..end].replace("crate::", "ephe::"));
-        out.push('`');
-        rest = &after[end + 2..];
-        if rest.starts_with('(')
-            && let Some(close) = rest.find(')')
-        {
-            rest = &rest[close + 1..];
-        }
-    }
-    out.push_str(rest);
-    out.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 /// A default as the docs and the help write it.
@@ -113,7 +85,7 @@ fn python(value: &Value) -> String {
 pub fn summary() -> String {
     let mut out = String::new();
     for m in ephe::methods() {
-        let _ = writeln!(out, "{}  ({})\n  {}", m.name, m.class, plain(m.summary));
+        let _ = writeln!(out, "{}  ({})\n  {}", m.name, m.class, m.summary);
         for s in &m.settings {
             let default = match &s.default {
                 None => "required".to_string(),
@@ -139,9 +111,7 @@ pub fn reference() -> String {
         let _ = write!(
             out,
             "\n## `{}` (Python `ephe.{}`)\n\n{}\n\n| setting | type | default | what it is |\n|---|---|---|---|\n",
-            m.name,
-            m.class,
-            plain(m.summary)
+            m.name, m.class, m.summary
         );
         for s in &m.settings {
             let default = s.default.as_ref().map_or("required".to_string(), text);
@@ -151,7 +121,7 @@ pub fn reference() -> String {
                 s.key,
                 s.kind,
                 default,
-                plain(&s.doc).replace('|', "\\|")
+                s.doc.replace('|', "\\|")
             );
         }
     }

@@ -84,7 +84,8 @@ pub trait Method: Optimizer + Sized {
 pub struct Setting {
     /// Its key in TOML and JSON (and the Python keyword).
     pub key: String,
-    /// What it is: the config field's doc comment.
+    /// What it is: the config field's doc comment as plain text on one line (intra-doc
+    /// links become their names), as every front end shows it.
     pub doc: String,
     /// The value a config gets when the setting is left out; None when it is required.
     pub default: Option<Value>,
@@ -104,7 +105,7 @@ pub struct MethodInfo {
     pub name: &'static str,
     /// The Python class name.
     pub class: &'static str,
-    /// One sentence on what it is.
+    /// One sentence on what it is (plain text: no intra-doc links).
     pub summary: &'static str,
     /// The settings given first, in order (Python's positional arguments).
     pub arguments: Vec<&'static str>,
@@ -141,11 +142,12 @@ pub(crate) fn info<M: Method>(wrap: fn(M::Config) -> MethodConfig) -> MethodInfo
                 Some(defaults.get(&key, &field))
             };
             Setting {
-                doc: field
-                    .get("description")
-                    .and_then(Value::as_str)
-                    .unwrap_or("")
-                    .to_string(),
+                doc: plain(
+                    field
+                        .get("description")
+                        .and_then(Value::as_str)
+                        .unwrap_or(""),
+                ),
                 kind: kind_of(&field),
                 key,
                 default,
@@ -168,6 +170,33 @@ pub(crate) fn info<M: Method>(wrap: fn(M::Config) -> MethodConfig) -> MethodInfo
         arguments: M::ARGUMENTS.to_vec(),
         settings,
     }
+}
+
+/// A doc comment as plain text on one line: intra-doc links become their names.
+pub(crate) fn plain(doc: &str) -> String {
+    let mut out = String::new();
+    let mut rest = doc;
+    // `[`x`](link)` and `[`x`]` become `x`.
+    while let Some(start) = rest.find("[`") {
+        out.push_str(&rest[..start]);
+        let after = &rest[start + 2..];
+        let Some(end) = after.find("`]") else {
+            out.push_str(&rest[start..]);
+            rest = "";
+            break;
+        };
+        out.push('`');
+        out.push_str(&after[..end].replace("crate::", "ephe::"));
+        out.push('`');
+        rest = &after[end + 2..];
+        if rest.starts_with('(')
+            && let Some(close) = rest.find(')')
+        {
+            rest = &rest[close + 1..];
+        }
+    }
+    out.push_str(rest);
+    out.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 /// The defaults a run gets: the example's arguments alone, read through serde as any

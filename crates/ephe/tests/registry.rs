@@ -170,3 +170,35 @@ fn full_covariance_reports_carry_their_own_method() {
     );
     assert_eq!(report.details.figures(), vec![3.0, 7.0 / 4.0]);
 }
+
+#[test]
+fn docs_and_summaries_are_plain_text_on_one_line() {
+    // Every front end shows them as they are: no intra-doc link syntax, no line breaks.
+    for m in ephe::methods() {
+        assert!(
+            !m.summary.contains("[`") && !m.summary.contains('\n'),
+            "{}",
+            m.summary
+        );
+        for s in &m.settings {
+            assert!(
+                !s.doc.contains("[`") && !s.doc.contains('\n'),
+                "{}.{}: {}",
+                m.name,
+                s.key,
+                s.doc
+            );
+            assert!(
+                !s.doc.contains("crate::"),
+                "{}.{}: {}",
+                m.name,
+                s.key,
+                s.doc
+            );
+        }
+    }
+    // A doc comment's link shows as its name: EPHE's `bounds` links `crate::bounds`.
+    let ephe = ephe::methods().iter().find(|m| m.name == "ephe").unwrap();
+    let doc = &ephe.setting("bounds").unwrap().doc;
+    assert!(doc.contains("`ephe::bounds`"), "{doc}");
+}

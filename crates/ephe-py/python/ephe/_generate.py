@@ -10,7 +10,6 @@ defaults come from the registry, so the Python classes cannot disagree with the 
 
 from __future__ import annotations
 
-import re
 import sys
 import textwrap
 from pathlib import Path
@@ -35,11 +34,9 @@ from ._optimizers import Optimizer'''
 
 
 def _clean(doc: str) -> str:
-    """A Rust doc comment as plain text: intra-doc links become their names, lines join."""
-    doc = re.sub(r"\[`([^`]+)`\]\([^)]*\)", r"`\1`", doc)
-    doc = re.sub(r"\[`([^`]+)`\]", r"`\1`", doc)
-    doc = doc.replace("crate::", "ephe::").replace("\\", "\\\\")
-    return " ".join(doc.split())
+    """A registry doc (plain text already: the registry turns intra-doc links into names)
+    as a docstring's text: crate paths named as ``ephe::``, backslashes escaped."""
+    return doc.replace("crate::", "ephe::").replace("\\", "\\\\")
 
 
 def _python_value(value: Any) -> str:
