@@ -9,7 +9,7 @@
 //! | `UpdateError` | an update that diverged or overflowed | `method` |
 //! | `InvalidEpisode` | a candidate invalid on every attempt | `candidate`, `generation`, `attempts`, `reason` |
 //! | `StateInUse` | another process holds a state file's lock | `path`, `pid` (or None) |
-//! | `StateError` | not a state file, an inconsistent state, a file that failed | |
+//! | `StateError` | not a state file, an inconsistent state, a file that failed | `kind` (the `io::ErrorKind` of a failed I/O call, e.g. `"NotFound"`, or None) |
 
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -114,15 +114,7 @@ pub(crate) fn library_error(e: &ephe::Error, message: Option<String>) -> PyErr {
         ),
         E::InvalidBounds(_) => (SettingError::new_err(text), key("bounds")),
         E::InvalidSetting(_) | E::NoBudget => (SettingError::new_err(text), vec![("key", Null)]),
-        E::TellWithoutAsk { generation } => (
-            TellError::new_err(text),
-            vec![
-                ("generation", Int(*generation as u128)),
-                ("index", Null),
-                ("value", Null),
-            ],
-        ),
-        E::WrongReturnCount { generation, .. } => (
+        E::TellWithoutAsk { generation } | E::WrongReturnCount { generation, .. } => (
             TellError::new_err(text),
             vec![
                 ("generation", Int(*generation as u128)),
@@ -167,8 +159,12 @@ pub(crate) fn library_error(e: &ephe::Error, message: Option<String>) -> PyErr {
                 ("pid", holder.map_or(Null, |p| Int(p as u128))),
             ],
         ),
-        E::NotAStateFile(_) | E::InvalidState(_) | E::File(_) => {
-            (StateError::new_err(text), Vec::new())
+        E::File { kind, .. } => (
+            StateError::new_err(text),
+            vec![("kind", kind.map_or(Null, |k| Text(format!("{k:?}"))))],
+        ),
+        E::NotAStateFile(_) | E::InvalidState(_) => {
+            (StateError::new_err(text), vec![("kind", Null)])
         }
         _ => (EpheError::new_err(text), Vec::new()),
     };

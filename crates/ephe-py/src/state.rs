@@ -200,8 +200,10 @@ pub(crate) fn report_dict<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'p
 
 /// Reads a state file's text, refusing files larger than the CLI reads.
 fn read_state(path: &Path) -> PyResult<String> {
-    ephe::files::read_file_bounded(path, ephe::files::MAX_STATE_BYTES)
-        .map_err(|e| error(format!("reading the state file {}: {e}", path.display())))
+    ephe::files::read_file_bounded(path, ephe::files::MAX_STATE_BYTES).map_err(|e| {
+        let context = format!("reading the state file {}: {e}", path.display());
+        crate::errors::library_error(&e, Some(context))
+    })
 }
 
 #[pymethods]

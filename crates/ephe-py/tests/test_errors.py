@@ -277,5 +277,24 @@ def test_a_state_in_use_names_its_holder(tmp_path: Path) -> None:
 
 
 def test_a_text_that_is_no_state_is_a_state_error() -> None:
-    with pytest.raises(ephe.StateError):
+    with pytest.raises(ephe.StateError) as e:
         ephe.from_json('{"format": "nothing"}')
+    assert e.value.kind is None
+
+
+def test_a_file_error_keeps_its_kind(tmp_path: Path) -> None:
+    with pytest.raises(ephe.StateError) as e:
+        ephe.load(tmp_path / "missing.json")
+    assert e.value.kind == "NotFound", str(e.value)
+    assert "missing.json" in str(e.value)
+
+
+def test_an_unreadable_file_is_permission_denied(tmp_path: Path) -> None:
+    if os.geteuid() == 0:
+        pytest.skip("running as root, which reads a file of mode 000")
+    locked = tmp_path / "locked.json"
+    locked.write_text("{}")
+    locked.chmod(0)
+    with pytest.raises(ephe.StateError) as e:
+        ephe.load(locked)
+    assert e.value.kind == "PermissionDenied", str(e.value)

@@ -176,8 +176,15 @@ pub enum Error {
     )]
     NoBudget,
     /// Reading or writing a file failed.
-    #[error("{0}")]
-    File(String),
+    #[error("{message}")]
+    File {
+        /// What failed, on which path, and why.
+        message: String,
+        /// The operating system's kind of error (`NotFound`, `PermissionDenied`, ...) when
+        /// an I/O call failed; `None` for a file whose content is refused (too large, not
+        /// UTF-8) or a path that names no file.
+        kind: Option<std::io::ErrorKind>,
+    },
     /// Another process holds a state file's lock.
     #[error("{path} is in use by {}", holder.map_or("another process".to_string(), |p| format!("process {p}")))]
     InUse {

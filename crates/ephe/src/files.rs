@@ -21,7 +21,18 @@ pub const MAX_STATE_BYTES: u64 = 512 << 20;
 pub const MAX_INPUT_BYTES: u64 = 64 << 20;
 
 fn io_error(what: String, e: std::io::Error) -> Error {
-    Error::File(format!("{what}: {e}"))
+    Error::File {
+        message: format!("{what}: {e}"),
+        kind: Some(e.kind()),
+    }
+}
+
+/// A file error that no I/O call reported (the kind is None).
+fn file_error(message: String) -> Error {
+    Error::File {
+        message,
+        kind: None,
+    }
 }
 
 /// The marker in the names of this module's temporary files:
@@ -141,7 +152,7 @@ pub fn resolve(path: &Path) -> Result<PathBuf> {
             }
             _ => {
                 let Some(name) = p.file_name() else {
-                    return Err(Error::File(format!(
+                    return Err(file_error(format!(
                         "{} does not name a file; give the path of a state file",
                         path.display()
                     )));
@@ -160,7 +171,7 @@ pub fn resolve(path: &Path) -> Result<PathBuf> {
             }
         }
     }
-    Err(Error::File(format!(
+    Err(file_error(format!(
         "{}: more than 40 symbolic links in a chain",
         path.display()
     )))
@@ -175,11 +186,11 @@ pub fn read_bounded(reader: impl Read, limit: u64, what: &str) -> Result<String>
         .read_to_end(&mut bytes)
         .map_err(|e| io_error(format!("reading {what}"), e))?;
     if bytes.len() as u64 > limit {
-        return Err(Error::File(format!(
+        return Err(file_error(format!(
             "{what} is larger than {limit} bytes; is it the right file?"
         )));
     }
-    String::from_utf8(bytes).map_err(|_| Error::File(format!("{what} is not UTF-8 text")))
+    String::from_utf8(bytes).map_err(|_| file_error(format!("{what} is not UTF-8 text")))
 }
 
 /// Reads a file of at most `limit` bytes as text.
@@ -210,7 +221,7 @@ impl StateLock {
         if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty())
             && !dir.is_dir()
         {
-            return Err(Error::File(format!(
+            return Err(file_error(format!(
                 "the directory {} of the state file does not exist",
                 dir.display()
             )));

@@ -49,7 +49,11 @@ class StateInUse(EpheError):
     pid: int | None
 
 class StateError(EpheError):
-    """Not a state file, an inconsistent state, or a file that failed."""
+    """Not a state file, an inconsistent state, or a file that failed; ``kind`` is the
+    operating system's kind of error (``"NotFound"``, ``"PermissionDenied"``, ...) when an
+    I/O call failed, else None."""
+
+    kind: str | None
 
 class State:
     """The CLI's run state (``ephe::state::State``) with ask/tell on numpy arrays."""
