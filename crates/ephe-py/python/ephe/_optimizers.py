@@ -69,10 +69,27 @@ class Report:
     def _from_dict(cls, d: dict[str, Any]) -> Report:
         """A report from the dict the native module returns (``best``, the index, and
         ``best_candidate`` become one :class:`Best`)."""
-        d = dict(d)
-        index, params = d.pop("best"), d.pop("best_candidate")
-        best = Best(float(d["max_return"]), params, int(d["generation"]), int(index))
-        return cls(best=best, **d)
+        # Filled in place of the frozen dataclasses' __init__ (which sets each field
+        # through object.__setattr__): the same values, 3 us less of every tell.
+        best = object.__new__(Best)
+        best.__dict__.update(
+            value=float(d["max_return"]),
+            params=d["best_candidate"],
+            generation=int(d["generation"]),
+            candidate=int(d["best"]),
+        )
+        report = object.__new__(cls)
+        report.__dict__.update(
+            generation=d["generation"],
+            mean_return=d["mean_return"],
+            max_return=d["max_return"],
+            min_return=d["min_return"],
+            best=best,
+            mean=d["mean"],
+            std=d["std"],
+            details=d["details"],
+        )
+        return report
 
 
 class Optimizer:
