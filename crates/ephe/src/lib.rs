@@ -46,26 +46,21 @@
 //! # Ok::<(), ephe::Error>(())
 //! ```
 
-pub mod ars;
-pub mod baseline;
+// The ask/tell interface and its parts, one module each; the methods, the files a run
+// keeps, and the generation loop, one folder each.
 pub mod bounds;
-pub mod cmaes;
-pub mod ephe;
-pub mod ephe_full;
 pub mod error;
-pub mod fd;
-pub mod files;
-pub mod method;
+pub mod methods;
 pub mod optimizer;
-pub mod packed;
 pub mod param;
-pub mod pgpe;
-pub mod registry;
-pub mod restart;
 pub mod runner;
 pub mod seed;
-pub mod state;
-pub mod strict_json;
+pub mod store;
+
+pub use crate::methods::{
+    ars, baseline, cmaes, ephe, ephe_full, fd, method, pgpe, registry, restart,
+};
+pub use crate::store::{files, packed, state, strict_json};
 
 pub use crate::bounds::Bounds;
 pub use crate::cmaes::{Cmaes, CmaesConfig};

@@ -832,25 +832,15 @@ impl Cmaes {
                 *c += (v * v) * coef;
             }
         }
-        let next = CmaesState {
-            config: st.config.clone(),
+        let update = Update {
             mean,
             sigma: new_sigma,
             covariance: Vec::new(),
             variances,
-            decomposition: None,
-            decomposed_at: None,
-            decomposed_covariance: None,
             path_sigma,
             path_c,
-            generation: st.generation + 1,
-            pending: None,
-            basis: Dropped,
-            scales: Dropped,
-            std: Dropped,
-            params: Dropped,
         };
-        self.finish(next, returns, &order, ps_norm, new_sigma)
+        self.finish(update, returns, &order, ps_norm)
     }
 
     /// h_sigma of Eq. 45: 1 unless ||p_sigma|| is large (then p_c stalls), as a factor.
@@ -907,19 +897,38 @@ impl Cmaes {
         }
     }
 
-    /// Checks the next state as strictly as a loaded one (an overflowed C, sigma or mean is
-    /// an error and leaves this optimizer unchanged) and makes the report.
+    /// The next generation's state from `update` (nothing pending, no decomposition yet),
+    /// checked as strictly as a loaded one (an overflowed C, sigma or mean is an error and
+    /// leaves this optimizer unchanged), and the report.
     fn finish(
         &self,
-        next: CmaesState,
+        update: Update,
         returns: &[f64],
         order: &[usize],
         ps_norm: f64,
-        new_sigma: f64,
     ) -> Result<(Report, Cmaes)> {
         let st = &self.state;
         let p = &self.params;
         let candidates = st.pending.as_ref().expect("checked by check_tell");
+        let new_sigma = update.sigma;
+        let next = CmaesState {
+            config: st.config.clone(),
+            mean: update.mean,
+            sigma: update.sigma,
+            covariance: update.covariance,
+            variances: update.variances,
+            decomposition: None,
+            decomposed_at: None,
+            decomposed_covariance: None,
+            path_sigma: update.path_sigma,
+            path_c: update.path_c,
+            generation: st.generation + 1,
+            pending: None,
+            basis: Dropped,
+            scales: Dropped,
+            std: Dropped,
+            params: Dropped,
+        };
         let next = Cmaes::assemble(next, false).map_err(|e| match e {
             // Name the real cause (an overflow, C no longer positive definite, ...).
             Error::InvalidState(cause) => Error::InvalidState(format!(
@@ -942,6 +951,17 @@ impl Cmaes {
         .check_finite("cmaes")?;
         Ok((report, next))
     }
+}
+
+/// What one tell computes (the tutorial's Eqs. 42-47): the next m, sigma, C (full, or
+/// sep-CMA-ES's diagonal as `variances`) and the two paths.
+struct Update {
+    mean: Vec<f64>,
+    sigma: f64,
+    covariance: Vec<f64>,
+    variances: Vec<f64>,
+    path_sigma: Vec<f64>,
+    path_c: Vec<f64>,
 }
 
 /// Checks a full C: n x n, finite, exactly symmetric, a positive diagonal, and, when
@@ -1192,26 +1212,16 @@ impl Optimizer for Cmaes {
                 c[j * n + i] = c[i * n + j];
             }
         }
-        let next = CmaesState {
-            config: st.config.clone(),
+        let update = Update {
             mean,
             sigma: new_sigma,
             covariance: c,
             variances: Vec::new(),
-            // The schedule goes on with the same B and D (moved in below).
-            decomposition: None,
-            decomposed_at: None,
-            decomposed_covariance: None,
             path_sigma,
             path_c,
-            generation: st.generation + 1,
-            pending: None,
-            basis: Dropped,
-            scales: Dropped,
-            std: Dropped,
-            params: Dropped,
         };
-        let (report, mut next) = self.finish(next, returns, &order, ps_norm, new_sigma)?;
+        let (report, mut next) = self.finish(update, returns, &order, ps_norm)?;
+        // The schedule goes on with the same B and D.
         next.state.decomposition = self.state.decomposition.take();
         *self = next;
         Ok(report)

@@ -1,0 +1,18 @@
+//! The methods, each in a module of its own (its config, its optimizer, its update rule
+//! with the paper's equations, its report details): EPHE ([`ephe`], with its
+//! [`baseline`]), EPHE with a full covariance ([`ephe_full`]), PGPE ([`pgpe`]), finite
+//! differences ([`fd`]), CMA-ES and sep-CMA-ES ([`cmaes`]), ARS ([`ars`]) and restarts of
+//! any of them ([`restart`]); [`method`] lists them once (`MethodConfig`, `AnyOptimizer`),
+//! and [`registry`] is what the front ends read of them. Each is re-exported at the crate
+//! root (`ephe::cmaes`, ...).
+
+pub mod ars;
+pub mod baseline;
+pub mod cmaes;
+pub mod ephe;
+pub mod ephe_full;
+pub mod fd;
+pub mod method;
+pub mod pgpe;
+pub mod registry;
+pub mod restart;
