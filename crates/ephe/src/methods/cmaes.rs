@@ -426,10 +426,11 @@ pub struct Decomposition {
 /// From this dimension on, C is decomposed by faer's symmetric eigensolver (sequential),
 /// below it by nalgebra's: at 256 dimensions faer's takes about a third of nalgebra's time
 /// (see docs/PERFORMANCE.md), while below this size both take microseconds, and
-/// nalgebra's keeps the results of earlier versions bit for bit (the paper's tasks have
-/// at most 30 parameters). faer chooses its SIMD kernels at run time, so its bits are the
-/// same on one machine whatever the threads, but may differ on a CPU with other vector
-/// instructions.
+/// nalgebra's keeps the results of earlier versions bit for bit (the cart-pole's and the
+/// robot's policies; the pendulum's 256 parameters are decomposed by faer, so CMA-ES's
+/// runs there differ from those of versions before it). faer chooses its SIMD kernels at
+/// run time, so its bits are the same on one machine whatever the threads, but may differ
+/// on a CPU with other vector instructions.
 pub const FAER_FROM: usize = 64;
 
 /// The eigenvalues and the eigenvectors (as columns, column-major) of the symmetric n x n
