@@ -86,10 +86,24 @@ METHODS: dict[str, list[str]] = {
     ],
 }
 
+#: EPHE variants tried for issue 20, item 3 (what EPHE needs on Hopper), each the
+#: recommended EPHE (unbiased sigma + CSA) with one change: a std floor (the noisy
+#: cross-entropy method of Szita and Lorincz 2006 adds noise to the variance estimate so
+#: that it cannot collapse; a floor is its constant-noise form), a stronger selection (K 5 of
+#: 20), a larger population (N 40, K 20).
+_REC = METHODS["ephe_rec"]
+METHODS |= {
+    "ephe_floor02": [*_REC, "--set", "std_floor=0.02"],
+    "ephe_floor05": [*_REC, "--set", "std_floor=0.05"],
+    "ephe_k5": [*_REC, "--elite", "5"],
+    "ephe_n40": [*_REC, "--population", "40", "--elite", "20"],
+}
+
 
 #: Episodes per generation, to evaluate every method about every 40 training episodes
 #: (CMA-ES: 4 + floor(3 ln dim) is 12 to 15 on these tasks; restarts: its first run).
-POPULATION = {"ephe": 20, "ephe_rec": 20, "cmaes": 14, "restarts": 20}
+POPULATION = {"ephe": 20, "ephe_rec": 20, "cmaes": 14, "restarts": 20, "ephe_floor02": 20,
+              "ephe_floor05": 20, "ephe_k5": 20, "ephe_n40": 40}  # fmt: skip
 
 
 def run_flags(task: Task, method: str, seed: int, budget: int, out: Path) -> list[str]:

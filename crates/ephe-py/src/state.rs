@@ -198,6 +198,13 @@ pub(crate) fn report_dict<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'p
     Ok(d)
 }
 
+/// A state file's error (not a state, an inconsistent one) as its Python class and
+/// fields, its message naming the file.
+fn in_state_file(e: &ephe::Error, path: &Path) -> PyErr {
+    let context = format!("in the state file {}: {e}", path.display());
+    crate::errors::library_error(e, Some(context))
+}
+
 /// Reads a state file's text, refusing files larger than the CLI reads.
 fn read_state(path: &Path) -> PyResult<String> {
     ephe::files::read_file_bounded(path, ephe::files::MAX_STATE_BYTES).map_err(|e| {
@@ -243,7 +250,7 @@ impl PyState {
         let text = py.detach(|| read_state(&resolved))?;
         let mut state = State::from_json(&text)
             .map(PyState::fresh)
-            .map_err(|e| error(format!("in the state file {}: {e}", path.display())))?;
+            .map_err(|e| in_state_file(&e, &path))?;
         state.saved(resolved, &text);
         Ok(state)
     }
@@ -256,10 +263,22 @@ impl PyState {
     fn open(py: Python<'_>, path: PathBuf, wait: bool) -> PyResult<Self> {
         let resolved = resolved(&path)?;
         if !resolved.is_file() {
-            return Err(error(format!(
+            let kind = if resolved.exists() {
+                None
+            } else {
+                Some(std::io::ErrorKind::NotFound)
+            };
+            let message = format!(
                 "{} is not a state file (missing, a directory or a device); create one with ephe.EPHE(...).save(path) or `ephe init`",
                 path.display()
-            )));
+            );
+            return Err(crate::errors::library_error(
+                &ephe::Error::File {
+                    message: message.clone(),
+                    kind,
+                },
+                Some(message),
+            ));
         }
         let (held, text) = py.detach(|| -> PyResult<_> {
             let held = lock(
@@ -271,7 +290,7 @@ impl PyState {
         })?;
         let mut state = State::from_json(&text)
             .map(PyState::fresh)
-            .map_err(|e| error(format!("in the state file {}: {e}", path.display())))?;
+            .map_err(|e| in_state_file(&e, &path))?;
         state.saved(resolved.clone(), &text);
         state.lock = Some(Arc::new(HeldLock {
             path: resolved,

@@ -298,3 +298,15 @@ def test_an_unreadable_file_is_permission_denied(tmp_path: Path) -> None:
     with pytest.raises(ephe.StateError) as e:
         ephe.load(locked)
     assert e.value.kind == "PermissionDenied", str(e.value)
+
+
+def test_open_and_load_of_a_bad_file_are_state_errors(tmp_path: Path) -> None:
+    broken = tmp_path / "broken.json"
+    broken.write_text('{"format": "nothing"}')
+    for read in (ephe.load, ephe.open):
+        with pytest.raises(ephe.StateError) as e:
+            read(broken)
+        assert "broken.json" in str(e.value) and e.value.kind is None
+    with pytest.raises(ephe.StateError) as e:
+        ephe.open(tmp_path / "missing.json")
+    assert e.value.kind == "NotFound"

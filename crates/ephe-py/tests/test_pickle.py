@@ -59,3 +59,24 @@ def test_a_copy_is_independent() -> None:
     step(opt)
     assert other.generation == 0 and opt.generation == 1
     assert opt != other
+
+
+def test_a_report_is_the_dataclass_its_init_would_build() -> None:
+    import dataclasses
+
+    from ephe._optimizers import Best, Report
+
+    opt = ephe.EPHE(np.zeros(3), 1.0, weights="rank", seed=2)
+    opt.ask()
+    report = opt.tell(np.array([3.0, 1.0, 2.0] * 6 + [0.5, 0.25]))
+    fields = {f.name: getattr(report, f.name) for f in dataclasses.fields(Report)}
+    assert set(vars(report)) == set(fields) and set(vars(report.best)) == {
+        f.name for f in dataclasses.fields(Best)
+    }
+    rebuilt = Report(**{**fields, "best": Best(**vars(report.best))})
+    assert repr(rebuilt) == repr(report)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        report.generation = 5  # type: ignore[misc]
+    restored = pickle.loads(pickle.dumps(report))
+    assert repr(restored) == repr(report)
+    assert repr(dataclasses.replace(report, generation=7)).startswith("Report(generation=7")

@@ -391,3 +391,13 @@ fn the_lazy_schedule_costs_no_evaluations() {
         eprintln!("n = {n}: lazy {lazy}, every generation {every} evaluations");
     }
 }
+
+#[test]
+fn a_full_c_too_large_for_its_state_file_is_refused() {
+    // n = 5001: C and B would need about 400 MB of base64 in the state file.
+    let n = ephe::cmaes::MAX_FULL_DIM + 1;
+    let e = CmaesConfig::new(vec![0.0; n], 1.0).build().unwrap_err();
+    assert!(e.to_string().contains("diagonal = true"), "{e}");
+    let sep = CmaesConfig::new(vec![0.0; n], 1.0).diagonal(true).build();
+    assert!(sep.is_ok());
+}

@@ -176,7 +176,10 @@ fn docs_and_summaries_are_plain_text_on_one_line() {
     // Every front end shows them as they are: no intra-doc link syntax, no line breaks.
     for m in ephe::methods() {
         assert!(
-            !m.summary.contains("[`") && !m.summary.contains('\n'),
+            !m.summary.contains("[`")
+                && !m.summary.contains('\n')
+                && !m.summary.contains("crate::")
+                && !m.summary.contains("  "),
             "{}",
             m.summary
         );

@@ -50,8 +50,8 @@ class StateInUse(EpheError):
 
 class StateError(EpheError):
     """Not a state file, an inconsistent state, or a file that failed; ``kind`` is the
-    operating system's kind of error (``"NotFound"``, ``"PermissionDenied"``, ...) when an
-    I/O call failed, else None."""
+    operating system's kind of error (Rust's ``io::ErrorKind`` name: ``"NotFound"``,
+    ``"PermissionDenied"``, ...) when an I/O call failed, else None."""
 
     kind: str | None
 

@@ -225,6 +225,14 @@ impl CmaesConfig {
         } else {
             crate::param::check_sizes(default, n, !self.diagonal)?;
         }
+        if !self.diagonal && n > MAX_FULL_DIM {
+            return Err(Error::TooLarge {
+                name: "number of parameters of CMA-ES with a full C",
+                value: n as u128,
+                max: MAX_FULL_DIM as u128,
+                hint: "set diagonal = true (sep-CMA-ES) for this many parameters: a full C's state file holds C and its eigenvectors, about 16 n^2 bytes, and state files are read up to 512 MiB",
+            });
+        }
         if let Some(wait) = self.decomposition_wait
             && !(wait.is_finite() && wait >= 0.0)
         {
@@ -238,6 +246,11 @@ impl CmaesConfig {
         Ok(self.lambda())
     }
 }
+
+/// The most parameters of CMA-ES with a full C: its state file (C's lower triangle and the
+/// eigenvectors B, packed in base64: about 16 n^2 bytes) must stay readable within
+/// [`crate::files::MAX_STATE_BYTES`] (512 MiB), with room for the pending candidates.
+pub const MAX_FULL_DIM: usize = 5000;
 
 /// The strategy parameters of the tutorial's Table 1 for dimension n and population lambda.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -494,14 +507,17 @@ impl Decomposition {
     fn check(&self, n: usize, generation: u64, mean: &[f64], sigma: f64) -> Result<()> {
         let bad = |what: &str| {
             Err(Error::InvalidState(format!(
-                "CMA-ES state: decomposition: {what}"
+                "CMA-ES state: decomposition: {what}; remove the `decomposition` key to have C decomposed afresh"
             )))
         };
         if self.basis.len() != n * n || self.scales.len() != n {
             return bad(&format!("B must be {n} x {n} and D hold {n} values"));
         }
         if self.generation > generation {
-            return bad("its generation is after the current one");
+            return bad(&format!(
+                "its generation {} is after the current one, {generation}",
+                self.generation
+            ));
         }
         if self.scales.iter().any(|&d| d < 0.0) {
             return bad("D must be >= 0");
@@ -629,12 +645,15 @@ impl Cmaes {
         }
         let legacy = state.decomposed_covariance.take();
         let mut opt = Cmaes::assemble(state, true)?;
-        if let Some(d) = &opt.state.decomposition {
-            d.check(n, opt.state.generation, &opt.state.mean, opt.state.sigma)?;
-        }
         if let Some(at) = opt.state.decomposed_at.take() {
+            // The first lazy version's schedule: decomposed here (from 64 dimensions on by
+            // faer, where that version used nalgebra: the same B and D to rounding, not to
+            // the bit), then checked as a stored one is.
             let c = legacy.as_deref().unwrap_or(&opt.state.covariance);
             opt.state.decomposition = Some(Box::new(Decomposition::of(n, c, at)));
+        }
+        if let Some(d) = &opt.state.decomposition {
+            d.check(n, opt.state.generation, &opt.state.mean, opt.state.sigma)?;
         }
         Ok(opt)
     }

@@ -3,6 +3,8 @@
 //! "..."}`). Lossless, a quarter of the size of a JSON array of the whole matrix, and read
 //! in a fraction of the time; any language decodes it (`numpy.frombuffer(base64.b64decode(s),
 //! "<f8")`). A plain JSON array of all n x n values (the format before packing) is read too.
+//! [`dense`] packs any vector whole the same way (`{"f64le_base64": "..."}`), for matrices
+//! that are not symmetric (CMA-ES's eigenvectors).
 //!
 //! The matrix in memory is n x n; being symmetric, it is the same row-major and
 //! column-major.
