@@ -46,6 +46,9 @@
 //! # Ok::<(), ephe::Error>(())
 //! ```
 
+// Every public fallible function says how it fails (CI runs clippy with -D warnings).
+#![warn(clippy::missing_errors_doc)]
+
 // The ask/tell interface and its parts, one module each; the methods, the files a run
 // keeps, and the generation loop, one folder each.
 pub mod bounds;

@@ -27,6 +27,13 @@ pub trait Optimizer {
     /// The candidates handed out by `ask` and not yet told, if any.
     fn pending(&self) -> Option<&Candidates>;
     /// Takes one return per candidate, in the order of `ask`, and updates the distribution.
+    ///
+    /// # Errors
+    /// [`Error::TellWithoutAsk`] with nothing pending, [`Error::WrongReturnCount`] for a
+    /// count other than N, [`Error::NonFiniteReturn`] for NaN or infinity,
+    /// [`Error::NonPositiveReturn`] for a return a method's weights cannot take (EPHE's raw
+    /// weights), and [`Error::Diverged`] or [`Error::Overflow`] (or [`Error::InvalidState`]
+    /// for CMA-ES) when the update leaves f64; the optimizer is then unchanged.
     fn tell(&mut self, returns: &[f64]) -> Result<Report>;
     /// Per coordinate, the scale of the next steps, for the TolX stopping rule: the std by
     /// default (CMA-ES: sigma max(|p_c,i|, sqrt(C_ii)), as pycma).

@@ -42,6 +42,11 @@ impl PerParam {
     /// Expands to `dim` values, checking that each is finite and strictly positive.
     ///
     /// `name` is the setting's name as the user writes it, used in error messages.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] for a vector of another length than `dim`,
+    /// [`Error::NotPositive`] or [`Error::NotFinite`] for a value that is not finite and >
+    /// 0 (naming `name`, the index and the value).
     pub fn positive(&self, name: &'static str, dim: usize) -> Result<Vec<f64>> {
         let values = self.expand(name, dim)?;
         if let Some((index, &value)) = values

@@ -170,6 +170,14 @@ impl CmaesConfig {
     }
 
     /// Checks every setting and builds the optimizer.
+    ///
+    /// # Errors
+    /// [`Error::PopulationTooSmall`] for lambda < 2; [`Error::TooLarge`] for a full C of
+    /// more than [`MAX_FULL_DIM`] parameters or too many values; [`Error::InvalidSetting`]
+    /// for a `decomposition_wait` that is negative or not finite, or an `initial_std` that
+    /// would sample beyond f64; the errors of [`PerParam::positive`] for `initial_std`, and
+    /// [`Error::EmptyMean`], [`Error::NotFinite`] or [`Error::InvalidBounds`] for the mean
+    /// and the bounds.
     pub fn build(self) -> Result<Cmaes> {
         self.check()?;
         let n = self.initial_mean.len();
@@ -746,6 +754,10 @@ impl Cmaes {
 
     /// Checks a deserialised state (a checkpoint) for consistency. Deserialisation
     /// already checks everything, so this succeeds for every `Cmaes` that exists.
+    ///
+    /// # Errors
+    /// None: deserialisation checks everything (see [`Cmaes`]); kept so that every
+    /// optimizer has the same checkpoint API.
     pub fn validate(&self) -> Result<()> {
         Ok(())
     }

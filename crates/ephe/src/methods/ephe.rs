@@ -315,6 +315,11 @@ impl Ephe {
     }
 
     /// Checks a deserialised state (a checkpoint) for consistency.
+    ///
+    /// # Errors
+    /// [`Error::InvalidState`] naming what disagrees: a config that no longer builds,
+    /// sizes, stds or a baseline history that do not fit the config, pending candidates of
+    /// the wrong shape.
     pub fn validate(&self) -> Result<()> {
         let rebuilt = self.config.clone().assemble()?;
         match (&self.history, &self.config.baseline) {

@@ -93,6 +93,11 @@ crate::optimizer::checkpointed_as!(EpheFull, EpheFullState);
 impl EpheConfig {
     /// Checks every setting (as [`build`](EpheConfig::build)) and builds EPHE with a full
     /// covariance matrix, starting from C = diag(sigma_0^2).
+    ///
+    /// # Errors
+    /// Those of [`EpheConfig::build`]; [`Error::InvalidSetting`] for an adaptive baseline
+    /// or `step_size_control` (diagonal EPHE only) or a C that would sample beyond f64;
+    /// [`Error::TooLarge`] when the n x n covariance is too large.
     pub fn build_full(self) -> Result<EpheFull> {
         if self.baseline.is_some() || self.step_size_control {
             return Err(Error::InvalidSetting(
@@ -185,6 +190,10 @@ impl EpheFull {
 
     /// Checks a deserialised state (a checkpoint) for consistency. Deserialisation
     /// already checks everything, so this succeeds for every `EpheFull` that exists.
+    ///
+    /// # Errors
+    /// None: deserialisation checks everything (see [`EpheFull`]); kept so that every
+    /// optimizer has the same checkpoint API.
     pub fn validate(&self) -> Result<()> {
         Ok(())
     }

@@ -145,6 +145,10 @@ impl FiniteDifference {
     }
 
     /// Checks a deserialised state (a checkpoint) for consistency.
+    ///
+    /// # Errors
+    /// [`Error::InvalidState`] when the perturbation, the learning rate, the sizes or the
+    /// pending candidates disagree with the config; the config's own build errors.
     pub fn validate(&self) -> Result<()> {
         let rebuilt = self.config.clone().assemble()?;
         if rebuilt.half_width != self.half_width || rebuilt.learning_rate != self.learning_rate {

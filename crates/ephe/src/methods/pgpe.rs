@@ -199,6 +199,10 @@ impl Pgpe {
     }
 
     /// Checks a deserialised state (a checkpoint) for consistency.
+    ///
+    /// # Errors
+    /// [`Error::InvalidState`] when the learning rates, the sizes or the pending candidates
+    /// disagree with the config; the config's own build errors.
     pub fn validate(&self) -> Result<()> {
         let rebuilt = self.config.clone().assemble()?;
         if rebuilt.lr_mean != self.lr_mean || rebuilt.lr_std != self.lr_std {

@@ -162,6 +162,12 @@ impl RestartsConfig {
     }
 
     /// Checks every setting and builds the optimizer.
+    ///
+    /// # Errors
+    /// [`Error::InvalidSetting`] for a restart setting out of range (naming it: a base that
+    /// is itself `restarts`, a `population_factor` of 0, a `min_std_ratio` outside [0, 1) or
+    /// given for a method without stds, a `tol_fun` that is not finite and > 0, ...) and
+    /// every build error of the base method.
     pub fn build(self) -> Result<Restarts> {
         self.check()?;
         // Finite differences and ARS keep a fixed spread: a std ratio could never fire.
@@ -369,6 +375,11 @@ impl Restarts {
     }
 
     /// Checks a deserialised state (a checkpoint) for consistency.
+    ///
+    /// # Errors
+    /// [`Error::InvalidState`] when the run in progress, the told returns, the restart
+    /// count or the best run's record do not fit the config; the base method's own
+    /// validation errors.
     pub fn validate(&self) -> Result<()> {
         let bad = |what: &str| Err(Error::InvalidState(format!("restarts state: {what}")));
         self.config.check()?;

@@ -30,6 +30,10 @@ impl Default for RunOptions {
 /// Runs `optimizer` on `objective` (one candidate per call, in parallel) until
 /// `max_generations` or the target; `observer` sees every report. The [`Runner`] offers
 /// every other rule, observers that can stop, invalid episodes and checkpoints.
+///
+/// # Errors
+/// Those of [`Optimizer::tell`] (a NaN return from `objective` among them), and
+/// [`Error::NotFinite`](crate::Error::NotFinite) for a `target_return` that is not finite.
 pub fn run<O, F>(
     optimizer: &mut O,
     objective: F,
@@ -60,6 +64,9 @@ where
 /// `sample` of generation `g` gets the episode seed `derive(episode_seed, [Episode, g,
 /// sample])`. On an error (for example a non-finite return) the optimizer is left as `tell`
 /// leaves it: unchanged, with the generation still pending.
+///
+/// # Errors
+/// Those of [`Optimizer::tell`] (a NaN return from `objective` among them).
 pub fn generation<O, F>(optimizer: &mut O, objective: &F, episode_seed: u64) -> Result<Report>
 where
     O: Optimizer + ?Sized,
@@ -71,6 +78,10 @@ where
 /// Like [`generation`], for an objective that evaluates `batch` candidates at once (a
 /// batched simulator), the chunks in parallel; the seeds are those of [`generation`]. An
 /// answer of the wrong length is an error.
+///
+/// # Errors
+/// Those of [`Optimizer::tell`] (a NaN return from `objective`, or a batch of the wrong
+/// length, among them).
 pub fn generation_batched<O, F>(
     optimizer: &mut O,
     batch: usize,

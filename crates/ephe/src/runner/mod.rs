@@ -54,6 +54,10 @@ pub struct Generation {
 /// An invalid episode is never told. On an error (the objective's, a candidate invalid
 /// more than `max_invalid` times, a rejected tell) the optimizer is left with the
 /// generation pending, as `tell` leaves it.
+///
+/// # Errors
+/// [`Error::TooManyInvalid`] when a candidate is invalid on every attempt, the objective's
+/// errors, and those of [`Optimizer::tell`].
 pub fn step<O, J>(
     optimizer: &mut O,
     objective: &mut J,
@@ -254,6 +258,14 @@ impl<'a, O: Optimizer + ?Sized> Runner<'a, O> {
     }
 
     /// Runs generations until a stopping rule fires or an observer stops the run.
+    ///
+    /// # Errors
+    /// [`Error::NoBudget`] for stop rules without a budget, [`Error::NotPositive`] or
+    /// [`Error::NotFinite`] for a stop rule out of its range, [`Error::InvalidState`] for an
+    /// inconsistent resumed progress; [`Error::TooManyInvalid`] when a candidate is invalid on every
+    /// attempt; the objective's and the observers' errors; [`Optimizer::tell`]'s; a
+    /// checkpoint's file errors ([`Error::File`]). The optimizer is left at its last good
+    /// generation.
     pub fn run<J: Objective + ?Sized>(mut self, objective: &mut J) -> Result<RunOutcome> {
         self.rules.validate()?;
         self.progress.validate()?;

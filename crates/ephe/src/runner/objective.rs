@@ -68,6 +68,12 @@ pub trait Objective {
     /// One outcome per candidate, in order: `params[i]` is evaluated under `contexts[i]`.
     /// An `Err` ends the run (an evaluator that cannot go on); an invalid episode is an
     /// [`Outcome::Invalid`] instead.
+    ///
+    /// # Errors
+    /// Whatever the objective cannot recover from (an evaluator that died, a file it could
+    /// not read): the loop stops with it. An episode that merely failed is
+    /// [`Outcome::Invalid`], not an error; a result of the wrong length is refused by the
+    /// loop.
     fn evaluate(&mut self, params: &[&[f64]], contexts: &[EvalContext]) -> Result<Vec<Outcome>>;
 }
 

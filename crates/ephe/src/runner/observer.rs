@@ -22,6 +22,10 @@ pub enum Control {
 /// Sees every generation; see the module documentation.
 pub trait Observer<O: ?Sized> {
     /// Called after each told generation. An `Err` ends the run with that error.
+    ///
+    /// # Errors
+    /// Whatever the observer cannot do (a log or a checkpoint it cannot write): the loop
+    /// stops with it, after the generation was told.
     fn observe(&mut self, report: &Report, optimizer: &O, progress: &Progress) -> Result<Control>;
 }
 
@@ -152,6 +156,11 @@ pub struct Checkpoint<O> {
 impl<O: serde::de::DeserializeOwned> Checkpoint<O> {
     /// Reads a checkpoint written by [`Checkpointer`], older ones (without the episode seed)
     /// included. Check the optimizer with its `validate()` before use.
+    ///
+    /// # Errors
+    /// [`Error::File`] when the file cannot be read, [`Error::NotAStateFile`] when it is
+    /// not a checkpoint or a state file, [`Error::InvalidState`] when its optimizer or its
+    /// progress is inconsistent.
     pub fn load(path: &Path) -> Result<Checkpoint<O>> {
         let text = crate::files::read_file_bounded(path, crate::files::MAX_STATE_BYTES)?;
         let not_one = |e: serde_json::Error| {

@@ -130,6 +130,12 @@ impl StopRules {
     }
 
     /// Checks the rules' values: every tolerance finite and positive, a finite target.
+    ///
+    /// # Errors
+    /// [`crate::Error::NotPositive`] for a min_std, tol_fun, tol_x or max_condition that is
+    /// not finite and > 0, [`crate::Error::NotFinite`] for a target_return that is not
+    /// finite (each naming the rule). A budget is not required here; [`crate::Runner::run`]
+    /// requires one.
     pub fn validate(&self) -> crate::Result<()> {
         let positive = [
             ("min_std", self.min_std),

@@ -179,6 +179,10 @@ pub fn resolve(path: &Path) -> Result<PathBuf> {
 
 /// Reads at most `limit` bytes of UTF-8 text from `reader`; more is an error naming
 /// `what`, so that `/dev/zero` or a wrong file cannot exhaust the memory.
+///
+/// # Errors
+/// [`Error::File`]: a read that failed (with its `kind`), more than `limit` bytes, or text
+/// that is not UTF-8.
 pub fn read_bounded(reader: impl Read, limit: u64, what: &str) -> Result<String> {
     let mut bytes = Vec::new();
     reader
@@ -194,6 +198,10 @@ pub fn read_bounded(reader: impl Read, limit: u64, what: &str) -> Result<String>
 }
 
 /// Reads a file of at most `limit` bytes as text.
+///
+/// # Errors
+/// Those of [`read_bounded`], and [`Error::File`] when the file cannot be opened (with its
+/// `kind`, e.g. `NotFound`).
 pub fn read_file_bounded(path: &Path, limit: u64) -> Result<String> {
     let what = path.display().to_string();
     let file = File::open(path).map_err(|e| io_error(format!("opening {what}"), e))?;
@@ -216,6 +224,11 @@ pub struct StateLock {
 impl StateLock {
     /// Takes the lock on `state`; when another process has it, fails at once with
     /// [`Error::InUse`] naming that process, or with `wait`, blocks until it is released.
+    ///
+    /// # Errors
+    /// [`Error::InUse`] (naming the holder's process where known) when another process
+    /// holds it and `wait` is false; [`Error::File`] when the state's directory does not
+    /// exist or the lock file cannot be opened or locked.
     pub fn acquire(state: &Path, wait: bool) -> Result<StateLock> {
         let path = lock_path(state);
         if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty())
@@ -257,6 +270,9 @@ impl StateLock {
     /// Like [`acquire`](StateLock::acquire) for a process that only reads: where the lock
     /// file cannot be created (a read-only directory), it goes on without the lock, since
     /// the state is only ever replaced by an atomic rename and reads whole either way.
+    ///
+    /// # Errors
+    /// As [`StateLock::acquire`].
     pub fn acquire_for_reading(state: &Path, wait: bool) -> Result<Option<StateLock>> {
         match OpenOptions::new()
             .read(true)

@@ -57,6 +57,9 @@ fn side(len: usize) -> Option<usize> {
 
 /// Writes the n x n symmetric matrix `m` packed. Only the lower triangle is written:
 /// symmetry is the caller's invariant.
+///
+/// # Errors
+/// A matrix that is not square; the serializer's own.
 pub fn serialize<S: Serializer>(m: &[f64], s: S) -> Result<S::Ok, S::Error> {
     let n = side(m.len()).ok_or_else(|| serde::ser::Error::custom("matrix is not square"))?;
     let mut bytes = Vec::with_capacity(n * (n + 1) / 2 * 8);
@@ -72,6 +75,10 @@ pub fn serialize<S: Serializer>(m: &[f64], s: S) -> Result<S::Ok, S::Error> {
 }
 
 /// Reads a packed matrix (or a full JSON array) back into n x n values.
+///
+/// # Errors
+/// Text that is not base64 or not a whole number of doubles, a count that is no triangle
+/// n(n+1)/2, a value that is not finite, or an array of another type.
 pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
     let packed = match Stored::deserialize(d)? {
         Stored::Full(values) => return Ok(values),
@@ -165,6 +172,9 @@ pub mod optional {
     use serde::{Deserializer, Serializer};
 
     /// Writes `Some(m)` as [`super::serialize`] does, `None` as null.
+    ///
+    /// # Errors
+    /// As [`super::serialize`].
     pub fn serialize<S: Serializer>(m: &Option<Vec<f64>>, s: S) -> Result<S::Ok, S::Error> {
         match m {
             Some(m) => super::serialize(m, s),
@@ -173,6 +183,9 @@ pub mod optional {
     }
 
     /// Reads a packed matrix (or a full JSON array) into `Some`.
+    ///
+    /// # Errors
+    /// As [`super::deserialize`].
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<f64>>, D::Error> {
         super::deserialize(d).map(Some)
     }
@@ -194,6 +207,9 @@ pub mod dense {
     }
 
     /// Writes `values` packed.
+    ///
+    /// # Errors
+    /// Only the serializer's own.
     pub fn serialize<S: Serializer>(values: &[f64], s: S) -> Result<S::Ok, S::Error> {
         let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         Dense {
@@ -203,6 +219,10 @@ pub mod dense {
     }
 
     /// Reads packed values back; a value that is not finite is an error.
+    ///
+    /// # Errors
+    /// Text that is not base64, not a whole number of doubles, or a value that is not
+    /// finite.
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
         let packed = Dense::deserialize(d)?;
         let bytes = STANDARD

@@ -111,6 +111,9 @@ pub struct State {
 
 impl State {
     /// A fresh state from a config, checked by building it.
+    ///
+    /// # Errors
+    /// The method's build errors (its settings).
     pub fn new(config: MethodConfig, episode_seed: u64) -> Result<State> {
         let optimizer = config.clone().build()?;
         Ok(State {
@@ -126,6 +129,11 @@ impl State {
     }
 
     /// Parses and checks a state file's text (see [`validate`](State::validate)).
+    ///
+    /// # Errors
+    /// [`Error::NotAStateFile`] for text that is not JSON, gives a key twice, has an
+    /// unknown key or another format; [`Error::InvalidState`] for an optimizer, a config, a
+    /// best episode or a progress record that do not fit together.
     pub fn from_json(text: &str) -> Result<State> {
         let mut value: Value =
             crate::strict_json::parse(text).map_err(|e| Error::NotAStateFile(e.to_string()))?;
@@ -138,6 +146,11 @@ impl State {
 
     /// Checks what deserialisation cannot: the optimizer's own invariants, a config that
     /// matches it, and a best-so-far and last report that belong to this run.
+    ///
+    /// # Errors
+    /// [`Error::NotAStateFile`] for another format, [`Error::InvalidState`] for a config
+    /// that differs from the optimizer's, a best episode or last report of another shape,
+    /// or an inconsistent progress record; the optimizer's own validation errors.
     pub fn validate(&self) -> Result<()> {
         let bad = |what: String| Err(Error::InvalidState(what));
         if self.format != FORMAT {
@@ -201,6 +214,10 @@ impl State {
 
     /// The state as the file holds it: compact JSON and a newline (`ephe status` and
     /// [`status`] are the readable views).
+    ///
+    /// # Errors
+    /// [`Error::InvalidState`] if a value cannot be written as JSON (a non-finite number in
+    /// the objective's state).
     pub fn to_json(&self) -> Result<String> {
         let mut text = serde_json::to_string(self)
             .map_err(|e| Error::InvalidState(format!("cannot serialise the state: {e}")))?;
@@ -243,6 +260,9 @@ impl State {
     }
 
     /// Tells the returns, in candidate order; updates the best-so-far.
+    ///
+    /// # Errors
+    /// Those of [`Optimizer::tell`]; the state is then unchanged.
     pub fn tell(&mut self, returns: &[f64]) -> Result<Report> {
         let generation = self.optimizer.generation();
         let report = self.optimizer.tell(returns)?;
@@ -370,6 +390,11 @@ macro_rules! bad {
 /// Parses what `tell` reads: either a JSON array of returns in candidate order, or
 /// `{"generation": g, "returns": [...]}` where the returns are numbers in order or
 /// `{"id": i, "return": r}` objects in any order. Returns the returns in candidate order.
+///
+/// # Errors
+/// [`Error::BadReturns`] for text that is not a JSON array of numbers or `{"generation": g,
+/// "returns": [...]}`, a generation other than `generation`, or a count other than `count`;
+/// [`Error::NonFiniteReturn`] for NaN or infinity.
 pub fn parse_returns(text: &str, generation: u64, count: usize) -> Result<Vec<f64>> {
     let value: Value = crate::strict_json::parse(text).map_err(|e| {
         Error::BadReturns(format!(
