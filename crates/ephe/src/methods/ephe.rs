@@ -317,9 +317,9 @@ impl Ephe {
     /// Checks a deserialised state (a checkpoint) for consistency.
     ///
     /// # Errors
-    /// [`Error::InvalidState`] naming what disagrees: a config that no longer builds,
-    /// sizes, stds or a baseline history that do not fit the config, pending candidates of
-    /// the wrong shape.
+    /// The config's own build errors; [`Error::InvalidState`] naming what disagrees with
+    /// it (the sizes, the stds, a baseline history without a baseline, the pending
+    /// candidates).
     pub fn validate(&self) -> Result<()> {
         let rebuilt = self.config.clone().assemble()?;
         match (&self.history, &self.config.baseline) {

@@ -392,9 +392,9 @@ macro_rules! bad {
 /// `{"id": i, "return": r}` objects in any order. Returns the returns in candidate order.
 ///
 /// # Errors
-/// [`Error::BadReturns`] for text that is not a JSON array of numbers or `{"generation": g,
-/// "returns": [...]}`, a generation other than `generation`, or a count other than `count`;
-/// [`Error::NonFiniteReturn`] for NaN or infinity.
+/// [`Error::BadReturns`] for all it refuses, each said in its message: text that is not
+/// one of these forms, a generation other than `generation`, a count other than `count`, a
+/// value that is not a finite number, an unknown, missing or repeated candidate id.
 pub fn parse_returns(text: &str, generation: u64, count: usize) -> Result<Vec<f64>> {
     let value: Value = crate::strict_json::parse(text).map_err(|e| {
         Error::BadReturns(format!(
