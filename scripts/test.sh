@@ -2,7 +2,7 @@
 # The tests, Rust and Python: the README's one test command.
 #
 # 1. a virtual environment under target/py-venv (created if missing) with maturin, numpy,
-#    pytest, gymnasium, ruff, ray and psutil (for the ephe.ray tests), and the optional
+#    pytest, gymnasium with MuJoCo (the suite's smoke run), ruff, ray and psutil (for the ephe.ray tests), and the optional
 #    extras the tests cover (matplotlib, pandas, tensorboardX, wandb) from PyPI;
 # 2. the Python package installed into it from crates/ephe-py (pip, maturin as the PEP 517
 #    backend, the [gym] extra), built in target/py-build;
@@ -22,7 +22,7 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 "$venv/bin/python" -m pip install --quiet --upgrade pip
 "$venv/bin/python" -m pip install --quiet "maturin>=1.16,<2" "numpy>=1.21" pytest \
-    "gymnasium>=1.0" ruff ray psutil matplotlib pandas tensorboardX wandb
+    "gymnasium[mujoco]>=1.0" ruff ray psutil matplotlib pandas tensorboardX wandb
 
 echo "== pip install ./crates/ephe-py[gym]"
 # The documented install command, with the build tools of the venv (--no-build-isolation)

@@ -155,6 +155,18 @@ def read_run(directory: Path, threshold: float) -> Outcome | None:
     return Outcome(float(row["eval_return"]), to, float(timing["seconds"]))
 
 
+def finished_runs(out: Path) -> dict[tuple[str, str], list[Outcome]]:
+    """Every finished run under ``out`` (``<task>/<method>/seed<k>/``), by task and method."""
+    outcomes: dict[tuple[str, str], list[Outcome]] = {}
+    for env, task in TASKS.items():
+        for method in METHODS:
+            for directory in sorted((out / env / method).glob("seed*")):
+                done = read_run(directory, task.threshold)
+                if done is not None:
+                    outcomes.setdefault((env, method), []).append(done)
+    return outcomes
+
+
 def summary(outcomes: dict[tuple[str, str], list[Outcome]], budgets: dict[str, int]) -> str:
     """The Markdown table of the suite."""
     out = ["# MuJoCo suite: linear policies", "",
@@ -200,7 +212,6 @@ def main(argv: list[str] | None = None) -> int:
     if a.smoke:
         tasks, methods, seeds, scale = ["Swimmer-v5"], ["ephe_rec", "ars"], ["0"], 0.03
     budgets = {t: max(1, round(TASKS[t].budget * scale)) for t in tasks}
-    outcomes: dict[tuple[str, str], list[Outcome]] = {}
     from ephe.gym._cli import main as gym_main
 
     for env in tasks:
@@ -208,22 +219,23 @@ def main(argv: list[str] | None = None) -> int:
         for method in methods:
             for seed in seeds:
                 directory = a.out / env / method / f"seed{seed}"
-                done = read_run(directory, task.threshold)
-                if done is None and a.summary:
+                if a.summary or read_run(directory, task.threshold) is not None:
                     continue
-                if done is None:
-                    start = time.monotonic()
-                    print(f"== {env} {method} seed {seed} ({budgets[env]} episodes)", flush=True)
-                    code = gym_main(run_flags(task, method, int(seed), budgets[env], directory))
-                    if code != 0:
-                        return code
-                    done = read_run(directory, task.threshold)
-                    assert done is not None, f"{directory} has no final.csv"
-                    print(f"   {done.final:.1f} in {time.monotonic() - start:.0f} s", flush=True)
-                outcomes.setdefault((env, method), []).append(done)
+                start = time.monotonic()
+                print(f"== {env} {method} seed {seed} ({budgets[env]} episodes)", flush=True)
+                code = gym_main(run_flags(task, method, int(seed), budgets[env], directory))
+                if code != 0:
+                    return code
+                done = read_run(directory, task.threshold)
+                assert done is not None, f"{directory} has no final.csv"
+                print(f"   {done.final:.1f} in {time.monotonic() - start:.0f} s", flush=True)
+    # The table covers every finished run under OUT, not only this call's: two processes
+    # on different methods (or a later call with more seeds) each write the whole table.
+    outcomes = finished_runs(a.out)
     if not outcomes:
         print("no finished run", file=sys.stderr)
         return 1
+    budgets = {t: max(1, round(TASKS[t].budget * scale)) for t in {env for env, _ in outcomes}}
     text = summary(outcomes, budgets)
     (a.out / "README.md").write_text(text, encoding="utf-8")
     print(text)
