@@ -49,6 +49,31 @@ impl<'de> serde::de::Visitor<'de> for StoredVisitor {
     }
 }
 
+/// `values` as little-endian doubles in standard base64.
+fn encode(values: impl Iterator<Item = f64>) -> String {
+    let bytes: Vec<u8> = values.flat_map(f64::to_le_bytes).collect();
+    STANDARD.encode(bytes)
+}
+
+/// The finite doubles of `text` (little-endian, standard base64); `what` names them in the
+/// message of what is refused (not base64, not a whole number of doubles, not finite).
+fn decode(text: &str, what: &str) -> Result<Vec<f64>, String> {
+    let bytes = STANDARD
+        .decode(text.as_bytes())
+        .map_err(|e| format!("{what} are not base64: {e}"))?;
+    if !bytes.len().is_multiple_of(8) {
+        return Err(format!("{what} are not a whole number of f64"));
+    }
+    let values: Vec<f64> = bytes
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().expect("chunks of 8")))
+        .collect();
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(v) => Err(format!("{what} hold {v}")),
+        None => Ok(values),
+    }
+}
+
 /// The side n of a square matrix of `len` values, if `len` is a square.
 fn side(len: usize) -> Option<usize> {
     let n = (len as f64).sqrt().round() as usize;
@@ -62,14 +87,9 @@ fn side(len: usize) -> Option<usize> {
 /// A matrix that is not square; the serializer's own.
 pub fn serialize<S: Serializer>(m: &[f64], s: S) -> Result<S::Ok, S::Error> {
     let n = side(m.len()).ok_or_else(|| serde::ser::Error::custom("matrix is not square"))?;
-    let mut bytes = Vec::with_capacity(n * (n + 1) / 2 * 8);
-    for i in 0..n {
-        for v in &m[i * n..=i * n + i] {
-            bytes.extend_from_slice(&v.to_le_bytes());
-        }
-    }
+    let lower = (0..n).flat_map(|i| m[i * n..=i * n + i].iter().copied());
     Packed {
-        lower_f64le_base64: STANDARD.encode(bytes),
+        lower_f64le_base64: encode(lower),
     }
     .serialize(s)
 }
@@ -84,28 +104,15 @@ pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error
         Stored::Full(values) => return Ok(values),
         Stored::Packed(p) => p,
     };
-    let bytes = STANDARD
-        .decode(packed.lower_f64le_base64.as_bytes())
-        .map_err(|e| D::Error::custom(format!("the packed matrix is not base64: {e}")))?;
-    if !bytes.len().is_multiple_of(8) {
-        return Err(D::Error::custom(
-            "the packed matrix is not a whole number of f64",
-        ));
-    }
-    let count = bytes.len() / 8;
+    let values = decode(&packed.lower_f64le_base64, "the packed matrix's values")
+        .map_err(D::Error::custom)?;
+    let count = values.len();
     // count = n(n+1)/2  <=>  n = (sqrt(8 count + 1) - 1) / 2.
     let n = ((((8 * count + 1) as f64).sqrt() - 1.0) / 2.0).round() as usize;
     if n * (n + 1) / 2 != count {
         return Err(D::Error::custom(format!(
             "the packed matrix holds {count} values, not a triangle n(n+1)/2"
         )));
-    }
-    let values: Vec<f64> = bytes
-        .chunks_exact(8)
-        .map(|c| f64::from_le_bytes(c.try_into().expect("chunks of 8")))
-        .collect();
-    if let Some(v) = values.iter().find(|v| !v.is_finite()) {
-        return Err(D::Error::custom(format!("the packed matrix holds {v}")));
     }
     let mut m = vec![0.0; n * n];
     let mut k = 0;
@@ -195,8 +202,6 @@ pub mod optional {
 /// packed whole: `{"f64le_base64": "..."}`, every value as a little-endian IEEE 754 double
 /// in standard base64. Lossless; the caller checks the length.
 pub mod dense {
-    use super::STANDARD;
-    use base64::Engine;
     use serde::de::Error as _;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
@@ -211,9 +216,8 @@ pub mod dense {
     /// # Errors
     /// Only the serializer's own.
     pub fn serialize<S: Serializer>(values: &[f64], s: S) -> Result<S::Ok, S::Error> {
-        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         Dense {
-            f64le_base64: STANDARD.encode(bytes),
+            f64le_base64: super::encode(values.iter().copied()),
         }
         .serialize(s)
     }
@@ -225,22 +229,7 @@ pub mod dense {
     /// finite.
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
         let packed = Dense::deserialize(d)?;
-        let bytes = STANDARD
-            .decode(packed.f64le_base64.as_bytes())
-            .map_err(|e| D::Error::custom(format!("the packed values are not base64: {e}")))?;
-        if !bytes.len().is_multiple_of(8) {
-            return Err(D::Error::custom(
-                "the packed values are not a whole number of f64",
-            ));
-        }
-        let values: Vec<f64> = bytes
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().expect("chunks of 8")))
-            .collect();
-        if let Some(v) = values.iter().find(|v| !v.is_finite()) {
-            return Err(D::Error::custom(format!("the packed values hold {v}")));
-        }
-        Ok(values)
+        super::decode(&packed.f64le_base64, "the packed values").map_err(D::Error::custom)
     }
 
     #[cfg(test)]
@@ -261,8 +250,8 @@ pub mod dense {
             let back: Holder = serde_json::from_str(&text).unwrap();
             let bits = |h: &Holder| h.v.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&back), bits(&h));
-            let nine = base64::Engine::encode(&super::STANDARD, [0u8; 9]);
-            let inf = base64::Engine::encode(&super::STANDARD, f64::INFINITY.to_le_bytes());
+            let nine = base64::Engine::encode(&super::super::STANDARD, [0u8; 9]);
+            let inf = base64::Engine::encode(&super::super::STANDARD, f64::INFINITY.to_le_bytes());
             for s in ["not base64!", nine.as_str(), inf.as_str()] {
                 let v = serde_json::json!({ "v": { "f64le_base64": s } });
                 assert!(serde_json::from_value::<Holder>(v).is_err(), "{s}");
