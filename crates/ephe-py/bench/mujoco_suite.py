@@ -97,13 +97,18 @@ METHODS |= {
     "ephe_floor05": [*_REC, "--set", "std_floor=0.05"],
     "ephe_k5": [*_REC, "--elite", "5"],
     "ephe_n40": [*_REC, "--population", "40", "--elite", "20"],
+    # The smoothed variance of the cross-entropy method (de Boer et al. 2005), alone and
+    # with mirrored sampling (Brockhoff et al. 2010).
+    "ephe_smooth": [*_REC, "--set", "variance_learning_rate=0.1"],
+    "ephe_smooth_mirror": [*_REC, "--set", "variance_learning_rate=0.1", "--set", "mirrored=true"],
 }
 
 
 #: Episodes per generation, to evaluate every method about every 40 training episodes
 #: (CMA-ES: 4 + floor(3 ln dim) is 12 to 15 on these tasks; restarts: its first run).
 POPULATION = {"ephe": 20, "ephe_rec": 20, "cmaes": 14, "restarts": 20, "ephe_floor02": 20,
-              "ephe_floor05": 20, "ephe_k5": 20, "ephe_n40": 40}  # fmt: skip
+              "ephe_floor05": 20, "ephe_k5": 20, "ephe_n40": 40, "ephe_smooth": 20,
+              "ephe_smooth_mirror": 20}  # fmt: skip
 
 
 def run_flags(task: Task, method: str, seed: int, budget: int, out: Path) -> list[str]:

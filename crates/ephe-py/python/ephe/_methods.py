@@ -28,11 +28,13 @@ class EPHE(Optimizer):
         bounds: Any = None,
         elite: int | None = None,
         minimize: bool | None = None,
+        mirrored: bool | None = None,
         population: int | None = None,
         seed: int | None = None,
         sigma_estimate: Literal["new_mean", "unbiased", "old_mean"] | None = None,
         std_floor: float | None = None,
         step_size_control: bool | None = None,
+        variance_learning_rate: float | None = None,
         weights: Literal["raw", "shifted", "rank"] | None = None,
         episode_seed: int = 0,
     ) -> None:
@@ -51,6 +53,12 @@ class EPHE(Optimizer):
             minimize: Tell costs instead of returns: `tell` negates what it is given, so minimising
                 f is maximising -f bit for bit; reports and stop rules then see the returns -f.
                 Default: False.
+            mirrored: Mirrored sampling (default false): the candidates come in pairs 2p, 2p + 1 =
+                eta +- sigma z_p with one z_p ~ N(0, I) per pair (Brockhoff, Auger, Hansen, Arnold,
+                Hohm 2010, "Mirrored sampling and sequential selection for evolution strategies";
+                the antithetic pairs of ARS and PGPE), so the sample's mean is exactly eta and a
+                step along one direction is judged by both its signs; N must be even [our extension;
+                issue 20]. Diagonal EPHE only. Default: False.
             population: N, candidates per generation (>= 1). The paper: 20. Default: 20.
             seed: Seed of the candidate sampling streams. Default: 0.
             sigma_estimate: How sigma is re-estimated (default: the paper's, around the new mean).
@@ -67,6 +75,16 @@ class EPHE(Optimizer):
                 issue 13]. A generation in which at most one candidate enters the update (K = 1, or
                 the baseline's corner cases) applies no factor and leaves the path as it is.
                 Diagonal EPHE only. Default: False.
+            variance_learning_rate: c_v in (0, 1], how far each variance moves towards its new
+                estimate: sigma_i'^2 = (1 - c_v) sigma_i^2 + c_v s_i^2, with s_i^2 the estimate of
+                Eq. 9 (or of `sigma_estimate`), before step-size control (default 1: the paper's,
+                which replaces sigma by its estimate). From K candidates each s_i^2 scatters by
+                about sqrt(2 / mu_eff) of itself, so with c_v = 1 the stds take a multiplicative
+                random walk; a smaller c_v averages the estimates over about 1 / c_v generations.
+                This is the smoothed update of the cross-entropy method (de Boer, Kroese, Mannor,
+                Rubinstein 2005, "A tutorial on the cross-entropy method", its smoothed updating)
+                and, with `sigma_estimate = "old_mean"`, the rank-mu update of sep-CMA-ES (Ros and
+                Hansen 2008) [our extension; issue 20]. Diagonal EPHE only. Default: 1.0.
             weights: How returns become weights (default: raw, as in the paper). Default: "raw".
             episode_seed: root of the candidates' episode seeds (default 0).
         """
@@ -77,11 +95,13 @@ class EPHE(Optimizer):
             bounds=bounds,
             elite=elite,
             minimize=minimize,
+            mirrored=mirrored,
             population=population,
             seed=seed,
             sigma_estimate=sigma_estimate,
             std_floor=std_floor,
             step_size_control=step_size_control,
+            variance_learning_rate=variance_learning_rate,
             weights=weights,
             episode_seed=episode_seed,
         )
@@ -102,11 +122,13 @@ class EPHEFull(Optimizer):
         bounds: Any = None,
         elite: int | None = None,
         minimize: bool | None = None,
+        mirrored: bool | None = None,
         population: int | None = None,
         seed: int | None = None,
         sigma_estimate: Literal["new_mean", "unbiased", "old_mean"] | None = None,
         std_floor: float | None = None,
         step_size_control: bool | None = None,
+        variance_learning_rate: float | None = None,
         weights: Literal["raw", "shifted", "rank"] | None = None,
         episode_seed: int = 0,
     ) -> None:
@@ -125,6 +147,12 @@ class EPHEFull(Optimizer):
             minimize: Tell costs instead of returns: `tell` negates what it is given, so minimising
                 f is maximising -f bit for bit; reports and stop rules then see the returns -f.
                 Default: False.
+            mirrored: Mirrored sampling (default false): the candidates come in pairs 2p, 2p + 1 =
+                eta +- sigma z_p with one z_p ~ N(0, I) per pair (Brockhoff, Auger, Hansen, Arnold,
+                Hohm 2010, "Mirrored sampling and sequential selection for evolution strategies";
+                the antithetic pairs of ARS and PGPE), so the sample's mean is exactly eta and a
+                step along one direction is judged by both its signs; N must be even [our extension;
+                issue 20]. Diagonal EPHE only. Default: False.
             population: N, candidates per generation (>= 1). The paper: 20. Default: 20.
             seed: Seed of the candidate sampling streams. Default: 0.
             sigma_estimate: How sigma is re-estimated (default: the paper's, around the new mean).
@@ -141,6 +169,16 @@ class EPHEFull(Optimizer):
                 issue 13]. A generation in which at most one candidate enters the update (K = 1, or
                 the baseline's corner cases) applies no factor and leaves the path as it is.
                 Diagonal EPHE only. Default: False.
+            variance_learning_rate: c_v in (0, 1], how far each variance moves towards its new
+                estimate: sigma_i'^2 = (1 - c_v) sigma_i^2 + c_v s_i^2, with s_i^2 the estimate of
+                Eq. 9 (or of `sigma_estimate`), before step-size control (default 1: the paper's,
+                which replaces sigma by its estimate). From K candidates each s_i^2 scatters by
+                about sqrt(2 / mu_eff) of itself, so with c_v = 1 the stds take a multiplicative
+                random walk; a smaller c_v averages the estimates over about 1 / c_v generations.
+                This is the smoothed update of the cross-entropy method (de Boer, Kroese, Mannor,
+                Rubinstein 2005, "A tutorial on the cross-entropy method", its smoothed updating)
+                and, with `sigma_estimate = "old_mean"`, the rank-mu update of sep-CMA-ES (Ros and
+                Hansen 2008) [our extension; issue 20]. Diagonal EPHE only. Default: 1.0.
             weights: How returns become weights (default: raw, as in the paper). Default: "raw".
             episode_seed: root of the candidates' episode seeds (default 0).
         """
@@ -151,11 +189,13 @@ class EPHEFull(Optimizer):
             bounds=bounds,
             elite=elite,
             minimize=minimize,
+            mirrored=mirrored,
             population=population,
             seed=seed,
             sigma_estimate=sigma_estimate,
             std_floor=std_floor,
             step_size_control=step_size_control,
+            variance_learning_rate=variance_learning_rate,
             weights=weights,
             episode_seed=episode_seed,
         )

@@ -142,6 +142,31 @@ pub struct EpheConfig {
     /// as it is. Diagonal EPHE only.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub step_size_control: bool,
+    /// c_v in (0, 1], how far each variance moves towards its new estimate:
+    /// sigma_i'^2 = (1 - c_v) sigma_i^2 + c_v s_i^2, with s_i^2 the estimate of Eq. 9 (or of
+    /// `sigma_estimate`), before step-size control (default 1: the paper's, which replaces
+    /// sigma by its estimate). From K candidates each s_i^2 scatters by about sqrt(2 / mu_eff)
+    /// of itself, so with c_v = 1 the stds take a multiplicative random walk; a smaller c_v
+    /// averages the estimates over about 1 / c_v generations. This is the smoothed update of
+    /// the cross-entropy method (de Boer, Kroese, Mannor, Rubinstein 2005, "A tutorial on the
+    /// cross-entropy method", its smoothed updating) and, with `sigma_estimate = "old_mean"`, the
+    /// rank-mu update of sep-CMA-ES (Ros and Hansen 2008) [our extension; issue 20].
+    /// Diagonal EPHE only.
+    #[serde(
+        default = "default_variance_learning_rate",
+        skip_serializing_if = "is_default_variance_learning_rate"
+    )]
+    // (schemars leaves a skipped default out of the schema; the registry reads it here.)
+    #[schemars(extend("default" = 1.0))]
+    pub variance_learning_rate: f64,
+    /// Mirrored sampling (default false): the candidates come in pairs 2p, 2p + 1 =
+    /// eta +- sigma z_p with one z_p ~ N(0, I) per pair (Brockhoff, Auger, Hansen, Arnold,
+    /// Hohm 2010, "Mirrored sampling and sequential selection for evolution strategies"; the
+    /// antithetic pairs of ARS and PGPE), so the sample's mean is exactly eta and a step
+    /// along one direction is judged by both its signs; N must be even [our extension;
+    /// issue 20]. Diagonal EPHE only.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub mirrored: bool,
     /// Seed of the candidate sampling streams.
     #[serde(default)]
     pub seed: u64,
@@ -168,6 +193,12 @@ fn default_elite() -> usize {
 fn default_std_floor() -> f64 {
     1e-12
 }
+fn default_variance_learning_rate() -> f64 {
+    1.0
+}
+fn is_default_variance_learning_rate(c: &f64) -> bool {
+    *c == 1.0
+}
 
 impl EpheConfig {
     /// The paper's settings (N = 20, K = 10, raw weights, std floor 1e-12) around the given
@@ -182,6 +213,8 @@ impl EpheConfig {
             std_floor: default_std_floor(),
             sigma_estimate: SigmaEstimate::NewMean,
             step_size_control: false,
+            variance_learning_rate: default_variance_learning_rate(),
+            mirrored: false,
             seed: 0,
             minimize: false,
             bounds: None,
@@ -192,6 +225,18 @@ impl EpheConfig {
     /// Turns cumulative step-size adaptation on or off.
     pub fn step_size_control(mut self, on: bool) -> Self {
         self.step_size_control = on;
+        self
+    }
+
+    /// Sets c_v, how far each variance moves towards its new estimate.
+    pub fn variance_learning_rate(mut self, c: f64) -> Self {
+        self.variance_learning_rate = c;
+        self
+    }
+
+    /// Turns mirrored sampling on or off.
+    pub fn mirrored(mut self, on: bool) -> Self {
+        self.mirrored = on;
         self
     }
 
@@ -260,6 +305,20 @@ impl EpheConfig {
             .initial_std
             .positive("initial_std", self.initial_mean.len())?;
         crate::param::check_positive("std_floor", self.std_floor)?;
+        let c = self.variance_learning_rate;
+        if !(c > 0.0 && c <= 1.0) {
+            return Err(Error::InvalidSetting(format!(
+                "variance_learning_rate must lie in (0, 1] (1 is the paper's EPHE), got {c}"
+            )));
+        }
+        if self.mirrored && !self.population.is_multiple_of(2) {
+            return Err(Error::InvalidSetting(format!(
+                "mirrored sampling draws candidates in pairs, so the population must be even; got {}: set it to {} or {}",
+                self.population,
+                self.population - 1,
+                self.population + 1
+            )));
+        }
         crate::param::check_sizes(self.population, self.initial_mean.len(), false)?;
         if let Some(b) = &self.bounds {
             b.resolve(&self.initial_mean)?;
@@ -381,6 +440,26 @@ pub(crate) fn sample_gaussian(
     }
 }
 
+/// Mirrored pairs: candidates 2p and 2p + 1 are eta + sigma * z_p and eta - sigma * z_p,
+/// z_p ~ N(0, I) from the stream (seed, generation, p) (PGPE's symmetric layout).
+pub(crate) fn sample_mirrored(
+    seed: u64,
+    generation: u64,
+    mean: &[f64],
+    std: &[f64],
+    out: &mut Candidates,
+) {
+    for p in 0..out.len() / 2 {
+        let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, p as u64]);
+        for (i, (&m, &s)) in mean.iter().zip(std).enumerate() {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            let step = s * z;
+            out.get_mut(2 * p)[i] = m + step;
+            out.get_mut(2 * p + 1)[i] = m - step;
+        }
+    }
+}
+
 impl Optimizer for Ephe {
     fn dim(&self) -> usize {
         self.mean.len()
@@ -408,7 +487,11 @@ impl Optimizer for Ephe {
         let (mean, std, config) = (&self.mean, &self.std, &self.config);
         self.pending.get_or_insert_with(|| {
             let mut c = Candidates::zeros(config.population, mean.len());
-            sample_gaussian(seed, generation, mean, std, &mut c);
+            if config.mirrored {
+                sample_mirrored(seed, generation, mean, std, &mut c);
+            } else {
+                sample_gaussian(seed, generation, mean, std, &mut c);
+            }
             crate::bounds::apply(config.bounds.as_ref(), &config.initial_mean, &mut c);
             c
         })
@@ -544,8 +627,19 @@ impl Ephe {
         }
         let floor = self.config.std_floor;
         let correction = estimate.correction(weights, weight_sum);
-        std.iter_mut()
-            .for_each(|v| *v = (*v / weight_sum / correction).sqrt().max(floor));
+        let c = self.config.variance_learning_rate;
+        if c == 1.0 {
+            // The paper's: sigma is replaced by its estimate.
+            std.iter_mut()
+                .for_each(|v| *v = (*v / weight_sum / correction).sqrt().max(floor));
+        } else {
+            // sigma'^2 = (1 - c_v) sigma^2 + c_v s^2 (see `variance_learning_rate`).
+            std.iter_mut().zip(&self.std).for_each(|(v, &s)| {
+                *v = ((1.0 - c) * s * s + c * (*v / weight_sum / correction))
+                    .sqrt()
+                    .max(floor)
+            });
+        }
         std
     }
 }

@@ -96,12 +96,16 @@ impl EpheConfig {
     ///
     /// # Errors
     /// Those of [`EpheConfig::build`]; [`Error::InvalidSetting`] for an adaptive baseline
-    /// or `step_size_control` (diagonal EPHE only) or a C that would sample beyond f64;
+    /// `step_size_control`, `mirrored` or `variance_learning_rate` (diagonal EPHE only) or a C that would sample beyond f64;
     /// [`Error::TooLarge`] when the n x n covariance is too large.
     pub fn build_full(self) -> Result<EpheFull> {
-        if self.baseline.is_some() || self.step_size_control {
+        if self.baseline.is_some()
+            || self.step_size_control
+            || self.mirrored
+            || self.variance_learning_rate != 1.0
+        {
             return Err(Error::InvalidSetting(
-                "the adaptive baseline and step_size_control are for method = \"ephe\" (diagonal); remove them".into(),
+                "the adaptive baseline, step_size_control, mirrored and variance_learning_rate are for method = \"ephe\" (diagonal); remove them".into(),
             ));
         }
         let diagonal = self.clone().build()?;

@@ -248,9 +248,11 @@ impl Defaults {
     }
 }
 
-/// The values to try for a setting's default: null, the booleans, an enum's names.
+/// The values to try for a setting's default: null, the booleans, an enum's names, and the
+/// schema's own `default` (a number serde leaves out when it holds it).
 fn allowed_values(field: &Value) -> Vec<Value> {
     let mut out = vec![Value::Null, Value::Bool(false), Value::Bool(true)];
+    out.extend(field.get("default").cloned());
     if let Some(Value::Array(arms)) = field.get("oneOf") {
         out.extend(arms.iter().filter_map(|a| a.get("const").cloned()));
     }
