@@ -54,3 +54,29 @@ def test_rank_weights_ignore_an_increasing_transform() -> None:
         a.tell(r)
         b.tell(np.exp(5 * r) - 7.0)
     assert a.mean.tobytes() == b.mean.tobytes()
+
+
+def test_mirrored_pairs_and_a_smoothed_variance_from_python() -> None:
+    mean, std = np.array([0.5, -1.0, 2.0]), np.array([1.0, 0.1, 3.0])
+    opt = ephe.EPHE(mean, std, population=6, elite=2, mirrored=True, seed=2)
+    x = opt.ask()
+    # Candidates 2p and 2p + 1 lie on opposite sides of the mean, at the same distance.
+    np.testing.assert_allclose(x[0::2] - mean, mean - x[1::2], rtol=0, atol=1e-12)
+    # With c_v = 1/4 the new variance is 3/4 of the old plus 1/4 of Eq. 9's estimate,
+    # which the paper's rule (c_v = 1) gives from the same candidates and returns.
+    returns = np.array([1.0, 4.0, 6.0, 2.0, 0.5, 3.0])
+    paper = ephe.EPHE(mean, std, population=6, elite=2, mirrored=True, seed=2)
+    smoothed = ephe.EPHE(
+        mean, std, population=6, elite=2, mirrored=True, variance_learning_rate=0.25, seed=2
+    )
+    assert paper.ask().tobytes() == smoothed.ask().tobytes() == x.tobytes()
+    paper.tell(returns)
+    smoothed.tell(returns)
+    assert smoothed.mean.tobytes() == paper.mean.tobytes()
+    np.testing.assert_allclose(smoothed.std**2, 0.75 * std**2 + 0.25 * paper.std**2, rtol=1e-12)
+    assert smoothed.config["variance_learning_rate"] == 0.25
+    assert ephe.from_json(smoothed.to_json()) == smoothed
+    with pytest.raises(ephe.EpheError, match="even"):
+        ephe.EPHE(mean, std, population=5, elite=2, mirrored=True)
+    with pytest.raises(ephe.EpheError, match="variance_learning_rate"):
+        ephe.EPHE(mean, std, variance_learning_rate=0.0)
