@@ -68,8 +68,10 @@ pub trait ParamPolicy {
     fn param_names(&self) -> Vec<String> {
         (0..self.dim()).map(|i| format!("p{i}")).collect()
     }
-    /// Sets the parameters for the following episodes; wrong length or non-finite values
-    /// are errors.
+    /// Sets the parameters for the following episodes.
+    ///
+    /// # Errors
+    /// A parameter vector of the wrong length or with a value that is not finite.
     fn set_params(&mut self, params: &[f64]) -> Result<(), EnvError>;
     /// Clears any internal state at the start of an episode.
     fn reset(&mut self) {}
@@ -110,6 +112,10 @@ pub struct Rollout {
 /// One episode of `policy` with `params` on `env` from `seed`: at most `max_steps` steps
 /// (an environment's own truncation may end it earlier). The return is the sum of the
 /// rewards in step order.
+///
+/// # Errors
+/// What the policy's [`set_params`](ParamPolicy::set_params) refuses (the wrong number of
+/// parameters, a value that is not finite); the episode is not started.
 pub fn rollout<E, P>(
     env: &mut E,
     policy: &mut P,
@@ -148,6 +154,9 @@ where
 
 /// The mean return of `params` over one episode per seed (an evaluation protocol: fixed
 /// seeds give a deterministic score).
+///
+/// # Errors
+/// Those of [`rollout`], before the first episode.
 pub fn evaluate<E, P>(
     env: &mut E,
     policy: &mut P,

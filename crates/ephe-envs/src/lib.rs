@@ -27,6 +27,9 @@
 //! # Ok::<(), ephe_envs::EnvError>(())
 //! ```
 
+// Every public fallible function says how it fails (CI runs clippy with -D warnings).
+#![warn(clippy::missing_errors_doc)]
+
 pub mod batch;
 pub mod cartpole;
 pub mod controller;

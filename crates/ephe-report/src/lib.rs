@@ -17,6 +17,9 @@
 //! and figures (the CLI's paper claims, sweeps and trajectories). [`plot`] draws the
 //! figures, [`stats`] computes the means, standard errors and Wilson intervals.
 
+// Every public fallible function says how it fails (CI runs clippy with -D warnings).
+#![warn(clippy::missing_errors_doc)]
+
 pub mod layout;
 pub mod plot;
 pub mod stats;

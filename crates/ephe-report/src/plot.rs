@@ -78,6 +78,9 @@ pub trait Figure {
         (1100, 600)
     }
     /// Draws on `root`.
+    ///
+    /// # Errors
+    /// What the backend reports while drawing (a font, a file it writes).
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
     where
         DB::ErrorType: 'static;

@@ -15,6 +15,9 @@
 //! run's view), [`catalog`] (the background refresh), [`charts`], [`auth`], [`app`] (the
 //! routes) and the embedded page ([`assets`]).
 
+// Every public fallible function says how it fails (CI runs clippy with -D warnings).
+#![warn(clippy::missing_errors_doc)]
+
 pub mod app;
 pub mod assets;
 pub mod auth;

@@ -38,6 +38,10 @@ impl Task {
     /// One episode per (parameters, seed) pair, as [`Task::episode`] runs them, stepped
     /// [`Task::batch_lanes`] at a time in SIMD lanes (see [`crate::batch`]). Returns and successes agree
     /// with the scalar path to about 1e-12 relative; no trajectory is recorded.
+    ///
+    /// # Errors
+    /// [`EnvError::LengthMismatch`] unless there is one seed per parameter vector; those of
+    /// [`Task::check_params`] for any vector. Nothing is run then.
     pub fn episodes_batch(
         &self,
         params: &[&[f64]],
@@ -57,6 +61,9 @@ impl Task {
     }
 
     /// The evaluation protocol of [`Task::evaluate`], its 10 episodes stepped in SIMD lanes.
+    ///
+    /// # Errors
+    /// Those of [`Task::check_params`].
     pub fn evaluate_batch(&self, params: &[f64]) -> Result<Evaluation, EnvError> {
         self.check_params(params)?;
         let all = vec![params; EVAL_EPISODES];

@@ -92,12 +92,19 @@ impl Task {
     /// pre-step states and not terminated; cart-pole \[P\], all steps run and the final state
     /// in the target region |x|, |theta| <= 0.05; robot \[C\], |phi| < 10 deg in each of the
     /// states x_900 ... x_999.
+    ///
+    /// # Errors
+    /// [`EnvError::ParamCount`] or [`EnvError::NonFiniteParam`] for a parameter vector of the wrong
+    /// length or with a value that is not finite.
     pub fn episode(&self, params: &[f64], seed: u64) -> Result<Episode, EnvError> {
         self.check_params(params)?;
         Ok(self.run(params, seed, Start::Random, false))
     }
 
     /// Like [`episode`](Task::episode), with the trajectory recorded.
+    ///
+    /// # Errors
+    /// Those of [`episode`](Task::episode).
     pub fn episode_recorded(&self, params: &[f64], seed: u64) -> Result<Episode, EnvError> {
         self.check_params(params)?;
         Ok(self.run(params, seed, Start::Random, true))
@@ -105,6 +112,10 @@ impl Task {
 
     /// An episode from a given true state (its length must be the state's), recorded or
     /// not; `seed` drives the noise.
+    ///
+    /// # Errors
+    /// Those of [`episode`](Task::episode); [`EnvError::LengthMismatch`] for a start state
+    /// that does not have one value per state variable.
     pub fn episode_from(
         &self,
         params: &[f64],

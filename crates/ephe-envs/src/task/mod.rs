@@ -146,6 +146,10 @@ impl Task {
     }
 
     /// Checks a parameter vector's length and finiteness.
+    ///
+    /// # Errors
+    /// [`EnvError::ParamCount`] or [`EnvError::NonFiniteParam`] for a parameter vector of the wrong
+    /// length or with a value that is not finite.
     pub fn check_params(&self, params: &[f64]) -> Result<(), EnvError> {
         if params.len() != self.dim() {
             return Err(EnvError::ParamCount {

@@ -41,6 +41,9 @@ impl Task {
     /// cart-pole, noise off, x0_k = -0.45 + 0.1 k, theta0_k = -0.18 + 0.04 ((3k) mod 10);
     /// robot, 10 noisy episodes from the rest state with the fixed noise seeds
     /// `ROBOT_EVAL_SEED + k`.
+    ///
+    /// # Errors
+    /// Those of [`Task::check_params`].
     pub fn evaluate(&self, params: &[f64]) -> Result<Evaluation, EnvError> {
         self.check_params(params)?;
         let episodes: Vec<Episode> = match self {
