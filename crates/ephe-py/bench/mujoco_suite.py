@@ -60,66 +60,59 @@ TASKS: dict[str, Task] = {
 
 #: Each method's flags of ``python -m ephe.gym`` (EPHE's weights are rank there: gymnasium
 #: returns can be negative). ``ars`` takes the task's settings from :data:`TASKS`.
+#: ``ephe_rec`` is the recommendation of issue 13 (unbiased sigma + CSA, from the paper's
+#: tasks); ``ephe_smooth_mirror`` adds mirrored sampling (Brockhoff et al. 2010) and the
+#: smoothed variance of the cross-entropy method (de Boer et al. 2005), c_v = 0.1: the EPHE
+#: of issue 20 for MuJoCo.
+_REC = ["--method", "ephe", "--set", 'sigma_estimate="unbiased"', "--set", "step_size_control=true"]
 METHODS: dict[str, list[str]] = {
     "ephe": ["--method", "ephe"],
-    "ephe_rec": [
-        "--method",
-        "ephe",
-        "--set",
-        'sigma_estimate="unbiased"',
-        "--set",
-        "step_size_control=true",
-    ],
+    "ephe_rec": _REC,
+    "ephe_smooth_mirror": [*_REC, "--set", "variance_learning_rate=0.1", "--set", "mirrored=true"],
     "cmaes": ["--method", "cmaes"],
     "ars": ["--method", "ars"],
-    "restarts": [
-        "--method",
-        "restarts",
-        "--base",
-        "ephe",
-        "--set",
-        'sigma_estimate="unbiased"',
-        "--set",
-        "step_size_control=true",
-        "--restart-set",
-        "patience=50",
-    ],
-}
+    "restarts": ["--method", "restarts", "--base", "ephe", "--set", 'sigma_estimate="unbiased"',
+                 "--set", "step_size_control=true", "--restart-set", "patience=50"],
+}  # fmt: skip
 
 #: EPHE variants tried for issue 20, item 3 (what EPHE needs on Hopper), each the
 #: recommended EPHE (unbiased sigma + CSA) with one change: a std floor (the noisy
 #: cross-entropy method of Szita and Lorincz 2006 adds noise to the variance estimate so
 #: that it cannot collapse; a floor is its constant-noise form), a stronger selection (K 5 of
-#: 20), a larger population (N 40, K 20).
-_REC = METHODS["ephe_rec"]
-METHODS |= {
+#: 20), a larger population (N 40, K 20), the smoothed variance without mirrored sampling.
+#: Not run by default (``--methods`` names them); CONDITIONS.md gives what they did.
+VARIANTS: dict[str, list[str]] = {
     "ephe_floor02": [*_REC, "--set", "std_floor=0.02"],
     "ephe_floor05": [*_REC, "--set", "std_floor=0.05"],
     "ephe_k5": [*_REC, "--elite", "5"],
     "ephe_n40": [*_REC, "--population", "40", "--elite", "20"],
-    # The smoothed variance of the cross-entropy method (de Boer et al. 2005), alone and
-    # with mirrored sampling (Brockhoff et al. 2010).
     "ephe_smooth": [*_REC, "--set", "variance_learning_rate=0.1"],
-    "ephe_smooth_mirror": [*_REC, "--set", "variance_learning_rate=0.1", "--set", "mirrored=true"],
 }
 
+#: Every method the suite knows, by name.
+ALL_METHODS = METHODS | VARIANTS
 
-#: Episodes per generation, to evaluate every method about every 40 training episodes
-#: (CMA-ES: 4 + floor(3 ln dim) is 12 to 15 on these tasks; restarts: its first run).
-POPULATION = {"ephe": 20, "ephe_rec": 20, "cmaes": 14, "restarts": 20, "ephe_floor02": 20,
-              "ephe_floor05": 20, "ephe_k5": 20, "ephe_n40": 40, "ephe_smooth": 20,
-              "ephe_smooth_mirror": 20}  # fmt: skip
+
+def population(task: Task, method: str) -> int:
+    """Episodes per generation: ARS's 2N, the ``--population`` flag, else EPHE's 20 (CMA-ES:
+    4 + floor(3 ln dim) is 12 to 18 on these tasks; 14 stands for it; restarts: its first
+    run)."""
+    if method == "ars":
+        return 2 * task.ars[0]
+    flags = ALL_METHODS[method]
+    if "--population" in flags:
+        return int(flags[flags.index("--population") + 1])
+    return 14 if method == "cmaes" else 20
 
 
 def run_flags(task: Task, method: str, seed: int, budget: int, out: Path) -> list[str]:
     """The command line of one run."""
-    population = 2 * task.ars[0] if method == "ars" else POPULATION[method]
-    every = max(1, round(40 / population))
+    every = max(1, round(40 / population(task, method)))
     flags = ["--env", task.env, "--max-episodes", str(budget), "--seed", str(seed),
              "--eval-every", str(every), "--eval-episodes", "3", "--final-episodes", "10",
              "--success-return", str(task.threshold), "--out", str(out),
              "--no-progress"]  # fmt: skip
-    flags += METHODS[method]
+    flags += ALL_METHODS[method]
     if task.train_reward_offset:
         flags += ["--train-reward-offset", str(task.train_reward_offset)]
     if method == "ars":
@@ -164,7 +157,7 @@ def finished_runs(out: Path) -> dict[tuple[str, str], list[Outcome]]:
     """Every finished run under ``out`` (``<task>/<method>/seed<k>/``), by task and method."""
     outcomes: dict[tuple[str, str], list[Outcome]] = {}
     for env, task in TASKS.items():
-        for method in METHODS:
+        for method in ALL_METHODS:
             for directory in sorted((out / env / method).glob("seed*")):
                 done = read_run(directory, task.threshold)
                 if done is not None:
@@ -213,9 +206,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="run nothing: write the table of the runs already finished")  # fmt: skip
     a = p.parse_args(argv)
     tasks, methods, seeds = a.tasks.split(","), a.methods.split(","), a.seeds.split(",")
+    for kind, names, known in (("task", tasks, TASKS), ("method", methods, ALL_METHODS)):
+        if unknown := [n for n in names if n not in known]:
+            p.error(f"unknown {kind} {', '.join(unknown)}; choose from {', '.join(known)}")
+    if not all(s.isdigit() for s in seeds):
+        p.error(f"--seeds takes non-negative integers separated by commas, got {a.seeds!r}")
     scale = a.budget_scale
     if a.smoke:
-        tasks, methods, seeds, scale = ["Swimmer-v5"], ["ephe_rec", "ars"], ["0"], 0.03
+        tasks, methods, seeds, scale = ["Swimmer-v5"], ["ephe_smooth_mirror", "ars"], ["0"], 0.03
     budgets = {t: max(1, round(TASKS[t].budget * scale)) for t in tasks}
     from ephe.gym._cli import main as gym_main
 
