@@ -1,5 +1,6 @@
 //! Black-box policy search behind one ask/tell interface: EPHE (diagonal and full
-//! covariance), PGPE, finite differences, CMA-ES and restarts of any of them.
+//! covariance), PGPE, finite differences, CMA-ES (and sep-CMA-ES), ARS and restarts of any
+//! of them.
 //!
 //! # How the pieces connect
 //! - A method is configured by a validated, serde-able config ([`EpheConfig`],
