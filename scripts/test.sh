@@ -39,4 +39,5 @@ echo "== pytest crates/ephe-py/tests"
 # The binary cargo test built for the CLI's tests (a separate `cargo build -p ephe-cli`
 # would build it again, with the features of ephe-cli alone).
 test -x "$root/target/release/ephe" || { echo "cargo test left no target/release/ephe" >&2; exit 1; }
-EPHE_BIN="$root/target/release/ephe" "$venv/bin/python" -m pytest -q -rs crates/ephe-py/tests
+# --durations: the slowest tests, so that the loop's time is visible in every run.
+EPHE_BIN="$root/target/release/ephe" "$venv/bin/python" -m pytest -q -rs --durations=12 crates/ephe-py/tests
