@@ -165,6 +165,63 @@ def finished_runs(out: Path) -> dict[tuple[str, str], list[Outcome]]:
     return outcomes
 
 
+def evaluation_curve(directory: Path) -> list[tuple[int, float]]:
+    """A finished run's evaluations of the mean policy: (training episodes, mean return)."""
+    state = ephe.load(directory / "state.json")
+    evaluations = (state.progress or {}).get("evaluations", [])
+    return [
+        (int(e["episodes"]), float(e["mean_return"]))
+        for e in evaluations
+        if e["mean_return"] is not None
+    ]
+
+
+def task_figure(out: Path, env: str) -> Path | None:
+    """``OUT/figures/<task>.svg``: the mean policy's evaluation return against training
+    episodes, each run thin and the mean over a method's runs thick, with ARS's threshold;
+    None when no run of the task has finished or matplotlib is missing."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib is not installed: no figures (pip install matplotlib)", file=sys.stderr)
+        return None
+    plt.rcParams["svg.hashsalt"] = "ephe-mujoco-suite"  # the same bytes for the same runs
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    drawn = 0
+    for i, method in enumerate(ALL_METHODS):
+        runs = [d for d in sorted((out / env / method).glob("seed*")) if (d / "final.csv").exists()]
+        curves = [c for c in (evaluation_curve(d) for d in runs) if c]
+        if not curves:
+            continue
+        colour = f"C{i % 10}"
+        for c in curves:
+            ax.plot([e for e, _ in c], [r for _, r in c], color=colour, alpha=0.25, lw=0.7)
+        # The runs of one method are evaluated at the same episode counts.
+        n = min(len(c) for c in curves)
+        mean = [statistics.mean(c[k][1] for c in curves) for k in range(n)]
+        label = f"{method} ({len(curves)} run{'s' if len(curves) > 1 else ''})"
+        ax.plot([e for e, _ in curves[0][:n]], mean, color=colour, lw=1.8, label=label)
+        drawn += 1
+    if not drawn:
+        plt.close(fig)
+        return None
+    threshold = TASKS[env].threshold
+    ax.axhline(threshold, color="grey", ls="--", lw=1, label=f"ARS threshold {threshold:g}")
+    ax.set(xlabel="training episodes", ylabel="evaluation return of the mean policy", title=env)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    path = out / "figures" / f"{env}.svg"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(path.name + ".partial")
+    fig.savefig(partial, format="svg", metadata={"Date": None}, bbox_inches="tight")
+    plt.close(fig)
+    partial.replace(path)  # atomic: a reader sees the old figure or the new one
+    return path
+
+
 def summary(outcomes: dict[tuple[str, str], list[Outcome]], budgets: dict[str, int]) -> str:
     """The Markdown table of the suite."""
     out = ["# MuJoCo suite: linear policies", "",
@@ -239,7 +296,13 @@ def main(argv: list[str] | None = None) -> int:
         print("no finished run", file=sys.stderr)
         return 1
     budgets = {t: max(1, round(TASKS[t].budget * scale)) for t in {env for env, _ in outcomes}}
+    figures = [f for f in (task_figure(a.out, env) for env in sorted(budgets)) if f is not None]
     text = summary(outcomes, budgets)
+    if figures:
+        text += (
+            "\nFigures (the mean policy's evaluations; each run thin, each method's mean thick): "
+        )
+        text += ", ".join(f"[{f.stem}]({f.relative_to(a.out).as_posix()})" for f in figures) + ".\n"
     (a.out / "README.md").write_text(text, encoding="utf-8")
     print(text)
     return 0
