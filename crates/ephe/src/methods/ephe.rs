@@ -3,7 +3,8 @@
 //! Each generation draws N parameter vectors theta_n ~ N(eta, diag sigma^2), takes their
 //! returns R_n, keeps the K best and sets eta and sigma to reward-weighted averages over
 //! those K (Wang, Uchibe, Doya 2016, Eq. 9 and the algorithm box of section 2.2). There is
-//! no gradient and no learning rate.
+//! no gradient and no learning rate (our extensions add an optional one for the variance,
+//! `variance_learning_rate`, and mirrored sampling).
 //!
 //! ```
 //! use ephe::{EpheConfig, Optimizer};
@@ -313,10 +314,13 @@ impl EpheConfig {
         }
         if self.mirrored && !self.population.is_multiple_of(2) {
             return Err(Error::InvalidSetting(format!(
-                "mirrored sampling draws candidates in pairs, so the population must be even; got {}: set it to {} or {}",
+                "mirrored sampling draws candidates in pairs, so the population must be even; got {}: set it to {}",
                 self.population,
-                self.population - 1,
-                self.population + 1
+                if self.population > 1 {
+                    format!("{} or {}", self.population - 1, self.population + 1)
+                } else {
+                    "2".into()
+                }
             )));
         }
         crate::param::check_sizes(self.population, self.initial_mean.len(), false)?;

@@ -30,8 +30,6 @@ use crate::optimizer::{
     pow2_scale, ranking, unsampleable,
 };
 use crate::param::{Candidates, PerParam, check_mean};
-use crate::seed::{self, Stream};
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 /// The settings of PGPE; [`build`](PgpeConfig::build) validates them.
@@ -225,21 +223,16 @@ impl Pgpe {
     }
 
     /// Symmetric pairs: candidates 2p and 2p+1 are eta + eps_p and eta - eps_p, with
-    /// eps_p ~ N(0, diag sigma^2) from the stream (seed, generation, p).
+    /// eps_p ~ N(0, diag sigma^2) from the stream (seed, generation, p): EPHE's mirrored
+    /// sampler, the same layout and streams.
     fn sample_symmetric(&self, out: &mut Candidates) {
-        let pairs = self.config.population / 2;
-        for p in 0..pairs {
-            let mut rng = seed::rng(
-                self.config.seed,
-                &[Stream::Sample as u64, self.generation, p as u64],
-            );
-            for i in 0..self.mean.len() {
-                let z: f64 = StandardNormal.sample(&mut rng);
-                let eps = self.std[i] * z;
-                out.get_mut(2 * p)[i] = self.mean[i] + eps;
-                out.get_mut(2 * p + 1)[i] = self.mean[i] - eps;
-            }
-        }
+        crate::ephe::sample_mirrored(
+            self.config.seed,
+            self.generation,
+            &self.mean,
+            &self.std,
+            out,
+        );
     }
 
     /// Gradient estimates (grad_eta, grad_sigma) for the given candidates and returns,
