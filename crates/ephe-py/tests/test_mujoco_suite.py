@@ -31,6 +31,10 @@ def test_the_smoke_suite_leaves_whole_records_and_a_table(tmp_path: Path) -> Non
     table = (out / "README.md").read_text(encoding="utf-8")
     assert "| Swimmer-v5 (60 episodes) | ars | 1 |" in table, table
     assert "| Swimmer-v5 (60 episodes) | ephe_smooth_mirror | 1 |" in table, table
+    # The task's figure, linked from the table.
+    figure = out / "figures" / "Swimmer-v5.svg"
+    assert figure.read_text(encoding="utf-8").lstrip().startswith("<?xml"), figure
+    assert "(figures/Swimmer-v5.svg)" in table, table
     # A second call finds both runs finished and runs nothing.
     again = subprocess.run(
         [sys.executable, str(SUITE), "--smoke", "--out", str(out)],
