@@ -139,16 +139,7 @@ def read_run(directory: Path, threshold: float) -> Outcome | None:
     lines = final_csv.read_text(encoding="utf-8").splitlines()
     header = lines[1].split(",")
     row = dict(zip(header, lines[2].split(",")))
-    state = ephe.load(directory / "state.json")
-    evaluations = (state.progress or {}).get("evaluations", [])
-    to = next(
-        (
-            int(e["episodes"])
-            for e in evaluations
-            if e["mean_return"] is not None and e["mean_return"] >= threshold
-        ),
-        None,
-    )
+    to = next((e for e, r in evaluation_curve(directory) if r >= threshold), None)
     timing = json.loads((directory / "timing.json").read_text(encoding="utf-8"))
     return Outcome(float(row["eval_return"]), to, float(timing["seconds"]))
 

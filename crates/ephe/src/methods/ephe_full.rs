@@ -95,8 +95,9 @@ impl EpheConfig {
     /// covariance matrix, starting from C = diag(sigma_0^2).
     ///
     /// # Errors
-    /// Those of [`EpheConfig::build`]; [`Error::InvalidSetting`] for an adaptive baseline
-    /// `step_size_control`, `mirrored` or `variance_learning_rate` (diagonal EPHE only) or a C that would sample beyond f64;
+    /// Those of [`EpheConfig::build`]; [`Error::InvalidSetting`] for an adaptive baseline,
+    /// `step_size_control`, `mirrored` or `variance_learning_rate` (diagonal EPHE only), or
+    /// for a C that would sample beyond f64;
     /// [`Error::TooLarge`] when the n x n covariance is too large.
     pub fn build_full(self) -> Result<EpheFull> {
         if self.baseline.is_some()
