@@ -632,18 +632,17 @@ impl Ephe {
         let floor = self.config.std_floor;
         let correction = estimate.correction(weights, weight_sum);
         let c = self.config.variance_learning_rate;
-        if c == 1.0 {
-            // The paper's: sigma is replaced by its estimate.
-            std.iter_mut()
-                .for_each(|v| *v = (*v / weight_sum / correction).sqrt().max(floor));
-        } else {
+        std.iter_mut().zip(&self.std).for_each(|(v, &s)| {
+            let estimate = *v / weight_sum / correction;
+            // c_v = 1 is the paper's: sigma is replaced by its estimate; otherwise
             // sigma'^2 = (1 - c_v) sigma^2 + c_v s^2 (see `variance_learning_rate`).
-            std.iter_mut().zip(&self.std).for_each(|(v, &s)| {
-                *v = ((1.0 - c) * s * s + c * (*v / weight_sum / correction))
-                    .sqrt()
-                    .max(floor)
-            });
-        }
+            let variance = if c == 1.0 {
+                estimate
+            } else {
+                (1.0 - c) * s * s + c * estimate
+            };
+            *v = variance.sqrt().max(floor);
+        });
         std
     }
 }
