@@ -219,6 +219,11 @@ impl Candidates {
         self.data.chunks_exact_mut(self.dim.max(1))
     }
 
+    /// All values, candidate after candidate (row-major, `len() x dim()`).
+    pub fn as_slice(&self) -> &[f64] {
+        &self.data
+    }
+
     /// All values, candidate after candidate, mutable.
     pub(crate) fn as_mut_slice(&mut self) -> &mut [f64] {
         &mut self.data

@@ -10,6 +10,8 @@ import numpy as np
 
 from ._ephe import EpheError
 
+_FLOAT64 = np.dtype(np.float64)
+
 
 def _first_non_number(values: np.ndarray) -> tuple[int, object] | None:
     """The index and value of the first entry of an object array that is not a real number."""
@@ -26,6 +28,9 @@ def float_vector(value: Any, what: str) -> np.ndarray:
     dtype, non-contiguous views); ``what`` names it in the error messages. NaN and infinity
     pass (the Rust side rejects them with its own message).
     """
+    # The common case (a float64 vector from numpy), before the checks below.
+    if type(value) is np.ndarray and value.dtype is _FLOAT64 and value.ndim == 1:
+        return np.ascontiguousarray(value)
     if isinstance(value, (str, bytes)):
         raise EpheError(f"{what} must be numbers, got the string {value!r}")
     try:

@@ -19,6 +19,13 @@ from . import _ephe
 from ._convert import float_vector, setting
 from ._ephe import EpheError
 
+_new = object.__new__
+
+
+def _set_dict(obj: object, fields: dict[str, Any]) -> None:
+    """Makes ``fields`` the attribute dict of a frozen dataclass instance."""
+    object.__setattr__(obj, "__dict__", fields)
+
 
 @dataclass(frozen=True)
 class Best:
@@ -67,28 +74,16 @@ class Report:
 
     @classmethod
     def _from_dict(cls, d: dict[str, Any]) -> Report:
-        """A report from the dict the native module returns (``best``, the index, and
-        ``best_candidate`` become one :class:`Best`)."""
-        # Filled in place of the frozen dataclasses' __init__ (which sets each field
-        # through object.__setattr__): the same values, 3 us less of every tell.
-        best = object.__new__(Best)
-        best.__dict__.update(
-            value=float(d["max_return"]),
-            params=d["best_candidate"],
-            generation=int(d["generation"]),
-            candidate=int(d["best"]),
-        )
-        report = object.__new__(cls)
-        report.__dict__.update(
-            generation=d["generation"],
-            mean_return=d["mean_return"],
-            max_return=d["max_return"],
-            min_return=d["min_return"],
-            best=best,
-            mean=d["mean"],
-            std=d["std"],
-            details=d["details"],
-        )
+        """A report from the dict the native module returns: laid out as the fields, with
+        ``best`` the dict of a :class:`Best`'s fields. Both dicts become the objects'
+        attribute dicts (in place of the frozen dataclasses' ``__init__``, which sets each
+        field through ``object.__setattr__``: the same values, a few microseconds less of
+        every tell)."""
+        best = _new(Best)
+        _set_dict(best, d["best"])
+        d["best"] = best
+        report = _new(cls)
+        _set_dict(report, d)
         return report
 
 
