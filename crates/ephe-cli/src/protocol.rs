@@ -25,14 +25,22 @@ pub fn load(path: &Path) -> Result<State> {
 
 /// Writes the state atomically and durably (synced before the rename).
 pub fn save(state: &State, path: &Path) -> Result<()> {
-    atomic_write(path, state.to_json()?.as_bytes())
+    atomic_write(path, serialised(state, path)?.as_bytes())
+}
+
+/// The state's text, in a buffer the size of the file it replaces (plus a sixteenth, for
+/// the pending candidates an ask adds).
+fn serialised(state: &State, path: &Path) -> Result<String> {
+    let old = std::fs::metadata(path).map_or(0, |m| m.len());
+    let capacity = usize::try_from(old + old / 16).unwrap_or(0);
+    Ok(state.to_json_with_capacity(capacity)?)
 }
 
 /// Writes the state atomically without the sync, for a change that can be lost without
 /// harm: drawing the pending candidates, which a later ask draws again, bit for bit, from
 /// the previous state.
 pub fn save_redrawable(state: &State, path: &Path) -> Result<()> {
-    atomic_write_fast(path, state.to_json()?.as_bytes())
+    atomic_write_fast(path, serialised(state, path)?.as_bytes())
 }
 
 /// The journal beside a state file.

@@ -184,7 +184,14 @@ pub fn resolve(path: &Path) -> Result<PathBuf> {
 /// [`Error::File`]: a read that failed (with its `kind`), more than `limit` bytes, or text
 /// that is not UTF-8.
 pub fn read_bounded(reader: impl Read, limit: u64, what: &str) -> Result<String> {
-    let mut bytes = Vec::new();
+    read_bounded_sized(reader, limit, what, 0)
+}
+
+/// [`read_bounded`] into a buffer of `expected` bytes to start with (a file's length), so
+/// that a large file is read without growing and copying the buffer.
+fn read_bounded_sized(reader: impl Read, limit: u64, what: &str, expected: u64) -> Result<String> {
+    let capacity = usize::try_from(expected.min(limit).saturating_add(1)).unwrap_or(0);
+    let mut bytes = Vec::with_capacity(capacity);
     reader
         .take(limit + 1)
         .read_to_end(&mut bytes)
@@ -205,7 +212,8 @@ pub fn read_bounded(reader: impl Read, limit: u64, what: &str) -> Result<String>
 pub fn read_file_bounded(path: &Path, limit: u64) -> Result<String> {
     let what = path.display().to_string();
     let file = File::open(path).map_err(|e| io_error(format!("opening {what}"), e))?;
-    read_bounded(file, limit, &what)
+    let expected = file.metadata().map(|m| m.len()).unwrap_or(0);
+    read_bounded_sized(file, limit, &what, expected)
 }
 
 /// The lock file beside a state file.

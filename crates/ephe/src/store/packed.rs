@@ -13,21 +13,24 @@ use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
 use serde::de::Error as _;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use std::borrow::Cow;
 
 #[derive(Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct Packed {
-    lower_f64le_base64: String,
+struct Packed<'a> {
+    /// Borrowed from the text being read where it can be (no copy of a large string).
+    #[serde(borrow)]
+    lower_f64le_base64: Cow<'a, str>,
 }
 
 /// The packed form or a full JSON array, told apart by their first token (serde's
 /// untagged enums would buffer a copy of the whole value first).
-enum Stored {
-    Packed(Packed),
+enum Stored<'a> {
+    Packed(Packed<'a>),
     Full(Vec<f64>),
 }
 
-impl<'de> Deserialize<'de> for Stored {
+impl<'de> Deserialize<'de> for Stored<'de> {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         d.deserialize_any(StoredVisitor)
     }
@@ -36,47 +39,110 @@ impl<'de> Deserialize<'de> for Stored {
 struct StoredVisitor;
 
 impl<'de> serde::de::Visitor<'de> for StoredVisitor {
-    type Value = Stored;
+    type Value = Stored<'de>;
 
     fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
         f.write_str(r#"{"lower_f64le_base64": "..."} or an array of numbers"#)
     }
-    fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<Stored, A::Error> {
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<Stored<'de>, A::Error> {
         Packed::deserialize(serde::de::value::MapAccessDeserializer::new(map)).map(Stored::Packed)
     }
-    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, seq: A) -> Result<Stored, A::Error> {
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, seq: A) -> Result<Stored<'de>, A::Error> {
         Vec::<f64>::deserialize(serde::de::value::SeqAccessDeserializer::new(seq)).map(Stored::Full)
     }
 }
 
+/// Bytes encoded or decoded at a time: a multiple of 3 (so that the base64 of the blocks,
+/// one after the other, is the base64 of the whole: no padding between) and of 8 (whole
+/// doubles). Working block by block, no byte buffer of a whole matrix is made: at 256
+/// parameters that was a megabyte of fresh memory for every save and load of a CMA-ES
+/// state, and fresh pages are most of what a short `ephe ask` or `tell` costs.
+const BLOCK_BYTES: usize = 3 * 8 * 128;
+
+/// The base64 characters of one block.
+const BLOCK_CHARS: usize = BLOCK_BYTES / 3 * 4;
+
 /// The values of `runs` (slices, in order; `count` values in all) as little-endian
 /// doubles in standard base64.
 fn encode<'a>(count: usize, runs: impl Iterator<Item = &'a [f64]>) -> String {
-    // Eight bytes at a time (a byte-by-byte `flat_map` was most of a CMA-ES save).
-    let mut bytes = Vec::with_capacity(8 * count);
+    // Each block straight into its place in the text (`encode_string`, which appends
+    // through a small buffer of its own, was a quarter slower).
+    let mut text = vec![0u8; (8 * count).div_ceil(3) * 4];
+    let mut block = [0u8; BLOCK_BYTES];
+    let (mut filled, mut written) = (0, 0);
+    let mut flush = |block: &[u8], written: &mut usize| {
+        *written += STANDARD
+            .encode_slice(block, &mut text[*written..])
+            .expect("the text is sized for every value");
+    };
     for v in runs.flatten() {
-        bytes.extend_from_slice(&v.to_le_bytes());
+        block[filled..filled + 8].copy_from_slice(&v.to_le_bytes());
+        filled += 8;
+        if filled == BLOCK_BYTES {
+            flush(&block, &mut written);
+            filled = 0;
+        }
     }
-    STANDARD.encode(bytes)
+    flush(&block[..filled], &mut written);
+    debug_assert_eq!(written, text.len());
+    String::from_utf8(text).expect("base64 is ASCII")
+}
+
+/// The number of doubles `text` (standard base64, padded) decodes to, or why it cannot be
+/// a whole number of them; `what` names the values in the message.
+fn decoded_count(text: &str, what: &str) -> Result<usize, String> {
+    let padding = text.bytes().rev().take(2).filter(|&b| b == b'=').count();
+    let bytes = (text.len() / 4 * 3).saturating_sub(padding);
+    if text.len().is_multiple_of(4) && bytes.is_multiple_of(8) {
+        return Ok(bytes / 8);
+    }
+    // Not a whole number of doubles: decoding it whole says whether it is base64 at all
+    // first, in the decoder's own words, as reading it whole always did.
+    match STANDARD.decode(text) {
+        Err(e) => Err(format!("{what} are not base64: {e}")),
+        Ok(bytes) if bytes.len().is_multiple_of(8) => Ok(bytes.len() / 8),
+        Ok(_) => Err(format!("{what} are not a whole number of f64")),
+    }
+}
+
+/// Decodes `text` (little-endian doubles, standard base64) block by block, handing each
+/// value to `each` in order: exactly as strict as decoding it whole (padding only at the
+/// end; the same message for a bad symbol), and refusing a value that is not finite.
+fn decode_each(text: &str, what: &str, mut each: impl FnMut(f64)) -> Result<(), String> {
+    let not_base64 = |e: base64::DecodeError| format!("{what} are not base64: {e}");
+    decoded_count(text, what)?;
+    let mut block = [0u8; BLOCK_BYTES];
+    let chunks = text.as_bytes().chunks(BLOCK_CHARS);
+    let last = chunks.len().saturating_sub(1);
+    for (k, chunk) in chunks.enumerate() {
+        let decoded = match STANDARD.decode_slice(chunk, &mut block) {
+            // Padding inside the text would end a block early.
+            Ok(n) if k == last || n == BLOCK_BYTES => n,
+            // Decoding it whole words the error with its offset in the whole text.
+            _ => {
+                return Err(STANDARD
+                    .decode(text)
+                    .err()
+                    .map_or_else(|| format!("{what} are not base64"), not_base64));
+            }
+        };
+        for c in block[..decoded].chunks_exact(8) {
+            let v = f64::from_le_bytes(c.try_into().expect("chunks of 8"));
+            if !v.is_finite() {
+                return Err(format!("{what} hold {v}"));
+            }
+            each(v);
+        }
+    }
+    Ok(())
 }
 
 /// The finite doubles of `text` (little-endian, standard base64); `what` names them in the
 /// message of what is refused (not base64, not a whole number of doubles, not finite).
 fn decode(text: &str, what: &str) -> Result<Vec<f64>, String> {
-    let bytes = STANDARD
-        .decode(text.as_bytes())
-        .map_err(|e| format!("{what} are not base64: {e}"))?;
-    if !bytes.len().is_multiple_of(8) {
-        return Err(format!("{what} are not a whole number of f64"));
-    }
-    let values: Vec<f64> = bytes
-        .chunks_exact(8)
-        .map(|c| f64::from_le_bytes(c.try_into().expect("chunks of 8")))
-        .collect();
-    match values.iter().find(|v| !v.is_finite()) {
-        Some(v) => Err(format!("{what} hold {v}")),
-        None => Ok(values),
-    }
+    let mut values = Vec::with_capacity(decoded_count(text, what)?);
+    decode_each(text, what, |v| values.push(v))?;
+    Ok(values)
 }
 
 /// The side n of a square matrix of `len` values, if `len` is a square.
@@ -94,7 +160,7 @@ pub fn serialize<S: Serializer>(m: &[f64], s: S) -> Result<S::Ok, S::Error> {
     let n = side(m.len()).ok_or_else(|| serde::ser::Error::custom("matrix is not square"))?;
     let lower = (0..n).map(|i| &m[i * n..=i * n + i]);
     Packed {
-        lower_f64le_base64: encode(n * (n + 1) / 2, lower),
+        lower_f64le_base64: encode(n * (n + 1) / 2, lower).into(),
     }
     .serialize(s)
 }
@@ -109,9 +175,9 @@ pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error
         Stored::Full(values) => return Ok(values),
         Stored::Packed(p) => p,
     };
-    let values = decode(&packed.lower_f64le_base64, "the packed matrix's values")
-        .map_err(D::Error::custom)?;
-    let count = values.len();
+    let text = &packed.lower_f64le_base64;
+    let what = "the packed matrix's values";
+    let count = decoded_count(text, what).map_err(D::Error::custom)?;
     // count = n(n+1)/2  <=>  n = (sqrt(8 count + 1) - 1) / 2.
     let n = ((((8 * count + 1) as f64).sqrt() - 1.0) / 2.0).round() as usize;
     if n * (n + 1) / 2 != count {
@@ -119,15 +185,19 @@ pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error
             "the packed matrix holds {count} values, not a triangle n(n+1)/2"
         )));
     }
+    // The lower triangle straight into the matrix, row by row, then mirrored.
     let mut m = vec![0.0; n * n];
-    let mut k = 0;
-    for i in 0..n {
-        for j in 0..=i {
-            m[i * n + j] = values[k];
-            m[j * n + i] = values[k];
-            k += 1;
+    let (mut i, mut j) = (0, 0);
+    decode_each(text, what, |v| {
+        m[i * n + j] = v;
+        if j == i {
+            (i, j) = (i + 1, 0);
+        } else {
+            j += 1;
         }
-    }
+    })
+    .map_err(D::Error::custom)?;
+    crate::linalg::mirror_rows(&mut m, n);
     Ok(m)
 }
 
@@ -159,6 +229,30 @@ mod tests {
         assert_eq!(back, h);
         let full: Holder = serde_json::from_value(serde_json::json!({ "m": m })).unwrap();
         assert_eq!(full, h);
+    }
+
+    #[test]
+    fn blocks_join_into_the_whole_base64() {
+        // Lengths on both sides of a block (384 doubles), and several blocks.
+        for count in [0, 1, 3, 383, 384, 385, 768, 1000] {
+            let values: Vec<f64> = (0..count).map(|i| (i as f64).sin() * 1e3).collect();
+            let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+            let whole = base64::Engine::encode(&super::STANDARD, &bytes);
+            assert_eq!(super::encode(count, std::iter::once(&values[..])), whole);
+            let back = super::decode(&whole, "v").unwrap();
+            assert_eq!(back.len(), count);
+            assert!(
+                back.iter()
+                    .zip(&values)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+        }
+        // Padding where a block ends, inside the text, is refused as decoding whole does.
+        let block = "A".repeat(super::BLOCK_CHARS - 4) + "AA==";
+        let text = block + &"A".repeat(8);
+        assert!(base64::Engine::decode(&super::STANDARD, &text).is_err());
+        let e = super::decode(&text, "v").unwrap_err();
+        assert!(e.contains("not base64"), "{e}");
     }
 
     #[test]
@@ -212,8 +306,10 @@ pub mod dense {
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
-    struct Dense {
-        f64le_base64: String,
+    struct Dense<'a> {
+        /// Borrowed from the text being read where it can be.
+        #[serde(borrow)]
+        f64le_base64: std::borrow::Cow<'a, str>,
     }
 
     /// Writes `values` packed.
@@ -222,7 +318,7 @@ pub mod dense {
     /// Only the serializer's own.
     pub fn serialize<S: Serializer>(values: &[f64], s: S) -> Result<S::Ok, S::Error> {
         Dense {
-            f64le_base64: super::encode(values.len(), std::iter::once(values)),
+            f64le_base64: super::encode(values.len(), std::iter::once(values)).into(),
         }
         .serialize(s)
     }

@@ -105,7 +105,11 @@ pub struct State {
     pub progress: Option<Progress>,
     /// The objective's own state, as the front end that ran it wrote it (the gymnasium
     /// adapter's observation normaliser): opaque JSON that ephe stores and hands back.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "crate::strict_json::optional"
+    )]
     pub objective: Option<Value>,
 }
 
@@ -135,6 +139,23 @@ impl State {
     /// unknown key or another format; [`Error::InvalidState`] for an optimizer, a config, a
     /// best episode or a progress record that do not fit together.
     pub fn from_json(text: &str) -> Result<State> {
+        // A file of this format straight from the text, with no `Value` tree between (a
+        // CMA-ES state of 256 parameters is a megabyte, and `ephe ask` and `tell` read it
+        // every time). It is as strict as the path below: every object in it is a struct,
+        // whose derived reader refuses a key given twice, or the strictly read objective.
+        // Anything else (an older format, an error to word) takes the path below.
+        if let Ok(state) = serde_json::from_str::<State>(text)
+            && state.format == FORMAT
+        {
+            state.validate()?;
+            return Ok(state);
+        }
+        Self::from_json_tree(text)
+    }
+
+    /// [`State::from_json`] through a strictly read `Value` tree, upgraded from an older
+    /// format where needed.
+    fn from_json_tree(text: &str) -> Result<State> {
         let mut value: Value =
             crate::strict_json::parse(text).map_err(|e| Error::NotAStateFile(e.to_string()))?;
         upgrade(&mut value);
@@ -219,10 +240,22 @@ impl State {
     /// [`Error::InvalidState`] if a value cannot be written as JSON (a non-finite number in
     /// the objective's state).
     pub fn to_json(&self) -> Result<String> {
-        let mut text = serde_json::to_string(self)
+        self.to_json_with_capacity(0)
+    }
+
+    /// [`State::to_json`] into a buffer of `capacity` bytes to start with: the size of the
+    /// file it replaces is a good guess, and a megabyte-sized state (CMA-ES at 256
+    /// parameters) is then written without growing and copying the buffer nine times.
+    ///
+    /// # Errors
+    /// As [`State::to_json`].
+    pub fn to_json_with_capacity(&self, capacity: usize) -> Result<String> {
+        let mut text = Vec::with_capacity(capacity);
+        serde_json::to_writer(&mut text, self)
             .map_err(|e| Error::InvalidState(format!("cannot serialise the state: {e}")))?;
-        text.push('\n');
-        Ok(text)
+        text.push(b'\n');
+        String::from_utf8(text)
+            .map_err(|e| Error::InvalidState(format!("cannot serialise the state: {e}")))
     }
 
     /// The episode seed of candidate `id` of `generation`, attempt `attempt` (0 first; an
@@ -526,6 +559,59 @@ mod tests {
             let best = run.best.as_ref().unwrap();
             assert_eq!(best.ret, lowest);
             assert_eq!(best.params.iter().map(|v| v * v).sum::<f64>(), best.ret);
+        }
+    }
+
+    /// The direct read of a current state file gives the state the strict tree gives, for
+    /// every method, a pending ask and an objective's state included; and what the tree
+    /// refuses (a key given twice, in a struct or in the objective's opaque JSON), the
+    /// direct read refuses too.
+    #[test]
+    fn the_direct_read_is_the_strict_tree_read() {
+        let mean = || vec![0.5; 6];
+        let ephe = || MethodConfig::Ephe(crate::EpheConfig::new(mean(), 0.3));
+        let configs = [
+            ephe(),
+            MethodConfig::EpheFull(crate::EpheConfig::new(mean(), 0.3)),
+            MethodConfig::Pgpe(
+                crate::PgpeConfig::new(mean(), 0.3)
+                    .learning_rate_mean(0.1)
+                    .learning_rate_std(0.05),
+            ),
+            MethodConfig::Fd(crate::FdConfig::new(mean(), 0.3, 0.01)),
+            MethodConfig::Cmaes(crate::CmaesConfig::new(mean(), 0.3)),
+            MethodConfig::Ars(crate::ars::ArsConfig::new(mean())),
+            MethodConfig::Restarts(crate::restart::RestartsConfig::plain(ephe())),
+        ];
+        assert_eq!(configs.len(), crate::methods().len(), "every method");
+        for (k, config) in configs.into_iter().enumerate() {
+            let name = config.name();
+            let mut run = State::new(config, 5).unwrap();
+            for g in 0..3 {
+                let n = run.ask().candidates.len();
+                let returns: Vec<f64> = (0..n).map(|i| 1.0 + ((i * 7 + g) % n) as f64).collect();
+                run.tell(&returns).unwrap();
+            }
+            run.ask();
+            run.objective = Some(serde_json::json!({"normaliser": {"mean": [k, 0.5]}}));
+            let text = run.to_json().unwrap();
+            let direct = State::from_json(&text).unwrap();
+            assert_eq!(direct, State::from_json_tree(&text).unwrap(), "{name}");
+            assert_eq!(direct, run, "{name}");
+            assert_eq!(direct.to_json().unwrap(), text, "{name}");
+            for twice in [
+                text.replacen(
+                    "\"episode_seed\":5",
+                    "\"episode_seed\":5,\"episode_seed\":5",
+                    1,
+                ),
+                text.replacen("\"mean\":[", "\"mean\":[0],\"mean\":[", 1),
+                text.replacen("\"normaliser\":{", "\"normaliser\":{\"mean\":[],", 1),
+            ] {
+                assert_ne!(twice, text);
+                let e = State::from_json(&twice).unwrap_err().to_string();
+                assert!(e.contains("given twice"), "{name}: {e}");
+            }
         }
     }
 

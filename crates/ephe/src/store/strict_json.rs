@@ -18,6 +18,16 @@ pub fn parse(text: &str) -> Result<Value, serde_json::Error> {
     Ok(value)
 }
 
+/// An optional JSON value deserialised with the duplicate check: for a `Value` field of a
+/// type that is read straight from the text (`#[serde(deserialize_with = ...)]`), where
+/// serde_json's own `Value` would keep the last of two equal keys.
+///
+/// # Errors
+/// The deserializer's, or the duplicate key's (as [`parse`] words it).
+pub fn optional<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Value>, D::Error> {
+    Option::<Strict>::deserialize(d).map(|v| v.map(|Strict(v)| v))
+}
+
 /// A JSON value deserialised with the duplicate check.
 struct Strict(Value);
 
@@ -93,6 +103,27 @@ mod tests {
             "{e}"
         );
         assert!(parse(r#"{"a": 1, "a": 1}"#).is_err());
+    }
+
+    #[test]
+    fn an_optional_field_is_read_strictly() {
+        #[derive(serde::Deserialize, Debug)]
+        struct Holder {
+            #[serde(default, deserialize_with = "optional")]
+            value: Option<Value>,
+        }
+        let read = |t: &str| serde_json::from_str::<Holder>(t);
+        assert_eq!(read(r#"{}"#).unwrap().value, None);
+        assert_eq!(read(r#"{"value": null}"#).unwrap().value, None);
+        assert_eq!(
+            read(r#"{"value": {"a": [1]}}"#).unwrap().value,
+            Some(serde_json::json!({"a": [1]}))
+        );
+        let e = read(r#"{"value": {"a": 1, "a": 2}}"#).unwrap_err();
+        assert!(
+            e.to_string().contains("the key \"a\" is given twice"),
+            "{e}"
+        );
     }
 
     #[test]
