@@ -80,11 +80,29 @@ impl Journal {
             text.push_str(&serde_json::to_string(r)?);
             text.push('\n');
         }
+        self.append_lines(&text)
+    }
+
+    /// Appends JSON lines already written (each ending in a newline) in one write, and
+    /// flushes them.
+    pub fn append_lines(&mut self, lines: &str) -> Result<()> {
         self.file
-            .write_all(text.as_bytes())
+            .write_all(lines.as_bytes())
             .and_then(|()| self.file.flush())
             .context("appending to the journal")
     }
+}
+
+/// The journal record of one evaluated candidate: its episode seed, parameters and return.
+/// The fields are in the order of their names, as the JSON objects of the other records.
+#[derive(serde::Serialize)]
+struct Evaluated<'a> {
+    generation: u64,
+    id: usize,
+    params: &'a [f64],
+    #[serde(rename = "return")]
+    ret: f64,
+    seed: u64,
 }
 
 /// The journal record that marks generation `report.generation` as told: written after
@@ -165,28 +183,27 @@ pub fn tell_command(state_path: &Path, returns_text: &str) -> Result<Report> {
             state_path.display()
         );
     };
-    let params = pending.to_vecs();
-    let returns = parse_returns(returns_text, generation, params.len())?;
+    let returns = parse_returns(returns_text, generation, pending.len())?;
+    // The candidates' records, written while they are still pending (no copy of them).
+    let mut lines = String::new();
+    for (id, (params, &ret)) in pending.iter().zip(&returns).enumerate() {
+        let record = Evaluated {
+            generation,
+            id,
+            params,
+            ret,
+            seed: state.episode_seed(generation, id, 0),
+        };
+        lines.push_str(&serde_json::to_string(&record)?);
+        lines.push('\n');
+    }
     let report = state.tell(&returns)?;
-    let mut records: Vec<Value> = returns
-        .iter()
-        .zip(&params)
-        .enumerate()
-        .map(|(id, (ret, p))| {
-            serde_json::json!({
-                "generation": generation,
-                "id": id,
-                "seed": state.episode_seed(generation, id, 0),
-                "params": p,
-                "return": ret,
-            })
-        })
-        .collect();
-    records.push(told_record(&report));
+    lines.push_str(&serde_json::to_string(&told_record(&report))?);
+    lines.push('\n');
     crate::io::print_line(&serde_json::to_string_pretty(&report)?)?;
     save(&state, state_path)?;
     Journal::open(state_path)
-        .and_then(|mut j| j.append_all(&records))
+        .and_then(|mut j| j.append_lines(&lines))
         .with_context(|| {
             format!(
                 "generation {generation} was told and saved in {}, but its journal records could not be written",
