@@ -206,14 +206,11 @@ pub(crate) fn report_dict<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'p
 }
 
 /// Whether an ask or a tell of `optimizer` is long enough to be run without the GIL (so that
-/// other Python threads run meanwhile): a full covariance (O(n^2) per candidate and an
-/// O(n^3) factorisation) from 64 parameters, or at least 65,536 candidate values. Below
-/// that the work takes tens of microseconds, less than handing the GIL over and back.
+/// other Python threads run meanwhile): the method's own estimate of its work
+/// ([`Optimizer::work_estimate`]) at least 65,536 operations. Below that the work takes
+/// tens of microseconds, less than handing the GIL over and back.
 fn long_work(optimizer: &ephe::AnyOptimizer) -> bool {
-    use ephe::Optimizer;
-    let (dim, population) = (optimizer.dim(), optimizer.population());
-    let full = matches!(optimizer.name(), "cmaes" | "ephe_full" | "restarts");
-    (full && dim >= ephe::linalg::FAER_FROM) || dim * population >= 1 << 16
+    optimizer.work_estimate() >= f64::from(1 << 16)
 }
 
 /// A state file's error (not a state, an inconsistent one) as its Python class and

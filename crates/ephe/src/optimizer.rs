@@ -44,6 +44,14 @@ pub trait Optimizer {
     fn condition_number(&self) -> Option<f64> {
         None
     }
+    /// About how many floating-point operations one ask and tell take: an order of
+    /// magnitude, for a caller deciding whether the work is long enough to hand to another
+    /// thread (the Python binding releases the GIL above 65,536). By default a few per
+    /// candidate value, N x dim; a full covariance costs O(n^2) per candidate and its
+    /// factorisation O(n^3).
+    fn work_estimate(&self) -> f64 {
+        (self.population() * self.dim()) as f64
+    }
 }
 
 /// Summary statistics of one generation's returns.

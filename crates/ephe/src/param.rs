@@ -84,31 +84,6 @@ pub(crate) fn check_mean(name: &'static str, mean: &[f64]) -> Result<()> {
     Ok(())
 }
 
-/// The setters every method's config has, for its `seed`, `minimize` and `bounds` fields
-/// (one definition instead of four).
-macro_rules! common_setters {
-    () => {
-        /// Sets the seed of the sampling streams (default 0).
-        pub fn seed(mut self, seed: u64) -> Self {
-            self.seed = seed;
-            self
-        }
-
-        /// Tell costs (minimised) instead of returns (maximised).
-        pub fn minimize(mut self, minimize: bool) -> Self {
-            self.minimize = minimize;
-            self
-        }
-
-        /// Keeps every candidate in the box (see [`crate::bounds`]).
-        pub fn bounds(mut self, bounds: crate::bounds::Bounds) -> Self {
-            self.bounds = Some(bounds);
-            self
-        }
-    };
-}
-pub(crate) use common_setters;
-
 /// The largest population accepted (candidates per generation).
 pub const MAX_POPULATION: usize = 1 << 20;
 

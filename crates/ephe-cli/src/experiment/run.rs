@@ -172,7 +172,7 @@ fn row_of(
     iteration: u64,
     report: &Report,
     evaluation: Option<&ephe::runner::Evaluation>,
-    fd_std: Option<f64>,
+    spread_std: Option<f64>,
 ) -> Result<Row> {
     let Some(evaluation) = evaluation else {
         bail!("iteration {iteration} has no evaluation of the mean");
@@ -184,7 +184,7 @@ fn row_of(
             max_return: report.returns.max,
             min_return: report.returns.min,
             eval_return,
-            mean_std: Some(fd_std.unwrap_or_else(|| report.mean_std())),
+            mean_std: Some(spread_std.unwrap_or_else(|| report.mean_std())),
             diverged: false,
         },
         None => diverged_row(iteration),
@@ -237,7 +237,7 @@ impl Job {
         (m, r): (usize, usize),
         config: &MethodConfig,
         episode_seed: u64,
-        fd_std: Option<f64>,
+        spread_std: Option<f64>,
     ) -> Result<Job> {
         let path = &files.state;
         let text = crate::io::read_file_bounded(path, crate::io::MAX_STATE_BYTES)?;
@@ -315,7 +315,7 @@ impl Job {
                 rows.len() as u64 + 1,
                 &entry.report,
                 entry.evaluation.as_ref(),
-                fd_std,
+                spread_std,
             )?);
             kept += line.len();
         }
@@ -393,7 +393,7 @@ fn run_job(
     progress: &ProgressBar,
 ) -> Result<Option<RunResult>> {
     let config = spec.method_config(m, r)?;
-    let fd_std = fd_perturbation_std(&config, spec.task.dim())?;
+    let spread_std = config.spread_std(spec.task.dim())?;
     let files = control
         .checkpoint_dir
         .as_ref()
@@ -403,7 +403,7 @@ fn run_job(
         .as_ref()
         .filter(|f| control.resume && f.state.exists())
     {
-        Some(f) => Job::load(f, (m, r), &config, episode_root, fd_std)?,
+        Some(f) => Job::load(f, (m, r), &config, episode_root, spread_std)?,
         None => Job::new(config, episode_root, files.as_ref())?,
     };
     let iterations = spec.iterations;
@@ -433,7 +433,7 @@ fn run_job(
                 .evaluations
                 .last()
                 .filter(|e| e.generation == p.generations);
-            let row = row_of(iteration, report, evaluation, fd_std)
+            let row = row_of(iteration, report, evaluation, spread_std)
                 .map_err(|e| OptError::Observer(format!("{e:#}")))?;
             let control = if row.diverged {
                 diverged_at = Some(iteration);
@@ -516,15 +516,4 @@ fn diverged_row(iteration: u64) -> Row {
         mean_std: None,
         diverged: true,
     }
-}
-
-/// FD has no std; report that of its perturbations, U(-b, b) having std b / sqrt(3).
-fn fd_perturbation_std(config: &MethodConfig, dim: usize) -> Result<Option<f64>> {
-    Ok(match config {
-        MethodConfig::Fd(c) => {
-            let b = c.perturbation.positive("perturbation", dim)?;
-            Some(b.iter().sum::<f64>() / dim as f64 / 3f64.sqrt())
-        }
-        _ => None,
-    })
 }

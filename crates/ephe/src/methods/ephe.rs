@@ -271,7 +271,7 @@ impl EpheConfig {
         self
     }
 
-    crate::param::common_setters!();
+    crate::registry::common_setters!();
 
     /// Checks every setting and builds the optimizer. The built optimizer passes the
     /// same checks as a loaded one ([`Ephe::validate`]), so whatever is built can be saved

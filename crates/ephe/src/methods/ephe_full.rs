@@ -293,6 +293,13 @@ impl Optimizer for EpheFull {
         Some(&self.std)
     }
 
+    /// The sampling and the covariance update, about 2 N n^2, and the Cholesky factor of
+    /// every tell, n^3 / 3.
+    fn work_estimate(&self) -> f64 {
+        let (n, population) = (self.dim() as f64, self.population() as f64);
+        2.0 * population * n * n + n.powi(3) / 3.0
+    }
+
     /// theta_n = eta + L z_n, z_n ~ N(0, I) from the stream (seed, generation, n), L L' = C.
     fn ask(&mut self) -> &Candidates {
         let st = &mut self.state;

@@ -88,7 +88,7 @@ impl FdConfig {
         self
     }
 
-    crate::param::common_setters!();
+    crate::registry::common_setters!();
 
     /// Checks every setting and builds the optimizer. The built optimizer passes the
     /// same checks as a loaded one ([`FiniteDifference::validate`]), so whatever is built can be saved
@@ -343,6 +343,11 @@ impl crate::registry::Settings for FdConfig {
     crate::registry::common_settings!();
     fn spread_is_fixed(&self) -> bool {
         true
+    }
+    /// The perturbations' std, U(-b_i, b_i) having std b_i / sqrt(3), averaged.
+    fn spread_std(&self, dim: usize) -> Result<Option<f64>> {
+        let b = self.perturbation.positive("perturbation", dim)?;
+        Ok(Some(b.iter().sum::<f64>() / dim as f64 / 3f64.sqrt()))
     }
     fn scale_std(&mut self, factor: f64) {
         self.perturbation = self.perturbation.scaled(factor);

@@ -167,6 +167,7 @@ trait SettingsView {
     fn set_initial_mean(&mut self, mean: Vec<f64>);
     fn needs_positive_returns(&self) -> bool;
     fn spread_is_fixed(&self) -> bool;
+    fn spread_std(&self, dim: usize) -> Result<Option<f64>>;
 }
 
 impl<S: Settings> SettingsView for S {
@@ -193,6 +194,9 @@ impl<S: Settings> SettingsView for S {
     }
     fn spread_is_fixed(&self) -> bool {
         Settings::spread_is_fixed(self)
+    }
+    fn spread_std(&self, dim: usize) -> Result<Option<f64>> {
+        Settings::spread_std(self, dim)
     }
 }
 
@@ -242,6 +246,16 @@ impl MethodConfig {
     pub fn spread_is_fixed(&self) -> bool {
         self.settings().spread_is_fixed()
     }
+
+    /// The mean std of the candidates' spread for a method whose reports carry no std
+    /// (finite differences: U(-b_i, b_i) has std b_i / sqrt(3)), over `dim` parameters;
+    /// None for the others.
+    ///
+    /// # Errors
+    /// The config's error for a spread it would refuse.
+    pub fn spread_std(&self, dim: usize) -> Result<Option<f64>> {
+        self.settings().spread_std(dim)
+    }
 }
 
 impl Optimizer for AnyOptimizer {
@@ -274,5 +288,42 @@ impl Optimizer for AnyOptimizer {
     }
     fn condition_number(&self) -> Option<f64> {
         self.inner().condition_number()
+    }
+    fn work_estimate(&self) -> f64 {
+        self.inner().work_estimate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::{CmaesConfig, EpheConfig, MethodConfig, Optimizer};
+
+    /// The work estimates order the methods as their costs do: a diagonal method's is its
+    /// candidate values, a full covariance's grows with n^2 per candidate and n^3.
+    #[test]
+    fn work_estimates_follow_the_covariance() {
+        let estimate = |c: MethodConfig| c.build().unwrap().work_estimate();
+        let ephe = estimate(MethodConfig::Ephe(EpheConfig::new(vec![0.0; 256], 1.0)));
+        assert_eq!(ephe, 256.0 * 20.0);
+        let sep = estimate(MethodConfig::Cmaes(
+            CmaesConfig::new(vec![0.0; 256], 1.0)
+                .population(20)
+                .diagonal(true),
+        ));
+        assert_eq!(sep, 256.0 * 20.0);
+        let full = |n: usize| {
+            estimate(MethodConfig::Cmaes(
+                CmaesConfig::new(vec![0.0; n], 1.0).population(20),
+            ))
+        };
+        let full_ephe =
+            |n: usize| estimate(MethodConfig::EpheFull(EpheConfig::new(vec![0.0; n], 1.0)));
+        for n in [16, 64, 256] {
+            assert!(full(n) > 2.0 * 20.0 * (n * n) as f64, "{n}");
+            assert!(full_ephe(n) > full_ephe(n / 2) * 4.0, "{n}");
+        }
+        // Where the Python binding releases the GIL (65,536): the 64-parameter full
+        // methods, not a diagonal one of 256 x 20 values.
+        assert!(full(64) >= 65536.0 && full_ephe(64) >= 65536.0 && ephe < 65536.0);
     }
 }

@@ -118,7 +118,7 @@ impl PgpeConfig {
         self
     }
 
-    crate::param::common_setters!();
+    crate::registry::common_setters!();
 
     /// Checks every setting and builds the optimizer. The built optimizer passes the
     /// same checks as a loaded one ([`Pgpe::validate`]), so whatever is built can be saved

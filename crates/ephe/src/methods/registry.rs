@@ -48,6 +48,16 @@ pub trait Settings: Clone + Serialize + DeserializeOwned + JsonSchema {
     fn spread_is_fixed(&self) -> bool {
         false
     }
+    /// The mean std of the candidates' spread around the mean, for a method whose
+    /// reports carry no std (finite differences), over `dim` parameters; None for the
+    /// others, whose reports say it.
+    ///
+    /// # Errors
+    /// The config's error for a spread it would refuse (a perturbation that is not
+    /// positive, or of another length than `dim`).
+    fn spread_std(&self, _dim: usize) -> Result<Option<f64>> {
+        Ok(None)
+    }
 }
 
 /// A method: an optimizer built from a config, with the names and docs the front ends show.
@@ -351,3 +361,28 @@ macro_rules! common_settings {
     };
 }
 pub(crate) use common_settings;
+
+/// The setters every method's config has, for its `seed`, `minimize` and `bounds` fields
+/// (one definition instead of four).
+macro_rules! common_setters {
+    () => {
+        /// Sets the seed of the sampling streams (default 0).
+        pub fn seed(mut self, seed: u64) -> Self {
+            self.seed = seed;
+            self
+        }
+
+        /// Tell costs (minimised) instead of returns (maximised).
+        pub fn minimize(mut self, minimize: bool) -> Self {
+            self.minimize = minimize;
+            self
+        }
+
+        /// Keeps every candidate in the box (see [`crate::bounds`]).
+        pub fn bounds(mut self, bounds: crate::bounds::Bounds) -> Self {
+            self.bounds = Some(bounds);
+            self
+        }
+    };
+}
+pub(crate) use common_setters;

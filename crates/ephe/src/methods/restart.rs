@@ -604,6 +604,11 @@ impl Optimizer for Restarts {
         self.current.condition_number()
     }
 
+    /// The current run's whole generation (a batch's tell may complete it).
+    fn work_estimate(&self) -> f64 {
+        self.current.work_estimate()
+    }
+
     /// Stores the batch's returns; after the generation's last batch, tells them to the
     /// current run and restarts it when a trigger fires. Each batch is checked by the base
     /// method's rules when it is told, so an error names a return of this batch, which can

@@ -31,8 +31,8 @@ mod stop;
 pub use legacy::{RunOptions, generation, generation_batched, run};
 pub use objective::{Batched, EvalContext, Objective, Outcome, Parallel, Sequential};
 pub use observer::{Checkpoint, Checkpointer, Control, Csv, JsonLines, Observer};
-pub use progress::{Evaluation, LastGeneration, Progress};
-pub use stop::{StopReason, StopRules, TOL_FUN_HISTORY};
+pub use progress::{Evaluation, LastGeneration, Progress, TOL_FUN_HISTORY};
+pub use stop::{StopReason, StopRules};
 
 use crate::error::{Error, Result};
 use crate::optimizer::{Optimizer, Report};

@@ -8,6 +8,10 @@ use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
+/// Generations of best returns that [`StopRules::tol_fun`](super::StopRules::tol_fun) looks back over
+/// (the progress keeps that many in `recent_best`).
+pub const TOL_FUN_HISTORY: usize = 10;
+
 /// The figures of a generation's report that the stop rules read.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -181,14 +185,14 @@ impl Progress {
             return bad("the best return and its parameters must be finite and given together once a generation is told".into());
         }
         if self.recent_best.len() as u64 > self.generations
-            || self.recent_best.len() > super::stop::TOL_FUN_HISTORY
+            || self.recent_best.len() > TOL_FUN_HISTORY
             || self.recent_best.iter().any(|v| !v.is_finite())
         {
             return bad(format!(
                 "the history of best returns holds {} values for {} generations (at most {})",
                 self.recent_best.len(),
                 self.generations,
-                super::stop::TOL_FUN_HISTORY
+                TOL_FUN_HISTORY
             ));
         }
         if let Some(l) = &self.last
@@ -245,7 +249,7 @@ impl Progress {
         }
         self.last = Some(LastGeneration::of(report));
         self.recent_best.push_back(report.returns.max);
-        if self.recent_best.len() > super::stop::TOL_FUN_HISTORY {
+        if self.recent_best.len() > TOL_FUN_HISTORY {
             self.recent_best.pop_front();
         }
     }

@@ -4,7 +4,7 @@
 //! Every rule is off unless set. They are checked in the order of the fields below, and the
 //! first that holds ends the run.
 
-use super::progress::{LastGeneration, Progress};
+use super::progress::{LastGeneration, Progress, TOL_FUN_HISTORY};
 use crate::optimizer::Optimizer;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
@@ -91,9 +91,6 @@ pub struct StopRules {
     /// above this (pycma's default: 1e14).
     pub max_condition: Option<f64>,
 }
-
-/// Generations of best returns that [`StopRules::tol_fun`] looks back over.
-pub const TOL_FUN_HISTORY: usize = 10;
 
 /// Seconds as an optional float in serde.
 mod opt_seconds {

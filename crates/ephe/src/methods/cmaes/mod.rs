@@ -169,7 +169,7 @@ impl CmaesConfig {
         self
     }
 
-    crate::param::common_setters!();
+    crate::registry::common_setters!();
 
     /// lambda: the configured population or the tutorial's default.
     pub fn lambda(&self) -> usize {
@@ -1119,6 +1119,18 @@ impl Optimizer for Cmaes {
     }
 
     /// (max D / min D)^2 of the current C = B D^2 B' (computed afresh, not the lazy B and D).
+    /// sep-CMA-ES: lambda n. Full: the sampling and the rank-mu update, about 2 lambda n^2,
+    /// and the eigendecomposition, about 10 n^3, once every `decomposition_gap`
+    /// generations.
+    fn work_estimate(&self) -> f64 {
+        let (n, lambda) = (self.state.mean.len() as f64, self.population() as f64);
+        if self.state.config.diagonal {
+            lambda * n
+        } else {
+            2.0 * lambda * n * n + 10.0 * n.powi(3) / self.params.decomposition_gap.max(1.0)
+        }
+    }
+
     fn condition_number(&self) -> Option<f64> {
         let n = self.state.mean.len();
         let (lo, hi) = if self.state.config.diagonal {
