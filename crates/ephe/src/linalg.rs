@@ -21,24 +21,40 @@ pub const FAER_FROM: usize = 64;
 /// The lower Cholesky factor L (row-major, zeros above the diagonal) of the symmetric
 /// n x n matrix `m`, or None if it is not positive definite.
 pub(crate) fn cholesky_lower(m: &[f64], n: usize) -> Option<Vec<f64>> {
-    let mut out = vec![0.0; n * n];
+    let mut out = Vec::new();
+    cholesky_lower_into(m, n, &mut out).then_some(out)
+}
+
+/// [`cholesky_lower`] into `out` (resized to n x n, its allocation reused), for a caller
+/// that factors again and again (a ridge search): true when `m` is positive definite;
+/// otherwise `out` holds no factor.
+pub(crate) fn cholesky_lower_into(m: &[f64], n: usize, out: &mut Vec<f64>) -> bool {
+    out.clear();
     if n < FAER_FROM {
-        let l = DMatrix::from_row_slice(n, n, m).cholesky()?.l();
+        let Some(l) = DMatrix::from_row_slice(n, n, m).cholesky().map(|c| c.l()) else {
+            return false;
+        };
+        out.resize(n * n, 0.0);
         for i in 0..n {
             for j in 0..=i {
                 out[i * n + j] = l[(i, j)];
             }
         }
-    } else {
-        let a = faer_cholesky(m, n)?;
-        // Column-major: L_ij, i >= j, is a[j n + i].
-        for j in 0..n {
-            for i in j..n {
-                out[i * n + j] = a[j * n + i];
-            }
+        return true;
+    }
+    // Factored in place (m is symmetric: its column-major form is itself), then turned
+    // into the row-major lower factor: L_ij, i >= j, is at [j n + i] column-major.
+    out.extend_from_slice(m);
+    if !faer_cholesky_in_place(out, n) {
+        return false;
+    }
+    for j in 0..n {
+        for i in j + 1..n {
+            out[i * n + j] = out[j * n + i];
+            out[j * n + i] = 0.0;
         }
     }
-    Some(out)
+    true
 }
 
 /// Whether the symmetric n x n matrix `m` is positive definite (its Cholesky factorisation
@@ -47,26 +63,24 @@ pub(crate) fn positive_definite(m: &[f64], n: usize) -> bool {
     if n < FAER_FROM {
         DMatrix::from_column_slice(n, n, m).cholesky().is_some()
     } else {
-        faer_cholesky(m, n).is_some()
+        faer_cholesky_in_place(&mut m.to_vec(), n)
     }
 }
 
-/// faer's Cholesky factorisation of the symmetric n x n `m` (column-major, the same as
-/// row-major for a symmetric matrix): the factor in the lower triangle of the returned
-/// matrix (the upper one keeps `m`'s values), None for a non-positive pivot.
-fn faer_cholesky(m: &[f64], n: usize) -> Option<Vec<f64>> {
-    let mut a = m.to_vec();
+/// faer's Cholesky factorisation, in place, of the symmetric n x n `a` (column-major, the
+/// same as row-major for a symmetric matrix): true with the factor in its lower triangle
+/// (the upper one keeps the matrix's values), false for a non-positive pivot.
+fn faer_cholesky_in_place(a: &mut [f64], n: usize) -> bool {
     let par = Par::Seq;
     let mut scratch = MemBuffer::new(cholesky_in_place_scratch::<f64>(n, par, Default::default()));
     cholesky_in_place(
-        MatMut::from_column_major_slice_mut(&mut a, n, n),
+        MatMut::from_column_major_slice_mut(a, n, n),
         Default::default(),
         par,
         MemStack::new(&mut scratch),
         Default::default(),
     )
-    .ok()?;
-    Some(a)
+    .is_ok()
 }
 
 /// The eigenvalues and the eigenvectors (as columns of an n x n column-major matrix) of

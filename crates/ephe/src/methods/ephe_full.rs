@@ -238,15 +238,21 @@ fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> Option<(Vec<f64>, 
         ridges.push(rho);
         rho *= 10.0;
     }
-    let attempt = |k: usize| {
-        let mut m = c.to_vec();
+    // Two pairs of buffers (the shifted matrix and its factor) serve every attempt: the
+    // last success and the trial (at 256 parameters a fresh pair per attempt was most of
+    // the fresh memory, and so of the time, of an `ephe tell`).
+    let mut trial = (Vec::new(), Vec::new());
+    let attempt = |k: usize, (m, l): &mut (Vec<f64>, Vec<f64>)| {
+        m.clear();
+        m.extend_from_slice(c);
         for i in 0..dim {
             m[i * dim + i] += ridges[k];
         }
-        cholesky(&m, dim).map(|l| (l, m))
+        crate::linalg::cholesky_lower_into(m, dim, l)
     };
     if dim < crate::linalg::FAER_FROM {
-        return (0..ridges.len()).find_map(attempt);
+        (0..ridges.len()).find(|&k| attempt(k, &mut trial))?;
+        return Some((trial.1, trial.0));
     }
     let largest = (0..dim).map(|i| c[i * dim + i]).fold(0.0, f64::max);
     let rounding = dim as f64 * f64::EPSILON * largest;
@@ -254,22 +260,18 @@ fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> Option<(Vec<f64>, 
         .iter()
         .position(|&r| r >= rounding)
         .unwrap_or(ridges.len().saturating_sub(1));
-    match attempt(start) {
-        Some(mut found) => {
-            let mut k = start;
-            while k > 0 {
-                match attempt(k - 1) {
-                    Some(lower) => {
-                        found = lower;
-                        k -= 1;
-                    }
-                    None => break,
-                }
-            }
-            Some(found)
+    let mut found = (Vec::new(), Vec::new());
+    if attempt(start, &mut found) {
+        // Down while the factorisation still succeeds.
+        let mut k = start;
+        while k > 0 && attempt(k - 1, &mut trial) {
+            std::mem::swap(&mut found, &mut trial);
+            k -= 1;
         }
-        None => (start + 1..ridges.len()).find_map(attempt),
+    } else {
+        (start + 1..ridges.len()).find(|&k| attempt(k, &mut found))?;
     }
+    Some((found.1, found.0))
 }
 
 impl Optimizer for EpheFull {
