@@ -71,6 +71,11 @@ pub const MAX_WORKERS: usize = 1024;
 impl DriveOptions {
     /// Checks the options that need no state: an evaluator command, 1..=MAX_WORKERS
     /// workers.
+    ///
+    /// # Errors
+    /// A stop rule out of its range (see [`StopRules::validate`]: a tolerance that is not
+    /// finite and positive, a target that is not finite); an empty evaluator command; a
+    /// number of workers outside 1..=[`MAX_WORKERS`].
     pub fn check(&self) -> Result<()> {
         self.rules.validate()?;
         if self.command.is_empty() {
@@ -355,6 +360,11 @@ fn non_finite_as_null(line: &str) -> String {
 /// the line and the expected forms. A return that is not a finite number (`NaN`,
 /// `Infinity` or `-Infinity` as Python's `json` writes them, or `null`) is an invalid
 /// episode, as in every front end's loop.
+///
+/// # Errors
+/// A line that is not JSON (even with those bare words read as `null`) or not an object,
+/// a missing `id` or one other than `id`, or neither `"invalid": true` nor a `return` that is a number or
+/// `null` (a string, a number beyond f64's range).
 pub fn parse_reply(line: &str, id: usize) -> Result<Reply> {
     let what = || {
         format!(
@@ -403,6 +413,17 @@ pub fn parse_reply(line: &str, id: usize) -> Result<Reply> {
 /// each generation, then its told record is journaled. `new_run` is a run that starts
 /// here (the file does not exist yet): it is written with its first generation, and a
 /// drive that fails before that removes the journal it started, so it leaves no file.
+///
+/// # Errors
+/// Those of [`DriveOptions::check`]; a state file that [`load`](crate::protocol::load)
+/// refuses (a run that is not new); signal handlers that cannot be installed; a journal
+/// that cannot be opened or appended to; an evaluator command that cannot be started; an
+/// evaluator that prints a reply [`parse_reply`] refuses, a line longer than
+/// [`MAX_REPLY_BYTES`] or a line nobody asked for; crashed, exited or hung (`timeout`)
+/// evaluators restarted more than `max_restarts` times in all; a candidate invalid on every
+/// one of its attempts (`max_invalid`); returns the optimizer refuses and the other errors
+/// of [`Runner::run`]; a SIGINT, SIGTERM or SIGHUP; a closed stdout or a state that cannot
+/// be saved after a generation. The state file then keeps the last generation completed.
 pub fn drive(state_path: &Path, new_run: Option<State>, options: &DriveOptions) -> Result<()> {
     let journal = crate::protocol::journal_path(state_path);
     let new_files = new_run.is_some() && !journal.exists();

@@ -85,6 +85,9 @@ impl TaskPolicy {
     }
 
     /// The file's text: pretty JSON and a newline.
+    ///
+    /// # Errors
+    /// Those of serde_json's serialiser, passed on; a policy never makes it fail.
     pub fn to_json(&self) -> Result<String> {
         let mut text = serde_json::to_string_pretty(self)?;
         text.push('\n');
@@ -99,6 +102,14 @@ const HOW: &str =
 /// Reads a policy file and checks it against the task it names (and `expected`, when
 /// `--task` was given): the format and kind, every key, the controller, the parameter count
 /// and names, finite values. Returns the task and the parameters.
+///
+/// # Errors
+/// A file that cannot be read or is larger than [`MAX_INPUT_BYTES`]; text that is not JSON
+/// or gives a key twice ([`ephe::strict_json::parse`]); a `format` other than [`FORMAT`]
+/// or a `kind` other than [`KIND`] (a gymnasium policy is sent to Python); an unknown or
+/// missing key or a value of the wrong type; an unknown task, or another than `expected`;
+/// a parameter count, parameter names or a controller other than the task's; a parameter
+/// that is not finite.
 pub fn load(path: &Path, expected: Option<TaskKind>) -> Result<(Task, Vec<f64>)> {
     let text = read_file_bounded(path, MAX_INPUT_BYTES)
         .with_context(|| format!("reading the policy {}", path.display()))?;
@@ -195,6 +206,15 @@ impl Source {
 /// `ephe evaluate`: the task's evaluation protocol on the parameters of `source`, printed as
 /// JSON; with `save`, then the policy file (atomically, after the output). A rejected
 /// command writes nothing.
+///
+/// # Errors
+/// A `save` path that is the input file, a directory, or an existing file other than a
+/// policy; no `task` with [`Source::Params`] or [`Source::State`]; a policy that [`load`]
+/// refuses, a parameter file that [`read_params`](crate::io::read_params) refuses or a state
+/// file that [`crate::protocol::load`] refuses; parameters (or a state's mean) that do not
+/// fit the task (a wrong count, a value that is not finite); those of
+/// [`evaluate_params`](crate::simulate::evaluate_params); a policy file that cannot be
+/// written after the output (see [`atomic_write`]).
 pub fn evaluate(task: Option<TaskKind>, source: &Source, save: Option<&Path>) -> Result<()> {
     if let Some(out) = save {
         check_target(out, source.path())?;

@@ -17,6 +17,11 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Reads and checks a state file.
+///
+/// # Errors
+/// A file that cannot be read or is larger than [`MAX_STATE_BYTES`]; text that
+/// [`State::from_json`] refuses (not a state file of this version, or a state whose parts
+/// do not fit together).
 pub fn load(path: &Path) -> Result<State> {
     let text = read_file_bounded(path, MAX_STATE_BYTES)
         .with_context(|| format!("reading the state file {}", path.display()))?;
@@ -24,6 +29,11 @@ pub fn load(path: &Path) -> Result<State> {
 }
 
 /// Writes the state atomically and durably (synced before the rename).
+///
+/// # Errors
+/// A state that cannot be serialised (a non-finite number in the objective's state, see
+/// [`State::to_json`]); a file that cannot be written (see [`atomic_write`]), which is then
+/// unchanged.
 pub fn save(state: &State, path: &Path) -> Result<()> {
     atomic_write(path, serialised(state, path)?.as_bytes())
 }
@@ -39,6 +49,9 @@ fn serialised(state: &State, path: &Path) -> Result<String> {
 /// Writes the state atomically without the sync, for a change that can be lost without
 /// harm: drawing the pending candidates, which a later ask draws again, bit for bit, from
 /// the previous state.
+///
+/// # Errors
+/// As [`save`].
 pub fn save_redrawable(state: &State, path: &Path) -> Result<()> {
     atomic_write_fast(path, serialised(state, path)?.as_bytes())
 }
@@ -58,6 +71,10 @@ pub struct Journal {
 
 impl Journal {
     /// Opens (creating) the journal beside `state`.
+    ///
+    /// # Errors
+    /// The journal cannot be opened or created for appending (no permission, a directory
+    /// in its place).
     pub fn open(state: &Path) -> Result<Journal> {
         let path = journal_path(state);
         let file = std::fs::OpenOptions::new()
@@ -69,11 +86,17 @@ impl Journal {
     }
 
     /// Appends one record and flushes it.
+    ///
+    /// # Errors
+    /// As [`Journal::append_lines`].
     pub fn append(&mut self, record: &Value) -> Result<()> {
         self.append_all(std::slice::from_ref(record))
     }
 
     /// Appends records in one write and flushes them.
+    ///
+    /// # Errors
+    /// As [`Journal::append_lines`] (a JSON value always serialises).
     pub fn append_all(&mut self, records: &[Value]) -> Result<()> {
         let mut text = String::new();
         for r in records {
@@ -85,6 +108,9 @@ impl Journal {
 
     /// Appends JSON lines already written (each ending in a newline) in one write, and
     /// flushes them.
+    ///
+    /// # Errors
+    /// The write or the flush fails (a full disk, an I/O error).
     pub fn append_lines(&mut self, lines: &str) -> Result<()> {
         self.file
             .write_all(lines.as_bytes())
@@ -128,6 +154,10 @@ pub fn looks_like_a_state(path: &Path) -> bool {
 
 /// Checks that [`set_aside`] can move what is at `state`: a journal beside it must be a
 /// regular file (never a directory or a device). Called before anything is printed.
+///
+/// # Errors
+/// A journal path beside `state` that exists and is not a regular file (a directory, a
+/// device or a symbolic link).
 pub fn check_set_aside(state: &Path) -> Result<()> {
     let journal = journal_path(state);
     if std::fs::symlink_metadata(&journal).is_ok_and(|m| !m.is_file()) {
@@ -143,6 +173,11 @@ pub fn check_set_aside(state: &Path) -> Result<()> {
 /// `<state>.replaced-<k>` (and `<state>.replaced-<k>.journal.jsonl`), so that
 /// `init --force` starts a fresh run without deleting the old one. Returns the new name of
 /// the state, if there was one.
+///
+/// # Errors
+/// Those of [`check_set_aside`]; a rename of the journal or of the state that fails (e.g.
+/// a directory without write permission). The journal is moved first, so a failed rename
+/// of the state can leave the journal already moved.
 pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
     let journal = journal_path(state);
     if !state.exists() && !journal.exists() {
@@ -174,6 +209,14 @@ pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
 /// writes the state, then journals the generation's returns and its told record in one
 /// append. A retried tell after a failure before the state was written journals once; a
 /// tell after the state was written is rejected (the generation is no longer pending).
+///
+/// # Errors
+/// Those of [`load`]; a state with no generation asked for; returns that [`parse_returns`]
+/// refuses; returns the optimizer refuses ([`State::tell`], e.g. a non-positive elite
+/// return with raw weights, or an update that diverged); a closed stdout; a state that
+/// cannot be saved (see [`save`]). Until then the state file is unchanged. After the save,
+/// a journal that cannot be opened or appended to (the message says the generation was
+/// told and saved).
 pub fn tell_command(state_path: &Path, returns_text: &str) -> Result<Report> {
     let mut state = load(state_path)?;
     let generation = state.optimizer.generation();

@@ -42,6 +42,10 @@ impl StateFlags {
 /// Checks that `path` (resolved) is an existing regular file before anything is created
 /// beside it (its lock file): a command on a missing state, a directory or a device
 /// creates nothing.
+///
+/// # Errors
+/// `path` does not exist, is not a regular file (a directory or a device), or cannot be
+/// examined (e.g. no permission on its directory).
 pub fn existing_state(path: &Path) -> Result<()> {
     match std::fs::metadata(path) {
         Ok(m) if m.is_file() => Ok(()),
@@ -142,6 +146,14 @@ impl MethodFlags {
     }
 
     /// The config the flags or the file describe, checked by building it.
+    ///
+    /// # Errors
+    /// With `--config`: a file that cannot be read or is larger than [`MAX_INPUT_BYTES`],
+    /// or TOML that does not parse. Without it: no `--method`, or a per-parameter flag
+    /// (`--initial-mean`, `--initial-std`, ...) that is not JSON. Either way: a `--set`
+    /// without `=`; settings that do not make a [`MethodConfig`] (an unknown key, a missing
+    /// required one, a value of the wrong type); a config that [`MethodConfig::build`]
+    /// refuses (a setting out of its range).
     pub fn config(&self) -> Result<MethodConfig> {
         let config: MethodConfig = if let Some(path) = &self.config {
             let text = read_file_bounded(path, MAX_INPUT_BYTES)?;
@@ -206,6 +218,15 @@ impl MethodFlags {
 
 /// `ephe init`: writes a new state file. It refuses to replace one unless `force`, and
 /// then keeps the old state and journal under new names (see [`set_aside`]).
+///
+/// # Errors
+/// Those of [`MethodFlags::config`]; a state path that [`ephe::files::resolve`] refuses
+/// (its directory does not exist); the lock (see [`crate::lock::acquire`]); an existing
+/// path without `force`, or with `force` one that is not a state file; a journal beside it
+/// that is not a regular file ([`check_set_aside`](crate::protocol::check_set_aside)); a
+/// closed stdout; an old run that cannot be set aside ([`set_aside`]); a new state that
+/// cannot be written ([`save`](crate::protocol::save)). The old run is moved and the new
+/// state written only after the status is printed.
 pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()> {
     let state = &flags.state;
     // Everything that does not need the state is checked before its lock is taken.
@@ -242,6 +263,13 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
 }
 
 /// `ephe ask`: prints the pending candidates (drawing them first if needed).
+///
+/// # Errors
+/// A state path that [`ephe::files::resolve`] refuses; a state that does not exist or is
+/// not a regular file ([`existing_state`]); the lock (see [`crate::lock::acquire`]: held by
+/// another process without `wait`); a state that [`load`](crate::protocol::load) refuses;
+/// a closed stdout; newly drawn candidates whose state cannot be written
+/// ([`save_redrawable`](crate::protocol::save_redrawable)).
 pub fn ask(flags: &StateFlags) -> Result<()> {
     let (path, _lock) = flags.lock_existing()?;
     let mut s = crate::protocol::load(&path)?;
@@ -255,6 +283,11 @@ pub fn ask(flags: &StateFlags) -> Result<()> {
 }
 
 /// `ephe tell`: reads returns from a file or `-` (stdin).
+///
+/// # Errors
+/// Returns that cannot be read (a missing file, more than [`MAX_INPUT_BYTES`], not
+/// UTF-8); the state's path, existence and lock as for [`ask`]; those of
+/// [`tell_command`].
 pub fn tell(flags: &StateFlags, returns: &Path) -> Result<()> {
     let text = if returns == Path::new("-") {
         read_bounded(
@@ -271,6 +304,12 @@ pub fn tell(flags: &StateFlags, returns: &Path) -> Result<()> {
 }
 
 /// `ephe status`.
+///
+/// # Errors
+/// A state path that [`ephe::files::resolve`] refuses; a state that does not exist or is
+/// not a regular file ([`existing_state`]); the lock held by another process without
+/// `wait` (see [`crate::lock::acquire_for_reading`]); a state that
+/// [`load`](crate::protocol::load) refuses; a closed stdout.
 pub fn show_status(flags: &StateFlags) -> Result<()> {
     let path = flags.path()?;
     existing_state(&path)?;
@@ -332,6 +371,15 @@ pub struct DriveFlags {
 }
 
 /// `ephe drive`.
+///
+/// # Errors
+/// A `--target` that is not finite; a `--timeout` outside (0, [`MAX_SECONDS`]] or a
+/// `--grace` outside [0, [`MAX_SECONDS`]]; those of [`DriveOptions::check`] and, with
+/// method flags, of [`MethodFlags::config`]; a state path that [`ephe::files::resolve`]
+/// refuses or that names something other than a regular file; the lock (see
+/// [`crate::lock::acquire`]); a state created by another command while this one waited for
+/// the lock; a missing state without method flags, or an existing one with them; those of
+/// [`drive`].
 pub fn drive_command(flags: &DriveFlags) -> Result<()> {
     if flags.target.is_some_and(|t| !t.is_finite()) {
         bail!("--target must be a finite number");

@@ -28,6 +28,10 @@ struct EvaluateOutput<'a> {
 }
 
 /// Runs the task's evaluation protocol and prints the result as JSON.
+///
+/// # Errors
+/// Those of [`read_params`]; parameters of the wrong number for the task or not finite
+/// ([`Task::check_params`]); those of [`evaluate_params`].
 pub fn evaluate(kind: TaskKind, params: &Path) -> Result<()> {
     let task = Task::of_kind(kind);
     let p = load(&task, params)?;
@@ -36,6 +40,11 @@ pub fn evaluate(kind: TaskKind, params: &Path) -> Result<()> {
 
 /// Runs the task's evaluation protocol on checked parameters and prints the result as
 /// JSON (what `ephe evaluate` prints, whatever the parameters came from).
+///
+/// # Errors
+/// Parameters that [`Task::evaluate`] refuses (a wrong count, a value that is not
+/// finite); an episode whose return is not finite (parameters too large for f64
+/// arithmetic); a closed stdout.
 pub fn evaluate_params(task: &Task, p: &[f64]) -> Result<()> {
     let kind = task.kind();
     let ev = task.evaluate(p)?;
@@ -63,6 +72,12 @@ pub fn evaluate_params(task: &Task, p: &[f64]) -> Result<()> {
 }
 
 /// Runs one recorded episode and writes `trajectory.csv` and `trajectory.svg/.png`.
+///
+/// # Errors
+/// As [`evaluate`] for the parameters; an episode that leaves f64 arithmetic (a return,
+/// an action or a state that is not finite); a directory `out` that cannot be created;
+/// `trajectory.csv` or a figure that cannot be drawn or written (see [`atomic_write`] and
+/// [`save`]); a closed stdout.
 pub fn simulate(kind: TaskKind, params: &Path, seed: u64, out: &Path) -> Result<()> {
     let task = Task::of_kind(kind);
     let p = load(&task, params)?;
@@ -127,6 +142,9 @@ pub fn single(name: &str, time: &[f64], y: impl Iterator<Item = f64>) -> LineCha
 }
 
 /// The trajectory as CSV: t, the state, the observation, the action, the reward, the mode.
+///
+/// # Errors
+/// Those of the `csv` writer, passed on; writing into memory, it has none in practice.
 pub fn trajectory_csv(task: &Task, tr: &Trajectory) -> Result<String> {
     let mut w = csv::Writer::from_writer(Vec::new());
     let names = task.state_names();

@@ -12,6 +12,11 @@ use std::time::Instant;
 /// Seconds per ask + tell of `method` at `dim` parameters, averaged over `iterations` after
 /// as many warm-up generations, with the settings of `cargo bench -p ephe --bench ask_tell`
 /// (N = 20; CMA-ES with lambda = 20) and its returns.
+///
+/// # Errors
+/// `ephe.EpheError` for a method other than ephe, ephe_full, pgpe, fd and cmaes; the
+/// library's error, as its `ephe.EpheError` subclass, for a `dim` the method cannot be
+/// built with (`SettingError`: 0, or too large) or a tell it refuses.
 #[pyfunction]
 #[pyo3(name = "_bench_ask_tell")]
 pub fn bench_ask_tell(py: Python<'_>, method: &str, dim: usize, iterations: u32) -> PyResult<f64> {
@@ -50,6 +55,11 @@ pub fn bench_ask_tell(py: Python<'_>, method: &str, dim: usize, iterations: u32)
 /// Seconds per run of `task`'s batched episodes on `params` (M, dim) and `seeds` (M,), as
 /// `Task.episodes` runs them (parallel chunks on rayon) but without Python, averaged over
 /// `repeats` runs after one warm-up run.
+///
+/// # Errors
+/// `ephe.EpheError` for `params` or `seeds` that are not contiguous arrays, and those of
+/// `run_batched`: a row count other than the seed count, or rows that are not parameter
+/// vectors of the task (their length, a value that is not finite).
 #[pyfunction]
 #[pyo3(name = "_bench_episodes")]
 pub fn bench_episodes(

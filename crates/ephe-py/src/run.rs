@@ -255,6 +255,22 @@ fn notify(
 /// run, after checking that the file did not change since `state` read it), and
 /// `callback(report_dict) -> bool` is called; True stops the run. `max_time` is in seconds. On an error the state is left as the runner leaves it
 /// (the failed generation pending).
+///
+/// # Errors
+/// Before the run: `ephe.EpheError` for a `max_time` that is negative or not a number; a
+/// `checkpoint` whose directory does not exist (`StateError`), whose lock another process
+/// holds (`StateInUse`), or that holds a run this state was not read from or that changed
+/// since it was read (unless `overwrite`); with `resume`, a state with an objective section
+/// but no `load_state_dict`; a `log` that cannot be opened. During it: stop rules without
+/// a budget or out of range (`SettingError`); a candidate invalid on every attempt
+/// (`InvalidEpisode`, caused by its last exception); a tell or an update the optimizer
+/// refuses (`TellError`, `UpdateError`); a checkpoint that cannot be written
+/// (`StateError`); an objective answer that is no return (a string, a bool, a wrong number
+/// of rows), a `state_dict()` that is not plain data, an evaluation item that is a bool or
+/// not a number, or a callback that changed the optimizer (`ephe.EpheError`). An
+/// exception of the callback, `end_generation`, `state_dict`, `load_state_dict` or
+/// `evaluate_mean`, a `BaseException` of the objective that is not an `Exception`, or a
+/// signal (`KeyboardInterrupt`) is raised as it is.
 #[pyfunction]
 #[pyo3(signature = (
     state, objective, *, batch = false, max_generations = None, max_episodes = None,

@@ -41,6 +41,12 @@ fn end_name(end: EndReason) -> &'static str {
 /// Runs one episode per row of `params` with `seeds`, on the batched path, in parallel
 /// chunks of the task's lanes. Each episode depends only on its row and seed, so the result
 /// does not depend on the chunking or the thread count.
+///
+/// # Errors
+/// `ephe.EpheError` when the number of rows (of `dim` values each) is not the number of
+/// seeds, or a row is not a parameter vector of the task: another length than its
+/// parameter count, or a value that is not finite (see [`Task::episodes_batch`]). Nothing
+/// is run then.
 pub fn run_batched(
     task: &Task,
     params: &[f64],

@@ -18,6 +18,10 @@ use std::path::{Path, PathBuf};
 /// learning-rate sweep and the sampled trajectories, when the spec asks for them; returns
 /// the files written. `tag` and `note` are the generic figures' (see
 /// [`ephe_report::Results::tag`]).
+///
+/// # Errors
+/// Those of [`sampled_episodes`]; a figure that cannot be drawn or written (see
+/// [`save`]).
 pub fn write_extra(
     spec: &ExperimentSpec,
     results: &[RunResult],
@@ -113,6 +117,12 @@ fn sweep_chart(spec: &ExperimentSpec, summaries: &[MethodSummary], tag: &str) ->
 /// Fig. 6: policies drawn from the final distribution N(eta, sigma^2) of one run, each
 /// run for one noisy episode. Policy k uses the stream `[Analysis, run, k]` for its
 /// parameters and the episode seed `derive(seed, [Analysis, run, k, 1])`.
+///
+/// # Errors
+/// A `t` that the spec's validation would refuse (a method not in `spec`, a run not in
+/// `results`, a method without a distribution); a std that is not finite (refused by
+/// [`Normal::new`]); drawn parameters that [`Task::episode_recorded`] refuses (not
+/// finite).
 pub fn sampled_episodes(
     spec: &ExperimentSpec,
     results: &[RunResult],

@@ -54,6 +54,10 @@ impl MethodSpec {
     }
 
     /// Checks the keys that are the experiment's, not the method's.
+    ///
+    /// # Errors
+    /// A `seed` in the entry or in its `base`; a `paper_success` outside [0, 1]; a
+    /// `sweep.factor` that is not a finite positive number.
     pub fn check(&self) -> Result<()> {
         let base_seed = self
             .settings
@@ -81,6 +85,14 @@ impl MethodSpec {
     /// The library config of run `r` of an experiment with this `seed` on `task`: the
     /// settings with their task-relative values resolved, the run's seed, checked by
     /// building it.
+    ///
+    /// # Errors
+    /// An array with another number of values than the task has parameters; a
+    /// `box_fraction` or `box_squared` whose factor is not a number; one of those, or
+    /// `initial_mean = "uniform"`, on a task without a parameter box; another string for
+    /// `initial_mean`; settings that do not make a [`MethodConfig`] (an unknown key, a
+    /// missing required one, a value of the wrong type); a config that
+    /// [`MethodConfig::build`] refuses (a setting out of its range).
     pub fn config(&self, task: &Task, seed: u64, r: usize) -> Result<MethodConfig> {
         let mut table = Table::new();
         for (key, value) in &self.settings {
@@ -101,6 +113,10 @@ impl MethodSpec {
 
     /// Writes out the library's defaults for every key the method has and the entry left
     /// out, so that `config.toml` is the complete configuration.
+    ///
+    /// # Errors
+    /// Those of [`MethodSpec::config`] for run 0 (a built config always serialises to a
+    /// table).
     pub fn fill_defaults(&mut self, task: &Task, seed: u64) -> Result<()> {
         // Seed 0: the run seeds are derived, not written (and TOML holds no u64).
         let built = self.config(task, seed, 0)?.with_seed(0);

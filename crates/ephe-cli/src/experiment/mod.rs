@@ -48,6 +48,11 @@ pub struct Finished {
 }
 
 /// Loads `path`, applies the overrides and validates the result.
+///
+/// # Errors
+/// Those of [`spec::load`]; overrides that make the spec invalid (see
+/// [`ExperimentSpec::validate`]: `runs` or `iterations` of 0 or beyond their maximum). Each
+/// message names the file.
 pub fn load(path: &Path, args: &RunArgs) -> Result<ExperimentSpec> {
     let mut spec = spec::load(path)?;
     let full = (spec.runs, spec.iterations);
@@ -90,6 +95,15 @@ fn progress_bar(name: &str) -> ProgressBar {
 }
 
 /// Runs one experiment and writes its outputs; None when `stop_after` interrupted it.
+///
+/// # Errors
+/// A spec that TOML cannot write (see [`output::config_and_hash`]); with `resume`, a
+/// checkpoint marker that is missing, cannot be read or is of another config; without it,
+/// old checkpoints that cannot be removed; a checkpoint directory or marker that cannot be
+/// created or written; those of [`run::run_experiment`]; results that
+/// [`ephe_report::Results::new`] refuses (a run's final parameters that do not match the
+/// task's names); a data file, figure, `timing.json` or `summary.md` that cannot be drawn
+/// or written; checkpoints that cannot be removed at the end.
 pub fn run_spec(spec: &ExperimentSpec, args: &RunArgs) -> Result<Option<Finished>> {
     let (_, hash) = output::config_and_hash(spec)?;
     let dir = args.out.join(&spec.name);
@@ -167,6 +181,10 @@ pub fn run_spec(spec: &ExperimentSpec, args: &RunArgs) -> Result<Option<Finished
 }
 
 /// The experiment files of a directory, sorted by name.
+///
+/// # Errors
+/// A directory that cannot be read (missing, not a directory, no permission), or one that
+/// holds no `*.toml` file.
 pub fn experiment_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("reading the experiments directory {}", dir.display()))?

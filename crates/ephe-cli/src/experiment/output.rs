@@ -14,12 +14,19 @@ const FINAL_NOTE: &str = "The final mean (theta for FD) on the task's evaluation
      succeeds when at least 9 of its 10 evaluation episodes succeed.";
 
 /// The fully resolved configuration as TOML, and the first 16 hex digits of its SHA-256.
+///
+/// # Errors
+/// A spec that TOML cannot write: a value it has no form for, such as a JSON `null` in a
+/// method's settings.
 pub fn config_and_hash(spec: &ExperimentSpec) -> Result<(String, String)> {
     let body = toml::to_string_pretty(spec)?;
     Ok(ephe_report::config_and_hash(&spec.name, &body))
 }
 
 /// The results layout's spec for `spec` (threads: rayon's pool).
+///
+/// # Errors
+/// As [`config_and_hash`]: a spec that TOML cannot write.
 pub fn results_spec(spec: &ExperimentSpec) -> Result<ResultsSpec> {
     Ok(ResultsSpec {
         name: spec.name.clone(),

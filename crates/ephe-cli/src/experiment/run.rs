@@ -82,6 +82,17 @@ pub struct RunControl {
 /// Jobs and the episodes inside a generation run in parallel on rayon's pool; every random
 /// draw is derived from (seed, run, generation, sample), so the results do not depend on the
 /// number of threads. Returns Ok(None) when `stop_after` interrupted the run.
+///
+/// # Errors
+/// The first failing job's, its message naming the method and the run: a method config
+/// that does not build ([`ExperimentSpec::method_config`]); with `resume`, a checkpoint
+/// that cannot be read, is not JSON or not a valid state file, is of another config or
+/// episode seed or has no progress, whose objective section is not a job's, or whose log
+/// cannot be read, holds fewer iterations than the state or a line that is not the loop's
+/// (a job file of the format before: one of another method, run or config, or
+/// inconsistent); a log or checkpoint that cannot be opened or written; an error of the
+/// optimizer or the loop other than a divergence (a divergence is recorded in the rows,
+/// not an error).
 pub fn run_experiment(
     spec: &ExperimentSpec,
     control: &RunControl,

@@ -249,6 +249,10 @@ impl Claim {
 }
 
 /// Reads and validates an experiment file; every error names the file.
+///
+/// # Errors
+/// A file that cannot be read or is larger than
+/// [`MAX_INPUT_BYTES`](crate::io::MAX_INPUT_BYTES); those of [`parse`].
 pub fn load(path: &Path) -> Result<ExperimentSpec> {
     let text = crate::io::read_file_bounded(path, crate::io::MAX_INPUT_BYTES)
         .with_context(|| format!("reading experiment file {}", path.display()))?;
@@ -256,6 +260,11 @@ pub fn load(path: &Path) -> Result<ExperimentSpec> {
 }
 
 /// Parses and validates an experiment from TOML text.
+///
+/// # Errors
+/// TOML that does not parse or does not fit the schema (an unknown or missing key, a value
+/// of the wrong type); a method whose config cannot be completed with its defaults
+/// ([`MethodSpec::fill_defaults`]); those of [`ExperimentSpec::validate`].
 pub fn parse(text: &str) -> Result<ExperimentSpec> {
     let mut spec: ExperimentSpec = toml::from_str(text)?;
     let (task, seed) = (spec.task.clone(), spec.seed);
@@ -269,6 +278,16 @@ pub fn parse(text: &str) -> Result<ExperimentSpec> {
 
 impl ExperimentSpec {
     /// Checks everything a run would need, once, so that a bad file fails before any work.
+    ///
+    /// # Errors
+    /// A `name` that is empty or holds characters other than letters, digits, `_` and `-`;
+    /// `runs` outside 1..=[`MAX_RUNS`] or `iterations` outside 1..=[`MAX_ITERATIONS`]; no
+    /// method, a label used twice, or a method that [`MethodSpec::check`] or
+    /// [`ExperimentSpec::method_config`] (for run 0) refuses; a claim that names an unknown
+    /// label or that cannot fail or cannot pass (no `others`, an `eval_at_least` without
+    /// iterations or with a tolerance outside [0, 1), `successes_at_least` with `runs = 0`);
+    /// a trajectories figure of an unknown method, of a method other than EPHE or PGPE, of a
+    /// run beyond `runs` or of no policy; a sweep figure without a method in a sweep.
     pub fn validate(&self) -> Result<()> {
         if self.name.is_empty()
             || !self
@@ -346,6 +365,9 @@ impl ExperimentSpec {
     }
 
     /// The config of method `m` for run `r` (see [`MethodSpec::config`]).
+    ///
+    /// # Errors
+    /// Those of [`MethodSpec::config`].
     pub fn method_config(&self, m: usize, r: usize) -> Result<MethodConfig> {
         self.methods[m].config(&self.task, self.seed, r)
     }
