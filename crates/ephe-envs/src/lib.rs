@@ -39,6 +39,8 @@ pub mod generic;
 pub mod math;
 pub mod pendulum;
 pub mod policy;
+#[cfg(any(test, doctest))]
+mod readme;
 pub mod robot;
 pub mod task;
 
