@@ -403,19 +403,19 @@ impl PyState {
         py: Python<'py>,
         returns: &Bound<'py, PyArray1<f64>>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        // A copy, so the update can run without the GIL while Python code may run (and
-        // without a borrow of the array to register and release).
+        // A copy (of a strided array too), so the update can run without the GIL while
+        // Python code may run, and without a borrow of the array to register and release.
         let returns = returns
             .to_vec()
-            .map_err(|e| error(format!("the returns must be a contiguous array: {e}")))?;
+            .unwrap_or_else(|_| returns.to_owned_array().to_vec());
         let inner = &mut self.inner;
         let report = if long_work(&inner.optimizer) {
-            py.detach(|| inner.tell(&returns))
+            py.detach(|| inner.tell_recorded(&returns))
         } else {
-            inner.tell(&returns)
+            inner.tell_recorded(&returns)
         }
         .map_err(error)?;
-        report_dict(py, &report)
+        report_dict(py, report)
     }
 
     /// The episode seed of candidate `id` of `generation` at attempt `attempt` (0 first; an

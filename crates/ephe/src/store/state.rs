@@ -297,6 +297,15 @@ impl State {
     /// # Errors
     /// Those of [`Optimizer::tell`]; the state is then unchanged.
     pub fn tell(&mut self, returns: &[f64]) -> Result<Report> {
+        self.tell_recorded(returns).cloned()
+    }
+
+    /// [`State::tell`], returning the report as the state now records it
+    /// (`last_report`), without a copy.
+    ///
+    /// # Errors
+    /// As [`State::tell`].
+    pub fn tell_recorded(&mut self, returns: &[f64]) -> Result<&Report> {
         let generation = self.optimizer.generation();
         let report = self.optimizer.tell(returns)?;
         // The best candidate as the method ranks them (the report's returns are oriented:
@@ -315,8 +324,7 @@ impl State {
                 params: report.best_candidate.clone(),
             });
         }
-        self.last_report = Some(report.clone());
-        Ok(report)
+        Ok(self.last_report.insert(report))
     }
 }
 
