@@ -122,17 +122,7 @@ impl ArsConfig {
         self
     }
 
-    /// Sets the seed of the direction streams (default 0).
-    pub fn seed(mut self, seed: u64) -> Self {
-        self.seed = seed;
-        self
-    }
-
-    /// Tell costs (minimised) instead of returns (maximised).
-    pub fn minimize(mut self, minimize: bool) -> Self {
-        self.minimize = minimize;
-        self
-    }
+    crate::registry::seed_minimize_setters!();
 
     /// b: the configured number of directions kept, or all of them.
     pub fn kept(&self) -> usize {

@@ -362,9 +362,8 @@ macro_rules! common_settings {
 }
 pub(crate) use common_settings;
 
-/// The setters every method's config has, for its `seed`, `minimize` and `bounds` fields
-/// (one definition instead of four).
-macro_rules! common_setters {
+/// The setters of the `seed` and `minimize` fields every method's config has.
+macro_rules! seed_minimize_setters {
     () => {
         /// Sets the seed of the sampling streams (default 0).
         pub fn seed(mut self, seed: u64) -> Self {
@@ -377,6 +376,15 @@ macro_rules! common_setters {
             self.minimize = minimize;
             self
         }
+    };
+}
+pub(crate) use seed_minimize_setters;
+
+/// The setters every config with a `bounds` field has: `seed`, `minimize` and `bounds`
+/// (one definition instead of four).
+macro_rules! common_setters {
+    () => {
+        crate::registry::seed_minimize_setters!();
 
         /// Keeps every candidate in the box (see [`crate::bounds`]).
         pub fn bounds(mut self, bounds: crate::bounds::Bounds) -> Self {
