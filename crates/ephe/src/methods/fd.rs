@@ -90,17 +90,7 @@ impl FdConfig {
 
     crate::registry::common_setters!();
 
-    /// Checks every setting and builds the optimizer. The built optimizer passes the
-    /// same checks as a loaded one ([`FiniteDifference::validate`]), so whatever is built can be saved
-    /// and read back (an initial std so large that sampling overflows is refused here).
-    ///
-    /// # Errors
-    /// A setting out of range, named with what to change.
-    pub fn build(self) -> Result<FiniteDifference> {
-        let built = self.assemble()?;
-        built.validate().map_err(crate::error::as_setting)?;
-        Ok(built)
-    }
+    crate::registry::checked_build!(FiniteDifference);
 
     /// Builds the optimizer from checked settings, without the state checks.
     fn assemble(self) -> Result<FiniteDifference> {

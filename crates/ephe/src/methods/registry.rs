@@ -394,3 +394,23 @@ macro_rules! common_setters {
     };
 }
 pub(crate) use common_setters;
+
+/// A config's `build` for an optimizer of type `$ty` (one definition instead of three):
+/// the optimizer assembled from the checked settings, then given the checks of a loaded
+/// one.
+macro_rules! checked_build {
+    ($ty:ty) => {
+        /// Checks every setting and builds the optimizer. The built optimizer passes the
+        /// same checks as a loaded one (its `validate`), so whatever is built can be saved
+        /// and read back (an initial std so large that sampling overflows is refused here).
+        ///
+        /// # Errors
+        /// A setting out of range, named with what to change.
+        pub fn build(self) -> Result<$ty> {
+            let built = self.assemble()?;
+            built.validate().map_err(crate::error::as_setting)?;
+            Ok(built)
+        }
+    };
+}
+pub(crate) use checked_build;
