@@ -8,7 +8,7 @@
 //! (`<state>.journal.jsonl`) after the state that includes it is written. See
 //! `docs/protocol.md`.
 
-use crate::io::{MAX_STATE_BYTES, atomic_write, atomic_write_fast, read_file_bounded};
+use crate::io::{MAX_STATE_BYTES, read_file_bounded};
 use anyhow::{Context, Result, bail};
 pub use ephe::state::{State, parse_returns, status};
 use ephe::{Optimizer, Report};
@@ -32,18 +32,10 @@ pub fn load(path: &Path) -> Result<State> {
 ///
 /// # Errors
 /// A state that cannot be serialised (a non-finite number in the objective's state, see
-/// [`State::to_json`]); a file that cannot be written (see [`atomic_write`]), which is then
-/// unchanged.
+/// [`State::to_json`]); a file that cannot be written (see
+/// [`ephe::files::write_atomically_with`]), which is then unchanged.
 pub fn save(state: &State, path: &Path) -> Result<()> {
-    atomic_write(path, serialised(state, path)?.as_bytes())
-}
-
-/// The state's text, in a buffer the size of the file it replaces (plus a sixteenth, for
-/// the pending candidates an ask adds).
-fn serialised(state: &State, path: &Path) -> Result<String> {
-    let old = std::fs::metadata(path).map_or(0, |m| m.len());
-    let capacity = usize::try_from(old + old / 16).unwrap_or(0);
-    Ok(state.to_json_with_capacity(capacity)?)
+    write_state(state, path, true)
 }
 
 /// Writes the state atomically without the sync, for a change that can be lost without
@@ -53,7 +45,14 @@ fn serialised(state: &State, path: &Path) -> Result<String> {
 /// # Errors
 /// As [`save`].
 pub fn save_redrawable(state: &State, path: &Path) -> Result<()> {
-    atomic_write_fast(path, serialised(state, path)?.as_bytes())
+    write_state(state, path, false)
+}
+
+/// The state streamed into the file as it is serialised (see [`State::write_json`]).
+fn write_state(state: &State, path: &Path, durable: bool) -> Result<()> {
+    Ok(ephe::files::write_atomically_with(path, durable, |out| {
+        state.write_json(out)
+    })?)
 }
 
 /// The journal beside a state file.

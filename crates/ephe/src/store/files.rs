@@ -53,6 +53,24 @@ const TEMP_MARKER: &str = ".ephe-tmp.";
 /// [`Error::File`] naming the step that failed (the directory, the temporary file, the
 /// write or the rename); `path` is then unchanged.
 pub fn write_atomically(path: &Path, bytes: &[u8], durable: bool) -> Result<()> {
+    write_atomically_with(path, durable, |out| {
+        out.write_all(bytes)
+            .map_err(|e| io_error(format!("writing {}", path.display()), e))
+    })
+}
+
+/// [`write_atomically`] of what `fill` writes, streamed into the temporary file through a
+/// 64 kB buffer: a large file (a megabyte of CMA-ES state) is never held whole in memory,
+/// whose fresh pages cost a short command more than the writing.
+///
+/// # Errors
+/// As [`write_atomically`], and `fill`'s own; `path` is then unchanged and the temporary
+/// file removed.
+pub fn write_atomically_with(
+    path: &Path,
+    durable: bool,
+    fill: impl FnOnce(&mut dyn Write) -> Result<()>,
+) -> Result<()> {
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -76,7 +94,7 @@ pub fn write_atomically(path: &Path, bytes: &[u8], durable: bool) -> Result<()> 
         builder.permissions(std::fs::Permissions::from_mode(mode.unwrap_or(0o666)));
         mode
     };
-    let mut tmp = builder
+    let tmp = builder
         .tempfile_in(dir)
         .map_err(|e| io_error(format!("creating a temporary file in {}", dir.display()), e))?;
     #[cfg(unix)]
@@ -86,7 +104,9 @@ pub fn write_atomically(path: &Path, bytes: &[u8], durable: bool) -> Result<()> 
             .set_permissions(std::fs::Permissions::from_mode(mode))
             .map_err(|e| io_error(format!("setting permissions of {}", path.display()), e))?;
     }
-    tmp.write_all(bytes)
+    let mut out = std::io::BufWriter::with_capacity(1 << 16, tmp.as_file());
+    fill(&mut out)?;
+    out.flush()
         .and_then(|()| {
             if durable {
                 tmp.as_file().sync_all()
@@ -95,6 +115,7 @@ pub fn write_atomically(path: &Path, bytes: &[u8], durable: bool) -> Result<()> 
             }
         })
         .map_err(|e| io_error(format!("writing {}", path.display()), e))?;
+    drop(out);
     tmp.persist(path).map_err(|e| {
         io_error(
             format!("renaming the temporary file to {}", path.display()),

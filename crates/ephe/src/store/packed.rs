@@ -15,12 +15,18 @@ use serde::de::Error as _;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::borrow::Cow;
 
-#[derive(Serialize, Deserialize)]
+#[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Packed<'a> {
     /// Borrowed from the text being read where it can be (no copy of a large string).
     #[serde(borrow)]
     lower_f64le_base64: Cow<'a, str>,
+}
+
+/// [`Packed`] as it is written: the base64 encoded as it is serialised.
+#[derive(Serialize)]
+struct PackedOut<I> {
+    lower_f64le_base64: I,
 }
 
 /// The packed form or a full JSON array, told apart by their first token (serde's
@@ -62,30 +68,49 @@ const BLOCK_BYTES: usize = 3 * 8 * 128;
 /// The base64 characters of one block.
 const BLOCK_CHARS: usize = BLOCK_BYTES / 3 * 4;
 
-/// The values of `runs` (slices, in order; `count` values in all) as little-endian
-/// doubles in standard base64.
-fn encode<'a>(count: usize, runs: impl Iterator<Item = &'a [f64]>) -> String {
-    // Each block straight into its place in the text (`encode_string`, which appends
-    // through a small buffer of its own, was a quarter slower).
-    let mut text = vec![0u8; (8 * count).div_ceil(3) * 4];
-    let mut block = [0u8; BLOCK_BYTES];
-    let (mut filled, mut written) = (0, 0);
-    let mut flush = |block: &[u8], written: &mut usize| {
-        *written += STANDARD
-            .encode_slice(block, &mut text[*written..])
-            .expect("the text is sized for every value");
-    };
-    for v in runs.flatten() {
-        block[filled..filled + 8].copy_from_slice(&v.to_le_bytes());
-        filled += 8;
-        if filled == BLOCK_BYTES {
-            flush(&block, &mut written);
-            filled = 0;
+/// The values of `runs` (slices, in order) as little-endian doubles in standard base64,
+/// written where they are serialised: serde_json streams a `collect_str` into its output,
+/// so no string of the whole matrix is made (at 256 parameters CMA-ES's B alone is 700 kB
+/// of base64, fresh pages that cost more than encoding them).
+struct Base64Doubles<I> {
+    runs: I,
+}
+
+impl<'a, I: Iterator<Item = &'a [f64]> + Clone> std::fmt::Display for Base64Doubles<I> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut block = [0u8; BLOCK_BYTES];
+        let mut chars = [0u8; BLOCK_CHARS];
+        let mut flush = |block: &[u8], f: &mut std::fmt::Formatter<'_>| {
+            let n = STANDARD
+                .encode_slice(block, &mut chars)
+                .map_err(|_| std::fmt::Error)?;
+            // Base64 is ASCII.
+            f.write_str(std::str::from_utf8(&chars[..n]).map_err(|_| std::fmt::Error)?)
+        };
+        let mut filled = 0;
+        for v in self.runs.clone().flatten() {
+            block[filled..filled + 8].copy_from_slice(&v.to_le_bytes());
+            filled += 8;
+            if filled == BLOCK_BYTES {
+                flush(&block, f)?;
+                filled = 0;
+            }
         }
+        flush(&block[..filled], f)
     }
-    flush(&block[..filled], &mut written);
-    debug_assert_eq!(written, text.len());
-    String::from_utf8(text).expect("base64 is ASCII")
+}
+
+impl<'a, I: Iterator<Item = &'a [f64]> + Clone> Serialize for Base64Doubles<I> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+/// The values of `runs` (slices, in order) as little-endian doubles in standard base64, as
+/// one string (for the tests; the state files stream [`Base64Doubles`]).
+#[cfg(test)]
+fn encode<'a>(runs: impl Iterator<Item = &'a [f64]> + Clone) -> String {
+    Base64Doubles { runs }.to_string()
 }
 
 /// The number of doubles `text` (standard base64, padded) decodes to, or why it cannot be
@@ -158,9 +183,9 @@ fn side(len: usize) -> Option<usize> {
 /// A matrix that is not square; the serializer's own.
 pub fn serialize<S: Serializer>(m: &[f64], s: S) -> Result<S::Ok, S::Error> {
     let n = side(m.len()).ok_or_else(|| serde::ser::Error::custom("matrix is not square"))?;
-    let lower = (0..n).map(|i| &m[i * n..=i * n + i]);
-    Packed {
-        lower_f64le_base64: encode(n * (n + 1) / 2, lower).into(),
+    let runs = (0..n).map(|i| &m[i * n..=i * n + i]);
+    PackedOut {
+        lower_f64le_base64: Base64Doubles { runs },
     }
     .serialize(s)
 }
@@ -238,7 +263,7 @@ mod tests {
             let values: Vec<f64> = (0..count).map(|i| (i as f64).sin() * 1e3).collect();
             let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
             let whole = base64::Engine::encode(&super::STANDARD, &bytes);
-            assert_eq!(super::encode(count, std::iter::once(&values[..])), whole);
+            assert_eq!(super::encode(std::iter::once(&values[..])), whole);
             let back = super::decode(&whole, "v").unwrap();
             assert_eq!(back.len(), count);
             assert!(
@@ -247,6 +272,11 @@ mod tests {
                     .all(|(a, b)| a.to_bits() == b.to_bits())
             );
         }
+        // Runs of uneven lengths (the rows of a lower triangle) join as one vector does.
+        let values: Vec<f64> = (0..1000).map(|i| (i as f64).cos()).collect();
+        let rows = (0..44).map(|i| &values[i * (i + 1) / 2..(i + 1) * (i + 2) / 2]);
+        let joined = super::encode(std::iter::once(&values[..990]));
+        assert_eq!(super::encode(rows), joined);
         // Padding where a block ends, inside the text, is refused as decoding whole does.
         let block = "A".repeat(super::BLOCK_CHARS - 4) + "AA==";
         let text = block + &"A".repeat(8);
@@ -304,7 +334,7 @@ pub mod dense {
     use serde::de::Error as _;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-    #[derive(Serialize, Deserialize)]
+    #[derive(Deserialize)]
     #[serde(deny_unknown_fields)]
     struct Dense<'a> {
         /// Borrowed from the text being read where it can be.
@@ -312,13 +342,21 @@ pub mod dense {
         f64le_base64: std::borrow::Cow<'a, str>,
     }
 
+    /// [`Dense`] as it is written: the base64 encoded as it is serialised.
+    #[derive(Serialize)]
+    struct DenseOut<I> {
+        f64le_base64: I,
+    }
+
     /// Writes `values` packed.
     ///
     /// # Errors
     /// Only the serializer's own.
     pub fn serialize<S: Serializer>(values: &[f64], s: S) -> Result<S::Ok, S::Error> {
-        Dense {
-            f64le_base64: super::encode(values.len(), std::iter::once(values)).into(),
+        DenseOut {
+            f64le_base64: super::Base64Doubles {
+                runs: std::iter::once(values),
+            },
         }
         .serialize(s)
     }

@@ -240,22 +240,28 @@ impl State {
     /// [`Error::InvalidState`] if a value cannot be written as JSON (a non-finite number in
     /// the objective's state).
     pub fn to_json(&self) -> Result<String> {
-        self.to_json_with_capacity(0)
-    }
-
-    /// [`State::to_json`] into a buffer of `capacity` bytes to start with: the size of the
-    /// file it replaces is a good guess, and a megabyte-sized state (CMA-ES at 256
-    /// parameters) is then written without growing and copying the buffer nine times.
-    ///
-    /// # Errors
-    /// As [`State::to_json`].
-    pub fn to_json_with_capacity(&self, capacity: usize) -> Result<String> {
-        let mut text = Vec::with_capacity(capacity);
-        serde_json::to_writer(&mut text, self)
-            .map_err(|e| Error::InvalidState(format!("cannot serialise the state: {e}")))?;
-        text.push(b'\n');
+        let mut text = Vec::new();
+        self.write_json(&mut text)?;
         String::from_utf8(text)
             .map_err(|e| Error::InvalidState(format!("cannot serialise the state: {e}")))
+    }
+
+    /// Writes [`State::to_json`]'s text to `out` as it is serialised (the base64 of the
+    /// packed matrices too), with no copy of the whole text in memory.
+    ///
+    /// # Errors
+    /// As [`State::to_json`]; a write to `out` that fails is [`Error::File`] with its kind.
+    pub fn write_json(&self, mut out: impl std::io::Write) -> Result<()> {
+        let written = |message: String, kind| Error::File {
+            message: format!("writing the state: {message}"),
+            kind: Some(kind),
+        };
+        serde_json::to_writer(&mut out, self).map_err(|e| match e.io_error_kind() {
+            Some(kind) => written(e.to_string(), kind),
+            None => Error::InvalidState(format!("cannot serialise the state: {e}")),
+        })?;
+        out.write_all(b"\n")
+            .map_err(|e| written(e.to_string(), e.kind()))
     }
 
     /// The episode seed of candidate `id` of `generation`, attempt `attempt` (0 first; an

@@ -186,3 +186,31 @@ fn a_non_finite_return_is_an_invalid_episode() {
         "{e}"
     );
 }
+
+/// A streamed atomic write whose filling fails after writing part of the file (past the
+/// 64 kB buffer, so bytes reached the temporary file) leaves the old file byte for byte,
+/// and no temporary file beside it; one that succeeds replaces it whole.
+#[test]
+fn a_streamed_write_that_fails_midway_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("state.json");
+    std::fs::write(&path, b"old contents\n").unwrap();
+    let e = ephe::files::write_atomically_with(&path, true, |out| {
+        out.write_all(&[b'x'; 200_000]).unwrap();
+        Err(Error::InvalidState("cannot serialise".into()))
+    })
+    .unwrap_err();
+    assert!(e.to_string().contains("cannot serialise"), "{e}");
+    assert_eq!(std::fs::read(&path).unwrap(), b"old contents\n");
+    let names: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, ["state.json"], "{names:?}");
+    ephe::files::write_atomically_with(&path, false, |out| {
+        out.write_all(&[b'y'; 200_000])
+            .map_err(|e| Error::InvalidState(e.to_string()))
+    })
+    .unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), vec![b'y'; 200_000]);
+}
