@@ -82,7 +82,9 @@ METHODS: dict[str, list[str]] = {
 #: 20), a larger population (N 40, K 20), the smoothed variance without mirrored sampling;
 #: and the EPHE for MuJoCo and CMA-ES with sigma0 0.1 instead of 0.5, and EPHE with 0.03
 #: (near ARS's nu): on Walker2d a policy drawn with stds of 0.5 falls at once and, without
-#: the survival bonus, every candidate returns about 0.
+#: the survival bonus, every candidate returns about 0. ``ephe_mirror_s003`` is the
+#: unbiased + CSA + mirrored EPHE with sigma0 0.03 but without the smoothed variance (c_v 1,
+#: the best EPHE on the paper's tasks): whether sigma0 0.03 makes the smoothing unneeded.
 #: Not run by default (``--methods`` names them); CONDITIONS.md gives what they did.
 VARIANTS: dict[str, list[str]] = {
     "ephe_floor02": [*_REC, "--set", "std_floor=0.02"],
@@ -93,6 +95,7 @@ VARIANTS: dict[str, list[str]] = {
     "ephe_smooth_mirror_s01": [*METHODS["ephe_smooth_mirror"], "--initial-std", "0.1"],
     "cmaes_s01": [*METHODS["cmaes"], "--initial-std", "0.1"],
     "ephe_smooth_mirror_s003": [*METHODS["ephe_smooth_mirror"], "--initial-std", "0.03"],
+    "ephe_mirror_s003": [*_REC, "--set", "mirrored=true", "--initial-std", "0.03"],
 }
 
 #: Every method the suite knows, by name.
