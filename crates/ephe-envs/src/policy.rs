@@ -46,8 +46,10 @@ pub const RBF_GRID: usize = 16;
 /// Phi_(i,j) = exp(-(phi_w - c_i)^2 / (2 s_phi^2) - (phidot - d_j)^2 / (2 s_dot^2)), not
 /// normalised; c_i = linspace(-pi, pi, 16), d_j = linspace(-2 pi, 2 pi, 16), s_phi and
 /// s_dot one grid spacing; flat index i * 16 + j. The Gaussian factorises, so a step costs
-/// 16 + 16 exponentials and a 16x16 bilinear form: theta . Phi = a' Theta b with
-/// a_i = exp(-(phi_w - c_i)^2 / (2 s_phi^2)), b_j = exp(-(phidot - d_j)^2 / (2 s_dot^2)).
+/// a 16x16 bilinear form: theta . Phi = a' Theta b with
+/// a_i = exp(-(phi_w - c_i)^2 / (2 s_phi^2)), b_j = exp(-(phidot - d_j)^2 / (2 s_dot^2));
+/// and the centres are evenly spaced, so each factor is four exponentials and a recurrence
+/// ([`RbfAxis::features`]) instead of sixteen exponentials.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RbfPolicy {
     theta: [[f64; RBF_GRID]; RBF_GRID],
@@ -70,6 +72,85 @@ impl RbfGrid {
     pub const ANGLE_WIDTH: f64 = 2.0 * PI / (RBF_GRID - 1) as f64;
     /// s_dot = 4 pi / 15.
     pub const VELOCITY_WIDTH: f64 = 4.0 * PI / (RBF_GRID - 1) as f64;
+
+    /// The angle's and the velocity's axis.
+    pub fn axes() -> &'static (RbfAxis, RbfAxis) {
+        static AXES: std::sync::LazyLock<(RbfAxis, RbfAxis)> = std::sync::LazyLock::new(|| {
+            (
+                RbfAxis::new(
+                    RbfGrid::angle_centre(0),
+                    RbfGrid::angle_centre(RBF_GRID - 1),
+                    RbfGrid::ANGLE_WIDTH,
+                ),
+                RbfAxis::new(
+                    RbfGrid::velocity_centre(0),
+                    RbfGrid::velocity_centre(RBF_GRID - 1),
+                    RbfGrid::VELOCITY_WIDTH,
+                ),
+            )
+        });
+        &AXES
+    }
+}
+
+/// One axis of the grid: 16 centres x_k = x_0 + k s, one spacing s apart, and the features
+/// g_k(x) = exp(-(x - x_k)^2 / (2 s^2)) on it.
+///
+/// Since (x - x_(k+1))^2 = (x - x_k)^2 - 2 s (x - x_0) + (2k + 1) s^2, consecutive features
+/// differ by a factor: with d = x - x_0, g_(k+1) = g_k exp(d / s) exp(-(k + 1/2)), and from
+/// the other end, with d' = x - x_15, g_(14-j) = g_(15-j) exp(-d' / s) exp(-(j + 1/2)).
+/// So g_0 ... g_7 come from g_0 and the first factor, g_15 ... g_8 from g_15 and the second:
+/// four exponentials instead of sixteen. Starting from both ends keeps every feature that
+/// matters within eight steps of an exponential of a moderate argument: within 2e-14 of one
+/// exponential per feature where a feature is above 0.1, 3e-13 everywhere (tested), where
+/// sixteen exponentials were within a few ulp (but carry their own arguments' rounding, 3e-14
+/// at the far features). The scalar path and the batched kernel compute it with the same
+/// operations in the same order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RbfAxis {
+    /// x_0, the first centre.
+    pub(crate) first: f64,
+    /// x_15, the last centre.
+    pub(crate) last: f64,
+    /// -1 / (2 s^2).
+    pub(crate) curvature: f64,
+    /// 1 / s.
+    pub(crate) slope: f64,
+    /// exp(-(k + 1/2)) for k = 0..7.
+    pub(crate) ratios: [f64; HALF_GRID - 1],
+}
+
+/// Features computed from each end of an axis.
+const HALF_GRID: usize = RBF_GRID / 2;
+
+impl RbfAxis {
+    /// The axis of 16 centres from `first` to `last`, `spacing` apart (`last` = `first` +
+    /// 15 `spacing`), each feature as wide as the spacing.
+    pub fn new(first: f64, last: f64, spacing: f64) -> RbfAxis {
+        RbfAxis {
+            first,
+            last,
+            curvature: -0.5 / (spacing * spacing),
+            slope: 1.0 / spacing,
+            ratios: std::array::from_fn(|k| crate::math::exp(-(k as f64 + 0.5))),
+        }
+    }
+
+    /// g_0(x) ... g_15(x).
+    #[inline(always)]
+    pub fn features(&self, x: f64) -> [f64; RBF_GRID] {
+        let (d, e) = (x - self.first, x - self.last);
+        let mut g = [0.0; RBF_GRID];
+        g[0] = crate::math::exp(self.curvature * (d * d));
+        g[RBF_GRID - 1] = crate::math::exp(self.curvature * (e * e));
+        let up = crate::math::exp(self.slope * d);
+        let down = crate::math::exp(-(self.slope * e));
+        for k in 0..HALF_GRID - 1 {
+            g[k + 1] = (g[k] * up) * self.ratios[k];
+            g[RBF_GRID - 2 - k] = (g[RBF_GRID - 1 - k] * down) * self.ratios[k];
+        }
+        g
+    }
 }
 
 impl RbfPolicy {
@@ -95,16 +176,9 @@ impl RbfPolicy {
     /// The separable factors (a, b) of the features at (phi, phidot).
     #[inline]
     pub fn factors(phi: f64, phidot: f64) -> ([f64; RBF_GRID], [f64; RBF_GRID]) {
+        let (angle, velocity) = RbfGrid::axes();
         let phi_w = crate::pendulum::wrap_angle(phi);
-        let ka = -0.5 / (RbfGrid::ANGLE_WIDTH * RbfGrid::ANGLE_WIDTH);
-        let kb = -0.5 / (RbfGrid::VELOCITY_WIDTH * RbfGrid::VELOCITY_WIDTH);
-        let mut a = [0.0; RBF_GRID];
-        let mut b = [0.0; RBF_GRID];
-        for k in 0..RBF_GRID {
-            a[k] = crate::math::exp(ka * (phi_w - RbfGrid::angle_centre(k)).powi(2));
-            b[k] = crate::math::exp(kb * (phidot - RbfGrid::velocity_centre(k)).powi(2));
-        }
-        (a, b)
+        (angle.features(phi_w), velocity.features(phidot))
     }
 
     /// The 256 features Phi(x), flat index i * 16 + j (from the separable factors).

@@ -269,6 +269,47 @@ fn rbf_features_match_the_256_exponential_definition() {
     assert!((p.activation(1.1, -2.3) - flat).abs() < 1e-12);
 }
 
+/// The recurrence of `RbfAxis::features` against one exponential per feature, relative to
+/// the feature, over each axis's whole range (the angle's [-pi, pi), the velocity's
+/// (-4 pi, 4 pi) where an episode runs): within 2e-14 where a feature is above 0.1 and 3e-14
+/// above 1e-3 (there the direct formula is exact to an ulp or two; measured 1.3e-14 and
+/// 1.7e-14), within 3e-13 everywhere (the direct formula's own argument, up to 250, is
+/// rounded at 3e-14; measured 1.4e-13).
+#[test]
+fn rbf_recurrence_is_within_rounding_of_one_exponential_per_feature() {
+    let (angle, velocity) = RbfGrid::axes();
+    let cases = [
+        (angle, -PI, 2.0 * PI, RbfGrid::ANGLE_WIDTH, 0),
+        (velocity, -4.0 * PI, 8.0 * PI, RbfGrid::VELOCITY_WIDTH, 1),
+    ];
+    let (mut worst_top, mut worst_large, mut worst) = (0.0f64, 0.0f64, 0.0f64);
+    for (axis, lo, span, width, which) in cases {
+        for n in 0..=4000 {
+            let x = lo + span * n as f64 / 4000.0;
+            let g = axis.features(x);
+            for (k, gk) in g.iter().enumerate() {
+                let centre = if which == 0 {
+                    RbfGrid::angle_centre(k)
+                } else {
+                    RbfGrid::velocity_centre(k)
+                };
+                let direct = (-(x - centre).powi(2) / (2.0 * width * width)).exp();
+                let rel = (gk - direct).abs() / direct;
+                worst = worst.max(rel);
+                if direct > 1e-3 {
+                    worst_large = worst_large.max(rel);
+                }
+                if direct > 0.1 {
+                    worst_top = worst_top.max(rel);
+                }
+            }
+        }
+    }
+    assert!(worst_top <= 2e-14, "{worst_top:e}");
+    assert!(worst_large <= 3e-14, "{worst_large:e}");
+    assert!(worst <= 3e-13, "{worst:e}");
+}
+
 // ---------- cart-pole ----------
 
 const LQR: [f64; 4] = [10.0, 11.1, 66.3, 17.2];

@@ -4,7 +4,7 @@ use super::Book;
 use super::PENDULUM_LANES as LANES;
 use super::lanes::{exp, sin_cos, tanh};
 use crate::pendulum::PendulumConfig;
-use crate::policy::{RBF_GRID, RbfGrid};
+use crate::policy::{RBF_GRID, RbfAxis, RbfGrid};
 use std::f64::consts::PI;
 
 /// One value per lane.
@@ -64,6 +64,44 @@ fn wrap(phi: &V) -> V {
     out
 }
 
+/// [`RbfAxis::features`] lane-wise: the same operations in the same order.
+#[inline(always)]
+fn axis_features(axis: &RbfAxis, x: &V) -> [V; RBF_GRID] {
+    const LAST: usize = RBF_GRID - 1;
+    let mut g = [[0.0; LANES]; RBF_GRID];
+    let (mut first, mut last) = ([0.0; LANES], [0.0; LANES]);
+    let (mut up, mut down) = ([0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        let (d, e) = (x[l] - axis.first, x[l] - axis.last);
+        first[l] = axis.curvature * (d * d);
+        last[l] = axis.curvature * (e * e);
+        up[l] = axis.slope * d;
+        down[l] = -(axis.slope * e);
+    }
+    g[0] = exp(&first);
+    g[LAST] = exp(&last);
+    let up = exp(&up);
+    let down = exp(&down);
+    for k in 0..RBF_GRID / 2 - 1 {
+        for l in 0..LANES {
+            g[k + 1][l] = (g[k][l] * up[l]) * axis.ratios[k];
+            g[LAST - 1 - k][l] = (g[LAST - k][l] * down[l]) * axis.ratios[k];
+        }
+    }
+    g
+}
+
+/// The pendulum's (phi', phidot') at (x0, x1): (x1, -mu' x1 + g' sin x0 + u').
+#[inline(always)]
+fn derivative(x0: &V, x1: &V, a_fric: f64, a_grav: f64, a_u: &V) -> (V, V) {
+    let (s, _) = sin_cos(x0);
+    let mut d1 = [0.0; LANES];
+    for l in 0..LANES {
+        d1[l] = -a_fric * x1[l] + a_grav * s[l] + a_u[l];
+    }
+    (*x1, d1)
+}
+
 /// The episode loop, compiled for AVX-512, AVX2 and baseline x86-64.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512dq+avx512vl", "x86_64+avx2+fma"))]
 fn chunk_loop(
@@ -74,8 +112,7 @@ fn chunk_loop(
     book: &mut Book<LANES>,
     angle: f64,
 ) {
-    let ka = -0.5 / (RbfGrid::ANGLE_WIDTH * RbfGrid::ANGLE_WIDTH);
-    let kb = -0.5 / (RbfGrid::VELOCITY_WIDTH * RbfGrid::VELOCITY_WIDTH);
+    let (angle_axis, velocity_axis) = RbfGrid::axes();
     let ml2 = c.mass * c.length * c.length;
     let (a_fric, a_grav) = (c.friction / ml2, c.gravity / c.length);
     let h = c.dt / c.substeps as f64;
@@ -89,31 +126,27 @@ fn chunk_loop(
         }
         book.check_window(t, &ok);
         // Policy: u = u_max tanh(sum_i a_i sum_j theta_ij b_j) (RbfPolicy::activation).
-        let mut a = [[0.0; LANES]; RBF_GRID];
-        let mut b = [[0.0; LANES]; RBF_GRID];
-        for k in 0..RBF_GRID {
-            let (ck, dk) = (RbfGrid::angle_centre(k), RbfGrid::velocity_centre(k));
-            let mut xa = [0.0; LANES];
-            let mut xb = [0.0; LANES];
-            for l in 0..LANES {
-                let da = w[l] - ck;
-                let db = phidot[l] - dk;
-                xa[l] = ka * (da * da);
-                xb[l] = kb * (db * db);
-            }
-            a[k] = exp(&xa);
-            b[k] = exp(&xb);
-        }
+        // The factors by RbfAxis::features's recurrence, lane-wise.
+        let a = axis_features(angle_axis, &w);
+        let b = axis_features(velocity_axis, phidot);
+        // Each row's inner sum runs over j in order, as the scalar path's, and the rows
+        // enter the total in order; two rows advance together, their accumulators held in
+        // registers (one row's serial sum left the adder waiting on its own latency).
         let mut total = [0.0; LANES];
-        for i in 0..RBF_GRID {
-            let mut inner = [-0.0; LANES]; // f64's Sum starts from -0.0
+        for i in (0..RBF_GRID).step_by(2) {
+            let mut upper = [-0.0; LANES]; // f64's Sum starts from -0.0
+            let mut lower = [-0.0; LANES];
             for j in 0..RBF_GRID {
                 for l in 0..LANES {
-                    inner[l] += theta[i][j][l] * b[j][l];
+                    upper[l] += theta[i][j][l] * b[j][l];
+                    lower[l] += theta[i + 1][j][l] * b[j][l];
                 }
             }
             for l in 0..LANES {
-                total[l] += a[i][l] * inner[l];
+                total[l] += a[i][l] * upper[l];
+            }
+            for l in 0..LANES {
+                total[l] += a[i + 1][l] * lower[l];
             }
         }
         let th = tanh(&total);
@@ -131,14 +164,8 @@ fn chunk_loop(
         for l in 0..LANES {
             a_u[l] = u[l] / ml2;
         }
-        let f = |x0: &V, x1: &V| -> (V, V) {
-            let (s, _) = sin_cos(x0);
-            let mut d1 = [0.0; LANES];
-            for l in 0..LANES {
-                d1[l] = -a_fric * x1[l] + a_grav * s[l] + a_u[l];
-            }
-            (*x1, d1)
-        };
+        // A function, not a closure: the closure was not inlined (a third of the time).
+        let f = |x0: &V, x1: &V| derivative(x0, x1, a_fric, a_grav, &a_u);
         for _ in 0..c.substeps {
             let (k1a, k1b) = f(phi, phidot);
             let (mut y0, mut y1) = (*phi, *phidot);

@@ -1,0 +1,201 @@
+//! The batched pendulum against its C anchor in the same process (issue 21, item 4):
+//! `cargo bench -p ephe-envs --features c-anchor --bench c_anchor`.
+//!
+//! Three kernels run the same 16 episodes of 1,000 steps in lockstep: the Rust kernel
+//! ([`Task::episodes_batch`]), `anchor/pendulum.c` with the Rust kernel's own arithmetic
+//! (`c_same_math`, no fused operations), and the same C with the platform's vector math
+//! library and fused operations allowed (`c_libmvec`). Before timing, the first C kernel's
+//! returns, steps and successes must equal the Rust kernel's bit for bit (else the bench
+//! stops: the two would not be computing the same thing), and the libmvec kernel's largest
+//! difference from them is printed.
+
+// The C kernels are called through FFI; this bench is their only caller.
+#![allow(unsafe_code)]
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use ephe_envs::batch::PENDULUM_LANES as LANES;
+use ephe_envs::policy::RBF_GRID;
+use ephe_envs::*;
+use std::hint::black_box;
+
+/// `config` of anchor/pendulum.c.
+#[repr(C)]
+struct AnchorConfig {
+    mass: f64,
+    length: f64,
+    gravity: f64,
+    friction: f64,
+    max_torque: f64,
+    dt: f64,
+    substeps: i64,
+    max_steps: i64,
+    max_speed: f64,
+    q0: f64,
+    q1: f64,
+    r: f64,
+    window: i64,
+    angle: f64,
+}
+
+type Kernel = unsafe extern "C" fn(
+    *const AnchorConfig,
+    *const f64,
+    *const f64,
+    *const f64,
+    *mut f64,
+    *mut i64,
+    *mut i32,
+    *mut i32,
+);
+
+unsafe extern "C" {
+    fn pendulum_same_math(
+        c: *const AnchorConfig,
+        theta: *const f64,
+        phi0: *const f64,
+        phidot0: *const f64,
+        ret: *mut f64,
+        steps: *mut i64,
+        terminated: *mut i32,
+        success: *mut i32,
+    );
+    fn pendulum_libm(
+        c: *const AnchorConfig,
+        theta: *const f64,
+        phi0: *const f64,
+        phidot0: *const f64,
+        ret: *mut f64,
+        steps: *mut i64,
+        terminated: *mut i32,
+        success: *mut i32,
+    );
+}
+
+/// One C chunk's inputs: the config, theta in the kernel's [i][j][lane] layout, the starts.
+struct Inputs {
+    config: AnchorConfig,
+    theta: Vec<f64>,
+    phi0: [f64; LANES],
+    phidot0: [f64; LANES],
+}
+
+impl Inputs {
+    fn new(c: &PendulumConfig, params: &[f64], seeds: &[u64]) -> Inputs {
+        let mut theta = vec![0.0; RBF_GRID * RBF_GRID * LANES];
+        for i in 0..RBF_GRID * RBF_GRID {
+            theta[i * LANES..(i + 1) * LANES].fill(params[i]);
+        }
+        let (mut phi0, mut phidot0) = ([0.0; LANES], [0.0; LANES]);
+        for (l, &seed) in seeds.iter().enumerate() {
+            [phi0[l], phidot0[l]] = Pendulum::new(c.clone()).reset(seed);
+        }
+        Inputs {
+            config: AnchorConfig {
+                mass: c.mass,
+                length: c.length,
+                gravity: c.gravity,
+                friction: c.friction,
+                max_torque: c.max_torque,
+                dt: c.dt,
+                substeps: c.substeps as i64,
+                max_steps: c.max_steps as i64,
+                max_speed: c.max_speed,
+                q0: c.q[0],
+                q1: c.q[1],
+                r: c.r,
+                window: task::PENDULUM_SUCCESS_WINDOW as i64,
+                angle: task::PENDULUM_SUCCESS_ANGLE,
+            },
+            theta,
+            phi0,
+            phidot0,
+        }
+    }
+
+    /// (return, steps, terminated, success) per lane.
+    fn run(&self, kernel: Kernel) -> Vec<(f64, usize, bool, bool)> {
+        let mut ret = [0.0; LANES];
+        let mut steps = [0i64; LANES];
+        let (mut term, mut ok) = ([0i32; LANES], [0i32; LANES]);
+        // SAFETY: every pointer is to a live buffer of the length the C kernel reads or
+        // writes (LANES values; theta GRID * GRID * LANES), and the kernel keeps none.
+        unsafe {
+            kernel(
+                &self.config,
+                self.theta.as_ptr(),
+                self.phi0.as_ptr(),
+                self.phidot0.as_ptr(),
+                ret.as_mut_ptr(),
+                steps.as_mut_ptr(),
+                term.as_mut_ptr(),
+                ok.as_mut_ptr(),
+            );
+        }
+        (0..LANES)
+            .map(|l| (ret[l], steps[l] as usize, term[l] != 0, ok[l] != 0))
+            .collect()
+    }
+}
+
+/// The bench's policies: all zeros (the `episodes_batched_1000_steps` bench's) and one with
+/// torques that swing the pendulum and saturate (both tanh branches).
+fn policies() -> [(&'static str, Vec<f64>); 2] {
+    let swinging = (0..256)
+        .map(|k| 0.3 * (((k * 37) % 19) as f64 - 9.0))
+        .collect();
+    [("zero", vec![0.0; 256]), ("swinging", swinging)]
+}
+
+fn anchor(c: &mut Criterion) {
+    let task = Task::pendulum();
+    let Task::Pendulum(config) = &task else {
+        unreachable!()
+    };
+    let seeds: Vec<u64> = (0..LANES as u64).collect();
+    for (name, params) in policies() {
+        let inputs = Inputs::new(config, &params, &seeds);
+        let refs: Vec<&[f64]> = vec![params.as_slice(); LANES];
+        let rust: Vec<_> = task
+            .episodes_batch(&refs, &seeds)
+            .unwrap()
+            .into_iter()
+            .map(|e| (e.ret, e.steps, e.end == EndReason::Terminated, e.success))
+            .collect();
+        let same = inputs.run(pendulum_same_math);
+        for (l, (r, s)) in rust.iter().zip(&same).enumerate() {
+            assert!(
+                r.0.to_bits() == s.0.to_bits() && (r.1, r.2, r.3) == (s.1, s.2, s.3),
+                "{name}, lane {l}: Rust {r:?} and C {s:?} differ; the anchor must compute what the Rust kernel does"
+            );
+        }
+        let libm = inputs.run(pendulum_libm);
+        let worst = rust
+            .iter()
+            .zip(&libm)
+            .map(|(r, m)| (r.0 - m.0).abs() / r.0.abs().max(1e-300))
+            .fold(0.0f64, f64::max);
+        let steps: usize = rust.iter().map(|r| r.1).sum();
+        println!(
+            "{name}: C (same arithmetic) equals Rust bit for bit in all {LANES} lanes ({steps} steps); libmvec's largest relative difference in a return {worst:.1e}"
+        );
+    }
+    let (_, params) = &policies()[0];
+    let inputs = Inputs::new(config, params, &seeds);
+    let refs: Vec<&[f64]> = vec![params.as_slice(); LANES];
+    let mut g = c.benchmark_group("pendulum_c_anchor");
+    g.sample_size(30);
+    g.throughput(Throughput::Elements(1000 * LANES as u64));
+    g.bench_function("rust", |b| {
+        b.iter(|| black_box(task.episodes_batch(&refs, &seeds).unwrap()[0].ret))
+    });
+    g.bench_function("c_same_math", |b| {
+        b.iter(|| black_box(inputs.run(pendulum_same_math)[0].0))
+    });
+    g.bench_function("c_libmvec", |b| {
+        b.iter(|| black_box(inputs.run(pendulum_libm)[0].0))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, anchor);
+criterion_main!(benches);
