@@ -29,6 +29,9 @@ pub enum EnvError {
     /// An unknown task name.
     #[error("unknown task {0:?}; choose pendulum, cartpole or robot")]
     UnknownTask(String),
+    /// An evaluation protocol that cannot be run on the task.
+    #[error("evaluation protocol: {0}")]
+    InvalidProtocol(String),
     /// Two inputs that must have the same length do not.
     #[error("{what}: expected {expected}, got {found}")]
     LengthMismatch {

@@ -147,3 +147,106 @@ fn mismatched_lengths_are_errors_not_panics() {
         .unwrap_err();
     assert!(e.to_string().contains("expected 4, got 2"), "{e}");
 }
+
+/// A user's protocol (issue 19: a task's protocol is a value): 13 episodes, starts given and
+/// drawn mixed, its own success threshold, with and without the noise. The batched path runs
+/// it bit for bit as the scalar one; the task's own protocol is `Task::protocol()`.
+#[test]
+fn any_protocol_runs_batched_as_scalar() {
+    use ephe_envs::task::{Protocol, ProtocolEpisode};
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+    for task in tasks() {
+        let len = task.state_names().len();
+        let episodes: Vec<ProtocolEpisode> = (0..13u64)
+            .map(|k| ProtocolEpisode {
+                start: (k % 3 != 0).then(|| (0..len).map(|_| 0.05 * normal(&mut rng)).collect()),
+                seed: 100 + k,
+            })
+            .collect();
+        for quiet in [false, true] {
+            let protocol = Protocol {
+                episodes: episodes.clone(),
+                quiet,
+                success_min: 4,
+            };
+            for p in parameter_sets(&task, &mut rng).into_iter().take(6) {
+                let scalar = task.evaluate_with(&p, &protocol).unwrap();
+                let batch = task.evaluate_batch_with(&p, &protocol).unwrap();
+                assert_eq!(scalar.returns.len(), 13);
+                for (a, b) in scalar.returns.iter().zip(&batch.returns) {
+                    assert!(close(*a, *b), "{} quiet {quiet}: {a} vs {b}", task.name());
+                }
+                assert_eq!(scalar.successes, batch.successes);
+                assert_eq!(scalar.success, scalar.successes >= 4);
+            }
+        }
+        // The task's own protocol is the one `evaluate` runs.
+        let p = parameter_sets(&task, &mut rng).pop().unwrap();
+        assert_eq!(
+            task.evaluate(&p).unwrap(),
+            task.evaluate_with(&p, &task.protocol()).unwrap()
+        );
+    }
+}
+
+/// The robot's sensor noise is what makes its evaluation episodes differ: quiet, every
+/// episode from the rest state is the same episode; a protocol reads back from JSON.
+#[test]
+fn a_quiet_protocol_turns_the_noise_off() {
+    use ephe_envs::task::Protocol;
+    let task = Task::robot();
+    let params: Vec<f64> =
+        serde_json::from_str(include_str!("fixtures/robot_standing.json")).unwrap();
+    let noisy = task.protocol();
+    let quiet = Protocol {
+        quiet: true,
+        ..noisy.clone()
+    };
+    let a = task.evaluate_with(&params, &noisy).unwrap();
+    let b = task.evaluate_batch_with(&params, &quiet).unwrap();
+    assert!(
+        a.returns.iter().any(|r| *r != a.returns[0]),
+        "{:?}",
+        a.returns
+    );
+    assert!(
+        b.returns.iter().all(|r| *r == b.returns[0]),
+        "{:?}",
+        b.returns
+    );
+    let text = serde_json::to_string(&quiet).unwrap();
+    let back: Protocol = serde_json::from_str(&text).unwrap();
+    assert_eq!(back, quiet);
+}
+
+/// A protocol that cannot run is refused, saying what to change, before any episode.
+#[test]
+fn bad_protocols_are_refused() {
+    use ephe_envs::task::{Protocol, ProtocolEpisode};
+    let task = Task::cartpole();
+    let p = [10.0, 11.1, 66.3, 17.2];
+    let one = |start: Option<Vec<f64>>| ProtocolEpisode { start, seed: 0 };
+    let cases = [
+        (Vec::new(), 0, "no episodes"),
+        (vec![one(None)], 2, "success_min = 2"),
+        (vec![one(Some(vec![0.0; 3]))], 1, "starts from 3 values"),
+        (
+            vec![one(Some(vec![0.0, f64::NAN, 0.0, 0.0]))],
+            1,
+            "must be finite",
+        ),
+    ];
+    for (episodes, success_min, says) in cases {
+        let protocol = Protocol {
+            episodes,
+            quiet: false,
+            success_min,
+        };
+        for e in [
+            task.evaluate_with(&p, &protocol).unwrap_err(),
+            task.evaluate_batch_with(&p, &protocol).unwrap_err(),
+        ] {
+            assert!(e.to_string().contains(says), "{e}");
+        }
+    }
+}

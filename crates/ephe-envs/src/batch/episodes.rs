@@ -1,23 +1,22 @@
 //! [`Task`]'s batched entry points: many episodes, a chunk of lanes at a time.
 
 use super::{CARTPOLE_LANES, PENDULUM_LANES, ROBOT_LANES};
-use crate::cartpole::{CartPoleConfig, random_start};
+use crate::cartpole::random_start;
 use crate::env::Env;
 use crate::error::EnvError;
 use crate::pendulum::Pendulum;
 use crate::task::{
-    EVAL_EPISODES, EndReason, Episode, Evaluation, PENDULUM_SUCCESS_ANGLE, PENDULUM_SUCCESS_WINDOW,
-    ROBOT_EVAL_SEED, Task, cartpole_eval_start, pendulum_eval_start,
+    EndReason, Episode, Evaluation, PENDULUM_SUCCESS_ANGLE, PENDULUM_SUCCESS_WINDOW, Protocol, Task,
 };
 use rand::SeedableRng;
 use rand::rngs::Xoshiro256PlusPlus;
 
-/// Where each batched episode starts.
-enum Starts<'a> {
-    /// From each seed, as `Task::episode` draws it.
-    Random(&'a [u64]),
-    /// From these states, with these noise seeds.
-    At(&'a [Vec<f64>], &'a [u64]),
+/// Where one batched episode starts (its state, or None to draw it from the seed as
+/// `Task::episode` does) and the seed of its noise.
+#[derive(Clone, Copy)]
+struct Start<'a> {
+    state: Option<&'a [f64]>,
+    seed: u64,
 }
 
 fn episode(ret: f64, steps: usize, terminated: bool, success: bool) -> Episode {
@@ -57,42 +56,50 @@ impl Task {
         for p in params {
             self.check_params(p)?;
         }
-        Ok(self.run_batch(params, Starts::Random(seeds)))
+        let starts: Vec<Start<'_>> = seeds
+            .iter()
+            .map(|&seed| Start { state: None, seed })
+            .collect();
+        Ok(self.run_batch(params, &starts))
     }
 
-    /// The evaluation protocol of [`Task::evaluate`], its 10 episodes stepped in SIMD lanes.
+    /// The task's own evaluation protocol ([`Task::protocol`]), its episodes stepped in SIMD
+    /// lanes.
     ///
     /// # Errors
     /// Those of [`Task::check_params`].
     pub fn evaluate_batch(&self, params: &[f64]) -> Result<Evaluation, EnvError> {
+        self.evaluate_batch_with(params, &self.protocol())
+    }
+
+    /// [`Task::evaluate_with`], its episodes stepped in SIMD lanes: the same evaluation, bit
+    /// for bit.
+    ///
+    /// # Errors
+    /// Those of [`Task::check_params`] and [`Task::check_protocol`]; nothing is run then.
+    pub fn evaluate_batch_with(
+        &self,
+        params: &[f64],
+        protocol: &Protocol,
+    ) -> Result<Evaluation, EnvError> {
         self.check_params(params)?;
-        let all = vec![params; EVAL_EPISODES];
-        let episodes = match self {
-            Task::Pendulum(_) => {
-                let starts: Vec<Vec<f64>> = (0..EVAL_EPISODES)
-                    .map(|k| pendulum_eval_start(k).to_vec())
-                    .collect();
-                self.run_batch(&all, Starts::At(&starts, &[0; EVAL_EPISODES]))
-            }
-            Task::Cartpole(c) => {
-                let quiet = Task::Cartpole(CartPoleConfig {
-                    noise_xdot: 0.0,
-                    noise_thetadot: 0.0,
-                    ..c.clone()
-                });
-                let starts: Vec<Vec<f64>> = (0..EVAL_EPISODES)
-                    .map(|k| cartpole_eval_start(k).to_vec())
-                    .collect();
-                quiet.run_batch(&all, Starts::At(&starts, &[0; EVAL_EPISODES]))
-            }
-            Task::Robot(_) => {
-                let seeds: Vec<u64> = (0..EVAL_EPISODES as u64)
-                    .map(|k| ROBOT_EVAL_SEED + k)
-                    .collect();
-                self.run_batch(&all, Starts::Random(&seeds))
-            }
+        self.check_protocol(protocol)?;
+        let task = if protocol.quiet {
+            self.quiet()
+        } else {
+            self.clone()
         };
-        Ok(Evaluation::of(&episodes))
+        let all = vec![params; protocol.episodes.len()];
+        let starts: Vec<Start<'_>> = protocol
+            .episodes
+            .iter()
+            .map(|e| Start {
+                state: e.start.as_deref(),
+                seed: e.seed,
+            })
+            .collect();
+        let episodes = task.run_batch(&all, &starts);
+        Ok(Evaluation::with_threshold(&episodes, protocol.success_min))
     }
 
     /// How many episodes of this task one batched chunk steps together.
@@ -104,7 +111,7 @@ impl Task {
         }
     }
 
-    fn run_batch(&self, params: &[&[f64]], starts: Starts<'_>) -> Vec<Episode> {
+    fn run_batch(&self, params: &[&[f64]], starts: &[Start<'_>]) -> Vec<Episode> {
         let n = params.len();
         let lanes = self.batch_lanes();
         let mut out = Vec::with_capacity(n);
@@ -114,9 +121,9 @@ impl Task {
             match self {
                 Task::Pendulum(c) => {
                     let s: Vec<[f64; 2]> = (lo..hi)
-                        .map(|i| match &starts {
-                            Starts::Random(seeds) => Pendulum::new(c.clone()).reset(seeds[i]),
-                            Starts::At(states, _) => [states[i][0], states[i][1]],
+                        .map(|i| match starts[i].state {
+                            None => Pendulum::new(c.clone()).reset(starts[i].seed),
+                            Some(s) => [s[0], s[1]],
                         })
                         .collect();
                     let res = super::pendulum::run_chunk(
@@ -133,11 +140,11 @@ impl Task {
                 }
                 Task::Cartpole(c) => {
                     let (s, mut rngs): (Vec<[f64; 4]>, Vec<Xoshiro256PlusPlus>) = (lo..hi)
-                        .map(|i| match &starts {
-                            Starts::Random(seeds) => random_start(c, seeds[i]),
-                            Starts::At(states, seeds) => (
-                                [states[i][0], states[i][1], states[i][2], states[i][3]],
-                                Xoshiro256PlusPlus::seed_from_u64(seeds[i]),
+                        .map(|i| match starts[i].state {
+                            None => random_start(c, starts[i].seed),
+                            Some(s) => (
+                                [s[0], s[1], s[2], s[3]],
+                                Xoshiro256PlusPlus::seed_from_u64(starts[i].seed),
                             ),
                         })
                         .unzip();
@@ -150,12 +157,9 @@ impl Task {
                 Task::Robot(c) => {
                     let rest = [c.rest_angle_deg.to_radians(), 0.0, 0.0, 0.0];
                     let (s, seeds): (Vec<[f64; 4]>, Vec<u64>) = (lo..hi)
-                        .map(|i| match &starts {
-                            Starts::Random(seeds) => (rest, seeds[i]),
-                            Starts::At(states, seeds) => (
-                                [states[i][0], states[i][1], states[i][2], states[i][3]],
-                                seeds[i],
-                            ),
+                        .map(|i| match starts[i].state {
+                            None => (rest, starts[i].seed),
+                            Some(s) => ([s[0], s[1], s[2], s[3]], starts[i].seed),
                         })
                         .unzip();
                     let limit = c.success_angle_deg.to_radians();

@@ -3,7 +3,7 @@
 //! - this file: which task, its names, dimensions and parameter box;
 //! - [`outcome`]: what an episode or an evaluation gives;
 //! - `episode`: one episode, rolled out (training episodes, recorded episodes);
-//! - `protocol`: the deterministic evaluation protocol of each task.
+//! - `protocol`: evaluation protocols as values ([`Protocol`]), and each task's own.
 
 mod episode;
 pub mod outcome;
@@ -11,10 +11,9 @@ mod protocol;
 
 pub use outcome::{EndReason, Episode, Evaluation, Trajectory};
 pub use protocol::{
-    EVAL_EPISODES, EVAL_SUCCESS_MIN, PENDULUM_SUCCESS_ANGLE, PENDULUM_SUCCESS_WINDOW,
-    ROBOT_EVAL_SEED,
+    EVAL_EPISODES, EVAL_SUCCESS_MIN, PENDULUM_SUCCESS_ANGLE, PENDULUM_SUCCESS_WINDOW, Protocol,
+    ProtocolEpisode, ROBOT_EVAL_SEED,
 };
-pub(crate) use protocol::{cartpole_eval_start, pendulum_eval_start};
 
 use crate::cartpole::CartPoleConfig;
 use crate::controller::PARAM_NAMES;

@@ -54,20 +54,27 @@ pub struct Evaluation {
     pub mean: f64,
     /// How many episodes succeeded.
     pub successes: usize,
-    /// At least 9 of the 10 episodes succeeded (the robot's Table 1 rule, used for all).
+    /// At least the protocol's `success_min` episodes succeeded (9 of the 10 of each task's
+    /// own protocol: the robot's Table 1 rule, used for all).
     pub success: bool,
 }
 
 impl Evaluation {
-    /// The evaluation made of these episodes: their returns, mean and successes.
+    /// The evaluation made of these episodes: their returns, mean and successes, a success
+    /// when at least 9 of them succeeded.
     pub fn of(episodes: &[Episode]) -> Evaluation {
+        Evaluation::with_threshold(episodes, EVAL_SUCCESS_MIN)
+    }
+
+    /// [`Evaluation::of`] with a success when at least `success_min` episodes succeeded.
+    pub fn with_threshold(episodes: &[Episode], success_min: usize) -> Evaluation {
         let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
         let successes = episodes.iter().filter(|e| e.success).count();
         Evaluation {
             mean: returns.iter().sum::<f64>() / returns.len() as f64,
             returns,
             successes,
-            success: successes >= EVAL_SUCCESS_MIN,
+            success: successes >= success_min,
         }
     }
 }
