@@ -123,15 +123,31 @@ impl PyTask {
             .map(|(lo, hi)| (lo.into_pyarray(py), hi.into_pyarray(py)))
     }
 
-    /// The task's evaluation protocol on `params` (as `ephe evaluate`): a dict with the
-    /// returns (array of 10), their mean, the successes and the verdict.
+    /// The task's own evaluation protocol (`ephe_envs::Task::protocol`) as JSON.
+    #[getter]
+    fn protocol_json(&self) -> PyResult<String> {
+        serde_json::to_string(&self.task.protocol()).map_err(error)
+    }
+
+    /// An evaluation protocol on `params`: the task's own (as `ephe evaluate`), or the one
+    /// given as JSON (`ephe_envs::task::Protocol`); a dict with the returns, their mean, the
+    /// successes and the verdict.
+    #[pyo3(signature = (params, protocol_json = None))]
     fn evaluate<'py>(
         &self,
         py: Python<'py>,
         params: PyReadonlyArray1<'py, f64>,
+        protocol_json: Option<&str>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let p = slice(&params, "params")?.to_vec();
-        let ev = py.detach(|| self.task.evaluate(&p)).map_err(error)?;
+        let protocol = match protocol_json {
+            Some(text) => serde_json::from_str::<ephe_envs::task::Protocol>(text)
+                .map_err(|e| error(format!("the evaluation protocol: {e}")))?,
+            None => self.task.protocol(),
+        };
+        let ev = py
+            .detach(|| self.task.evaluate_with(&p, &protocol))
+            .map_err(error)?;
         let d = PyDict::new(py);
         d.set_item("task", self.task.name())?;
         d.set_item("episodes", ev.returns.len())?;

@@ -154,3 +154,55 @@ def test_episodes_release_the_gil() -> None:
     assert span and span[0] > 0.1, span
     assert len(ticks) > 10
     assert gaps.max() < 0.5 * span[0], (gaps.max(), span[0])
+
+
+@pytest.mark.parametrize("name", tasks.names)
+def test_the_protocol_is_a_value(name: str) -> None:
+    """Each task's own protocol is the one `evaluate` runs; any other runs too (issue 19)."""
+    task = tasks.get(name)
+    own = task.protocol
+    assert len(own.episodes) == 10 and own.success_min == 9
+    assert own.quiet == (name == "cartpole")
+    assert tasks.Protocol.from_json(own.to_json()) == own
+    p = params_of(name)
+    a, b = task.evaluate(p), task.evaluate(p, own)
+    assert a.returns.tobytes() == b.returns.tobytes() and a.successes == b.successes
+    # A user's protocol: 3 episodes of its own, the first from a given start, 1 to succeed.
+    start = tuple(0.01 for _ in task.state_names)
+    mine = tasks.Protocol(
+        episodes=(
+            tasks.ProtocolEpisode(seed=7, start=start),
+            tasks.ProtocolEpisode(seed=8),
+            tasks.ProtocolEpisode(seed=9),
+        ),
+        success_min=1,
+    )
+    ev = task.evaluate(p, mine)
+    assert len(ev.returns) == 3
+    assert ev.success == (ev.successes >= 1)
+
+
+def test_a_quiet_robot_protocol_repeats_one_episode() -> None:
+    """The robot's sensor noise is what tells its evaluation episodes apart."""
+    p = params_of("robot")
+    own = tasks.robot.protocol
+    noisy = tasks.robot.evaluate(p, own).returns
+    quiet = tasks.robot.evaluate(p, tasks.Protocol(own.episodes, own.success_min, quiet=True))
+    assert len(set(noisy.tolist())) > 1
+    assert len(set(quiet.returns.tolist())) == 1
+
+
+@pytest.mark.parametrize(
+    ("protocol", "says"),
+    [
+        (tasks.Protocol(episodes=(), success_min=0), "no episodes"),
+        (tasks.Protocol((tasks.ProtocolEpisode(seed=0),), success_min=2), "success_min = 2"),
+        (
+            tasks.Protocol((tasks.ProtocolEpisode(seed=0, start=(0.0, 0.0)),), success_min=1),
+            "starts from 2 values",
+        ),
+    ],
+)
+def test_bad_protocols_are_refused(protocol: tasks.Protocol, says: str) -> None:
+    with pytest.raises(ephe.EpheError, match=says):
+        tasks.cartpole.evaluate(LQR, protocol)

@@ -23,6 +23,7 @@ Example::
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,10 +40,10 @@ class Evaluation:
 
     Attributes:
         task: the task's name.
-        returns: the return of each of the 10 evaluation episodes.
+        returns: the return of each evaluation episode (10 in each task's own protocol).
         mean: their mean.
         successes: how many episodes succeeded by the task's rule.
-        success: at least 9 of the 10 succeeded.
+        success: at least the protocol's ``success_min`` succeeded (9 of the 10).
     """
 
     task: str
@@ -50,6 +51,62 @@ class Evaluation:
     mean: float
     successes: int
     success: bool
+
+
+@dataclass(frozen=True)
+class ProtocolEpisode:
+    """One episode of an evaluation :class:`Protocol`.
+
+    Attributes:
+        seed: the episode's seed: its noise, and its start when ``start`` is None.
+        start: the true start state (one value per name in :attr:`Task.state_names`), or
+            None to draw it from ``seed`` as a training episode does.
+    """
+
+    seed: int
+    start: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A deterministic evaluation protocol as a value (``ephe_envs::task::Protocol``).
+
+    :attr:`Task.protocol` is the task's own (TASKS.md); pass another to
+    :meth:`Task.evaluate`: more episodes, other starts, the noise off.
+
+    Attributes:
+        episodes: the episodes, in order.
+        success_min: episodes that must succeed for the evaluation to be a success.
+        quiet: run with the task's noise off (the cart-pole's dynamics noise, the robot's
+            observation noise; the pendulum has none).
+    """
+
+    episodes: tuple[ProtocolEpisode, ...]
+    success_min: int
+    quiet: bool = False
+
+    def to_json(self) -> str:
+        """The protocol as the JSON that the Rust ``Protocol`` reads."""
+        episodes = [
+            {"seed": e.seed, "start": None if e.start is None else [float(v) for v in e.start]}
+            for e in self.episodes
+        ]
+        return json.dumps(
+            {"episodes": episodes, "quiet": self.quiet, "success_min": self.success_min}
+        )
+
+    @classmethod
+    def from_json(cls, text: str) -> Protocol:
+        """A protocol from the JSON of :meth:`to_json` (or of the Rust ``Protocol``)."""
+        d = json.loads(text)
+        episodes = tuple(
+            ProtocolEpisode(
+                seed=int(e["seed"]),
+                start=None if e.get("start") is None else tuple(float(v) for v in e["start"]),
+            )
+            for e in d["episodes"]
+        )
+        return cls(episodes=episodes, success_min=int(d["success_min"]), quiet=bool(d["quiet"]))
 
 
 @dataclass(frozen=True)
@@ -155,13 +212,26 @@ class Task:
         """(lo, hi) of the box the initial parameters are drawn from (robot), or None."""
         return self._task.parameter_box
 
-    def evaluate(self, params: Any) -> Evaluation:
-        """The task's deterministic evaluation protocol, bit for bit ``ephe evaluate``.
+    @property
+    def protocol(self) -> Protocol:
+        """The task's own evaluation protocol (TASKS.md), the one :meth:`evaluate` runs."""
+        return Protocol.from_json(self._task.protocol_json)
+
+    def evaluate(self, params: Any, protocol: Protocol | None = None) -> Evaluation:
+        """A deterministic evaluation: the task's own protocol, bit for bit ``ephe
+        evaluate``, or ``protocol``.
 
         Args:
             params: one parameter vector of length :attr:`dim`.
+            protocol: another protocol (see :class:`Protocol`); None for :attr:`protocol`.
+
+        Raises:
+            EpheError: wrong parameters, or a protocol the task cannot run (no episodes,
+                ``success_min`` above their number, a start of the wrong length or not
+                finite).
         """
-        d = self._task.evaluate(float_vector(params, "params"))
+        text = None if protocol is None else protocol.to_json()
+        d = self._task.evaluate(float_vector(params, "params"), text)
         return Evaluation(
             task=d["task"],
             returns=d["returns"],
@@ -253,6 +323,8 @@ __all__ = [
     "Episode",
     "Episodes",
     "Evaluation",
+    "Protocol",
+    "ProtocolEpisode",
     "Simulation",
     "Task",
     "cartpole",
