@@ -48,28 +48,27 @@ type Kernel = unsafe extern "C" fn(
     *mut i32,
 );
 
-unsafe extern "C" {
-    fn pendulum_same_math(
-        c: *const AnchorConfig,
-        theta: *const f64,
-        phi0: *const f64,
-        phidot0: *const f64,
-        ret: *mut f64,
-        steps: *mut i64,
-        terminated: *mut i32,
-        success: *mut i32,
-    );
-    fn pendulum_libm(
-        c: *const AnchorConfig,
-        theta: *const f64,
-        phi0: *const f64,
-        phidot0: *const f64,
-        ret: *mut f64,
-        steps: *mut i64,
-        terminated: *mut i32,
-        success: *mut i32,
-    );
+/// Declares the C kernels, all of them of the `Kernel` signature.
+macro_rules! kernels {
+    ($($name:ident),*) => {
+        unsafe extern "C" {
+            $(
+                fn $name(
+                    c: *const AnchorConfig,
+                    theta: *const f64,
+                    phi0: *const f64,
+                    phidot0: *const f64,
+                    ret: *mut f64,
+                    steps: *mut i64,
+                    terminated: *mut i32,
+                    success: *mut i32,
+                );
+            )*
+        }
+    };
 }
+
+kernels!(pendulum_same_math, pendulum_libm);
 
 /// One C chunk's inputs: the config, theta in the kernel's [i][j][lane] layout, the starts.
 struct Inputs {

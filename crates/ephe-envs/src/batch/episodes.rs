@@ -82,13 +82,7 @@ impl Task {
         params: &[f64],
         protocol: &Protocol,
     ) -> Result<Evaluation, EnvError> {
-        self.check_params(params)?;
-        self.check_protocol(protocol)?;
-        let task = if protocol.quiet {
-            self.quiet()
-        } else {
-            self.clone()
-        };
+        let task = self.for_protocol(params, protocol)?;
         let all = vec![params; protocol.episodes.len()];
         let starts: Vec<Start<'_>> = protocol
             .episodes

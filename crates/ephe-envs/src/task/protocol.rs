@@ -163,6 +163,22 @@ impl Task {
         Ok(())
     }
 
+    /// The task that runs `protocol` on `params` (quiet or not), once both are checked: the
+    /// scalar and the batched evaluation start here.
+    pub(crate) fn for_protocol(
+        &self,
+        params: &[f64],
+        protocol: &Protocol,
+    ) -> Result<Task, EnvError> {
+        self.check_params(params)?;
+        self.check_protocol(protocol)?;
+        Ok(if protocol.quiet {
+            self.quiet()
+        } else {
+            self.clone()
+        })
+    }
+
     /// The task's own evaluation protocol ([`Task::protocol`]).
     ///
     /// # Errors
@@ -180,13 +196,7 @@ impl Task {
         params: &[f64],
         protocol: &Protocol,
     ) -> Result<Evaluation, EnvError> {
-        self.check_params(params)?;
-        self.check_protocol(protocol)?;
-        let task = if protocol.quiet {
-            self.quiet()
-        } else {
-            self.clone()
-        };
+        let task = self.for_protocol(params, protocol)?;
         let episodes: Vec<Episode> = protocol
             .episodes
             .iter()
