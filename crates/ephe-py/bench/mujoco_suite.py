@@ -85,6 +85,8 @@ METHODS: dict[str, list[str]] = {
 #: the survival bonus, every candidate returns about 0. ``ephe_mirror_s003`` is the
 #: unbiased + CSA + mirrored EPHE with sigma0 0.03 but without the smoothed variance (c_v 1,
 #: the best EPHE on the paper's tasks): whether sigma0 0.03 makes the smoothing unneeded.
+#: ``ephe_smooth_mirror_s003_floor`` adds a std floor of 0.01 to ``ephe_smooth_mirror_s003``,
+#: against the fall-back of the mean after its peak as sigma shrinks to about 1e-3.
 #: Not run by default (``--methods`` names them); CONDITIONS.md gives what they did.
 VARIANTS: dict[str, list[str]] = {
     "ephe_floor02": [*_REC, "--set", "std_floor=0.02"],
@@ -96,6 +98,8 @@ VARIANTS: dict[str, list[str]] = {
     "cmaes_s01": [*METHODS["cmaes"], "--initial-std", "0.1"],
     "ephe_smooth_mirror_s003": [*METHODS["ephe_smooth_mirror"], "--initial-std", "0.03"],
     "ephe_mirror_s003": [*_REC, "--set", "mirrored=true", "--initial-std", "0.03"],
+    "ephe_smooth_mirror_s003_floor": [*METHODS["ephe_smooth_mirror"], "--initial-std", "0.03",
+                                      "--set", "std_floor=0.01"],
 }
 
 #: Every method the suite knows, by name.
