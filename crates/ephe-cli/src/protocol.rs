@@ -50,9 +50,8 @@ pub fn save_redrawable(state: &State, path: &Path) -> Result<()> {
 
 /// The state streamed into the file as it is serialised (see [`State::write_json`]).
 fn write_state(state: &State, path: &Path, durable: bool) -> Result<()> {
-    Ok(ephe::files::write_atomically_with(path, durable, |out| {
-        state.write_json(out)
-    })?)
+    ephe::files::write_atomically_with(path, durable, |out| state.write_json(out))
+        .with_context(|| format!("writing the state file {}", path.display()))
 }
 
 /// The journal beside a state file.

@@ -164,6 +164,9 @@ void ENTRY(const config *c, const double *theta_in, const double *phi0, const do
     }
 #ifndef ANCHOR_LIBM
     const double slope_a = 1.0 / aw, slope_b = 1.0 / vw;
+    /* RbfAxis's clamp, OUTSIDE = 20 spacings beyond the end centres. */
+    const double low_a = ck[0] - 20.0 * aw, high_a = ck[GRID - 1] + 20.0 * aw;
+    const double low_b = dk[0] - 20.0 * vw, high_b = dk[GRID - 1] + 20.0 * vw;
     double ratios[GRID / 2 - 1];
     for (int k = 0; k < GRID / 2 - 1; k++) ratios[k] = EXP(-((double)k + 0.5));
 #endif
@@ -204,13 +207,15 @@ void ENTRY(const config *c, const double *theta_in, const double *phi0, const do
         {
             v fa, la, ua, da_, fb, lb, ub, db_;
             for (int l = 0; l < LANES; l++) {
-                double d = w[l] - ck[0], e = w[l] - ck[GRID - 1];
+                double x = w[l] < low_a ? low_a : (w[l] > high_a ? high_a : w[l]);
+                double d = x - ck[0], e = x - ck[GRID - 1];
                 fa[l] = ka * (d * d);
                 la[l] = ka * (e * e);
                 ua[l] = slope_a * d;
                 da_[l] = -(slope_a * e);
-                d = phidot[l] - dk[0];
-                e = phidot[l] - dk[GRID - 1];
+                x = phidot[l] < low_b ? low_b : (phidot[l] > high_b ? high_b : phidot[l]);
+                d = x - dk[0];
+                e = x - dk[GRID - 1];
                 fb[l] = kb * (d * d);
                 lb[l] = kb * (e * e);
                 ub[l] = slope_b * d;

@@ -18,6 +18,9 @@ use ephe_envs::policy::RBF_GRID;
 use ephe_envs::*;
 use std::hint::black_box;
 
+// anchor/pendulum.c is written for 16 lanes: its buffers are these.
+const _: () = assert!(LANES == 16, "anchor/pendulum.c steps 16 lanes");
+
 /// `config` of anchor/pendulum.c.
 #[repr(C)]
 struct AnchorConfig {

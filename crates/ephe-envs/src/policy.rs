@@ -102,7 +102,8 @@ impl RbfGrid {
 /// So g_0 ... g_7 come from g_0 and the first factor, g_15 ... g_8 from g_15 and the second:
 /// four exponentials instead of sixteen. Starting from both ends keeps every feature that
 /// matters within eight steps of an exponential of a moderate argument: within 2e-14 of one
-/// exponential per feature where a feature is above 0.1, 3e-13 everywhere (tested), where
+/// exponential per feature where a feature is above 0.1, 3e-13 wherever an episode goes
+/// (tested; x is clamped 20 spacings beyond the end centres, see `OUTSIDE`), where
 /// sixteen exponentials were within a few ulp (but carry their own arguments' rounding, 3e-14
 /// at the far features). The scalar path and the batched kernel compute it with the same
 /// operations in the same order.
@@ -118,7 +119,19 @@ pub struct RbfAxis {
     pub(crate) slope: f64,
     /// exp(-(k + 1/2)) for k = 0..7.
     pub(crate) ratios: [f64; HALF_GRID - 1],
+    /// x is clamped to [low, high], `OUTSIDE` spacings beyond the end centres.
+    pub(crate) low: f64,
+    /// See `low`.
+    pub(crate) high: f64,
 }
+
+/// How far beyond its end centres (in spacings) an axis follows x. Farther out the features
+/// are those at this distance (below exp(-200)): exp's argument for g_0 or g_15 would
+/// otherwise pass its lower clamp (-708, at 37.6 spacings from that end) while the
+/// recurrence's factors keep growing, and the far features would overflow. An episode
+/// never gets there (the pendulum ends at |phidot| = 4 pi, 7.5 spacings beyond the grid);
+/// a start given by hand can.
+pub(crate) const OUTSIDE: f64 = 20.0;
 
 /// Features computed from each end of an axis.
 const HALF_GRID: usize = RBF_GRID / 2;
@@ -126,10 +139,12 @@ const HALF_GRID: usize = RBF_GRID / 2;
 impl RbfAxis {
     /// The axis of 16 centres from `first` to `last`, `spacing` apart (`last` = `first` +
     /// 15 `spacing`), each feature as wide as the spacing.
-    pub fn new(first: f64, last: f64, spacing: f64) -> RbfAxis {
+    pub(crate) fn new(first: f64, last: f64, spacing: f64) -> RbfAxis {
         RbfAxis {
             first,
             last,
+            low: first - OUTSIDE * spacing,
+            high: last + OUTSIDE * spacing,
             curvature: -0.5 / (spacing * spacing),
             slope: 1.0 / spacing,
             ratios: std::array::from_fn(|k| crate::math::exp(-(k as f64 + 0.5))),
@@ -139,6 +154,7 @@ impl RbfAxis {
     /// g_0(x) ... g_15(x).
     #[inline(always)]
     pub fn features(&self, x: f64) -> [f64; RBF_GRID] {
+        let x = x.clamp(self.low, self.high);
         let (d, e) = (x - self.first, x - self.last);
         let mut g = [0.0; RBF_GRID];
         g[0] = crate::math::exp(self.curvature * (d * d));

@@ -250,3 +250,29 @@ fn bad_protocols_are_refused() {
         }
     }
 }
+
+/// Each task's own protocol as a value, pinned to TASKS.md: the pendulum's 10 starts at
+/// rest, the cart-pole's 10 starts without noise, the robot's 10 noisy episodes from rest
+/// with the seeds ROBOT_EVAL_SEED + k; 9 of 10 to succeed.
+#[test]
+fn each_tasks_own_protocol_is_tasks_md() {
+    use ephe_envs::task::{EVAL_SUCCESS_MIN, ROBOT_EVAL_SEED};
+    use std::f64::consts::PI;
+    let pendulum = Task::pendulum().protocol();
+    let cartpole = Task::cartpole().protocol();
+    let robot = Task::robot().protocol();
+    for p in [&pendulum, &cartpole, &robot] {
+        assert_eq!((p.episodes.len(), p.success_min), (10, EVAL_SUCCESS_MIN));
+    }
+    assert!(!pendulum.quiet && cartpole.quiet && !robot.quiet);
+    for k in 0..10 {
+        let phi0 = -PI + (k as f64 + 0.5) * 2.0 * PI / 10.0;
+        assert_eq!(pendulum.episodes[k].start, Some(vec![phi0, 0.0]));
+        assert_eq!(pendulum.episodes[k].seed, 0);
+        let (x0, theta0) = (-0.45 + 0.1 * k as f64, -0.18 + 0.04 * ((3 * k) % 10) as f64);
+        assert_eq!(cartpole.episodes[k].start, Some(vec![x0, 0.0, theta0, 0.0]));
+        assert_eq!(cartpole.episodes[k].seed, 0);
+        assert_eq!(robot.episodes[k].start, None);
+        assert_eq!(robot.episodes[k].seed, ROBOT_EVAL_SEED + k as u64);
+    }
+}

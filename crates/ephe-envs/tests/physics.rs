@@ -587,3 +587,22 @@ fn absurd_gains_keep_returns_finite() {
         );
     }
 }
+
+/// Far off the grid (a start given by hand) the recurrence's features stay finite and
+/// tiny, as one exponential per feature makes them: x is clamped 20 spacings beyond the
+/// end centres, where every feature is below exp(-200).
+#[test]
+fn rbf_features_far_off_the_grid_are_finite_and_tiny() {
+    let (angle, velocity) = RbfGrid::axes();
+    for x in [-1e6, -200.0, -80.0, -40.0, 40.0, 85.0, 100.0, 200.0, 1e6] {
+        for g in [velocity.features(x), angle.features(x)] {
+            assert!(
+                g.iter().all(|v| v.is_finite() && *v >= 0.0 && *v < 1e-80),
+                "{x}: {g:?}"
+            );
+        }
+    }
+    let theta = vec![1.0; 256];
+    let p = RbfPolicy::new(&theta, 5.0);
+    assert!(p.activation(0.0, 200.0).abs() < 1e-60);
+}

@@ -206,3 +206,14 @@ def test_a_quiet_robot_protocol_repeats_one_episode() -> None:
 def test_bad_protocols_are_refused(protocol: tasks.Protocol, says: str) -> None:
     with pytest.raises(ephe.EpheError, match=says):
         tasks.cartpole.evaluate(LQR, protocol)
+
+
+def test_protocols_take_numpy_scalars_and_refuse_non_finite_starts() -> None:
+    seeds = np.arange(3, dtype=np.uint64)
+    mine = tasks.Protocol([tasks.ProtocolEpisode(seed=s) for s in seeds], np.int64(2))
+    assert isinstance(mine.episodes, tuple)
+    assert tasks.Protocol.from_json(mine.to_json()) == mine
+    assert len(tasks.cartpole.evaluate(LQR, mine).returns) == 3
+    bad = tasks.Protocol((tasks.ProtocolEpisode(seed=0, start=(0.0, float("nan"), 0.0, 0.0)),), 1)
+    with pytest.raises(ephe.EpheError, match="not finite"):
+        tasks.cartpole.evaluate(LQR, bad)

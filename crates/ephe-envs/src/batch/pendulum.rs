@@ -72,7 +72,8 @@ fn axis_features(axis: &RbfAxis, x: &V) -> [V; RBF_GRID] {
     let (mut first, mut last) = ([0.0; LANES], [0.0; LANES]);
     let (mut up, mut down) = ([0.0; LANES], [0.0; LANES]);
     for l in 0..LANES {
-        let (d, e) = (x[l] - axis.first, x[l] - axis.last);
+        let xl = x[l].clamp(axis.low, axis.high);
+        let (d, e) = (xl - axis.first, xl - axis.last);
         first[l] = axis.curvature * (d * d);
         last[l] = axis.curvature * (e * e);
         up[l] = axis.slope * d;

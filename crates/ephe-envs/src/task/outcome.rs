@@ -66,7 +66,9 @@ impl Evaluation {
         Evaluation::with_threshold(episodes, EVAL_SUCCESS_MIN)
     }
 
-    /// [`Evaluation::of`] with a success when at least `success_min` episodes succeeded.
+    /// [`Evaluation::of`] with a success when at least `success_min` episodes succeeded. Of
+    /// no episodes at all the mean is NaN ([`Task::check_protocol`](crate::Task::check_protocol)
+    /// refuses a protocol without episodes).
     pub fn with_threshold(episodes: &[Episode], success_min: usize) -> Evaluation {
         let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
         let successes = episodes.iter().filter(|e| e.success).count();

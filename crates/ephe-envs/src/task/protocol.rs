@@ -62,7 +62,8 @@ pub struct Protocol {
     /// observation noise (the pendulum has none).
     #[serde(default)]
     pub quiet: bool,
-    /// Episodes that must succeed for the evaluation to be a success.
+    /// Episodes that must succeed for the evaluation to be a success (0: every evaluation
+    /// is one).
     pub success_min: usize,
 }
 

@@ -24,6 +24,7 @@ Example::
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -85,14 +86,28 @@ class Protocol:
     success_min: int
     quiet: bool = False
 
+    def __post_init__(self) -> None:
+        # A list given for the episodes is kept as a tuple: hashable, and equal to its round
+        # trip through JSON.
+        object.__setattr__(self, "episodes", tuple(self.episodes))
+
     def to_json(self) -> str:
-        """The protocol as the JSON that the Rust ``Protocol`` reads."""
-        episodes = [
-            {"seed": e.seed, "start": None if e.start is None else [float(v) for v in e.start]}
-            for e in self.episodes
-        ]
+        """The protocol as the JSON that the Rust ``Protocol`` reads.
+
+        Raises:
+            EpheError: a start value that is not finite.
+        """
+        episodes = []
+        for k, e in enumerate(self.episodes):
+            start = None if e.start is None else [float(v) for v in e.start]
+            if start is not None and not all(math.isfinite(v) for v in start):
+                raise EpheError(
+                    f"evaluation protocol: episode {k}'s start {start} holds a value that is "
+                    "not finite; every value must be finite"
+                )
+            episodes.append({"seed": int(e.seed), "start": start})
         return json.dumps(
-            {"episodes": episodes, "quiet": self.quiet, "success_min": self.success_min}
+            {"episodes": episodes, "quiet": bool(self.quiet), "success_min": int(self.success_min)}
         )
 
     @classmethod
@@ -106,7 +121,8 @@ class Protocol:
             )
             for e in d["episodes"]
         )
-        return cls(episodes=episodes, success_min=int(d["success_min"]), quiet=bool(d["quiet"]))
+        quiet = bool(d.get("quiet", False))
+        return cls(episodes=episodes, success_min=int(d["success_min"]), quiet=quiet)
 
 
 @dataclass(frozen=True)

@@ -81,11 +81,13 @@ impl<'a, I: Iterator<Item = &'a [f64]> + Clone> std::fmt::Display for Base64Doub
         let mut block = [0u8; BLOCK_BYTES];
         let mut chars = [0u8; BLOCK_CHARS];
         let mut flush = |block: &[u8], f: &mut std::fmt::Formatter<'_>| {
+            // `chars` holds the base64 of a whole block, and base64 is ASCII: neither can
+            // fail (serde_json's collect_str would panic on a formatting error that is not
+            // its writer's).
             let n = STANDARD
                 .encode_slice(block, &mut chars)
-                .map_err(|_| std::fmt::Error)?;
-            // Base64 is ASCII.
-            f.write_str(std::str::from_utf8(&chars[..n]).map_err(|_| std::fmt::Error)?)
+                .expect("a block's base64 fits its buffer");
+            f.write_str(std::str::from_utf8(&chars[..n]).expect("base64 is ASCII"))
         };
         let mut filled = 0;
         for v in self.runs.clone().flatten() {
