@@ -273,7 +273,7 @@ fn rbf_features_match_the_256_exponential_definition() {
 /// the feature, over each axis's whole range (the angle's [-pi, pi), the velocity's
 /// (-4 pi, 4 pi) where an episode runs): within 2e-14 where a feature is above 0.1 and 3e-14
 /// above 1e-3 (there the direct formula is exact to an ulp or two; measured 1.3e-14 and
-/// 1.7e-14), within 3e-13 everywhere (the direct formula's own argument, up to 250, is
+/// 1.7e-14), within 3e-13 over the whole range (the direct formula's own argument, up to 250, is
 /// rounded at 3e-14; measured 1.4e-13).
 #[test]
 fn rbf_recurrence_is_within_rounding_of_one_exponential_per_feature() {
