@@ -98,8 +98,13 @@ VARIANTS: dict[str, list[str]] = {
     "cmaes_s01": [*METHODS["cmaes"], "--initial-std", "0.1"],
     "ephe_smooth_mirror_s003": [*METHODS["ephe_smooth_mirror"], "--initial-std", "0.03"],
     "ephe_mirror_s003": [*_REC, "--set", "mirrored=true", "--initial-std", "0.03"],
-    "ephe_smooth_mirror_s003_floor": [*METHODS["ephe_smooth_mirror"], "--initial-std", "0.03",
-                                      "--set", "std_floor=0.01"],
+    "ephe_smooth_mirror_s003_floor": [
+        *METHODS["ephe_smooth_mirror"],
+        "--initial-std",
+        "0.03",
+        "--set",
+        "std_floor=0.01",
+    ],
 }
 
 #: Every method the suite knows, by name.
