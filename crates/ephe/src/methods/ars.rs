@@ -35,12 +35,10 @@
 
 use crate::error::{Error, Result};
 use crate::method::Details;
-use crate::optimizer::{
-    Optimizer, Report, ReturnStats, check_diverged, check_state, check_tell, norm, oriented,
-    pow2_scale, unsampleable,
-};
+use crate::optimizer::{check_diverged, norm, pow2_scale, unsampleable};
 use crate::param::{Candidates, check_mean};
 use crate::seed::{self, Stream};
+use crate::shell::{Core, Rule, Step};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
@@ -157,9 +155,7 @@ impl ArsConfig {
         let built = Ars {
             theta: self.initial_mean.clone(),
             noise: vec![self.noise; self.initial_mean.len()],
-            generation: 0,
-            pending: None,
-            config: self,
+            core: Core::new(self),
         };
         built.validate().map_err(crate::error::as_setting)?;
         Ok(built)
@@ -170,18 +166,17 @@ impl ArsConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Ars {
-    config: ArsConfig,
+    #[serde(flatten)]
+    core: Core<ArsConfig>,
     theta: Vec<f64>,
-    /// nu in every coordinate: the spread [`Optimizer::std`] reports.
+    /// nu in every coordinate: the spread [`Optimizer::std`](crate::Optimizer::std) reports.
     noise: Vec<f64>,
-    generation: u64,
-    pending: Option<Candidates>,
 }
 
 impl Ars {
     /// The configuration it was built from.
     pub fn config(&self) -> &ArsConfig {
-        &self.config
+        &self.core.config
     }
 
     /// Checks a deserialised state (a checkpoint) for consistency.
@@ -189,29 +184,22 @@ impl Ars {
     /// # Errors
     /// [`Error::InvalidState`] for an inconsistent state.
     pub fn validate(&self) -> Result<()> {
-        let c = &self.config;
+        let c = &self.core.config;
         if self.noise.len() != self.theta.len() || self.noise.iter().any(|&v| v != c.noise) {
             return Err(Error::InvalidState(
                 "ars state: the noise differs from the config".into(),
             ));
         }
-        check_state(
-            c.initial_mean.len(),
-            2 * c.directions,
-            self.generation,
-            &self.theta,
-            Some(&self.noise),
-            self.pending.as_ref(),
-            None,
-        )
+        self.core
+            .check(2 * c.directions, &self.theta, Some(&self.noise))
     }
 
     /// Direction k of the current generation: i.i.d. N(0, 1) entries from the stream
     /// (seed, generation, k).
     fn direction(&self, k: usize) -> Vec<f64> {
         let mut rng = seed::rng(
-            self.config.seed,
-            &[Stream::Sample as u64, self.generation, k as u64],
+            self.core.config.seed,
+            &[Stream::Sample as u64, self.core.generation, k as u64],
         );
         (0..self.theta.len())
             .map(|_| StandardNormal.sample(&mut rng))
@@ -219,62 +207,56 @@ impl Ars {
     }
 }
 
-impl Optimizer for Ars {
-    fn dim(&self) -> usize {
-        self.theta.len()
+impl Rule for Ars {
+    /// theta after the step.
+    type Next = Vec<f64>;
+
+    fn core(&self) -> &Core<ArsConfig> {
+        &self.core
     }
 
-    fn population(&self) -> usize {
-        2 * self.config.directions
+    fn core_mut(&mut self) -> &mut Core<ArsConfig> {
+        &mut self.core
     }
 
-    fn generation(&self) -> u64 {
-        self.generation
-    }
-
-    fn mean(&self) -> &[f64] {
+    fn centre(&self) -> &[f64] {
         &self.theta
     }
 
-    fn std(&self) -> Option<&[f64]> {
+    fn spread(&self) -> Option<&[f64]> {
         Some(&self.noise)
     }
 
-    fn ask(&mut self) -> &Candidates {
-        if self.pending.is_none() {
-            let nu = self.config.noise;
-            let mut c = Candidates::zeros(self.population(), self.theta.len());
-            for k in 0..self.config.directions {
-                let delta = self.direction(k);
-                for (i, d) in delta.iter().enumerate() {
-                    c.get_mut(2 * k)[i] = self.theta[i] + nu * d;
-                    c.get_mut(2 * k + 1)[i] = self.theta[i] - nu * d;
-                }
+    fn candidate_count(&self) -> usize {
+        2 * self.core.config.directions
+    }
+
+    /// Algorithm 2, lines 4-5: candidates 2k and 2k + 1 are theta +- nu delta_k.
+    fn sample(&mut self) -> Candidates {
+        let nu = self.core.config.noise;
+        let mut c = Candidates::zeros(self.candidate_count(), self.theta.len());
+        for k in 0..self.core.config.directions {
+            let delta = self.direction(k);
+            for (i, d) in delta.iter().enumerate() {
+                c.get_mut(2 * k)[i] = self.theta[i] + nu * d;
+                c.get_mut(2 * k + 1)[i] = self.theta[i] - nu * d;
             }
-            self.pending = Some(c);
         }
-        self.pending.as_ref().expect("pending was just filled")
+        c
     }
 
-    fn pending(&self) -> Option<&Candidates> {
-        self.pending.as_ref()
-    }
-
-    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
-        let returns = &*oriented(returns, self.config.minimize);
-        let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
-        let stats = ReturnStats::of(returns);
+    fn update(&self, _candidates: &Candidates, returns: &[f64]) -> Result<Step<Vec<f64>>> {
         // Returns at a power-of-two scale (exact): r+ - r- and sigma_R cannot overflow, and
         // their ratio, all the update uses, has the same bits.
         let s = pow2_scale(returns.iter().copied());
-        let (plus, minus): (Vec<f64>, Vec<f64>) = (0..self.config.directions)
+        let (plus, minus): (Vec<f64>, Vec<f64>) = (0..self.core.config.directions)
             .map(|k| (returns[2 * k] * s, returns[2 * k + 1] * s))
             .unzip();
         // Algorithm 2, line 6: directions by max(r+, r-), best first, ties by index.
         let mut order: Vec<usize> = (0..plus.len()).collect();
         let score = |k: usize| plus[k].max(minus[k]);
         order.sort_by(|&a, &b| score(b).total_cmp(&score(a)).then(a.cmp(&b)));
-        let kept = &order[..self.config.kept()];
+        let kept = &order[..self.core.config.kept()];
         // Line 7: sigma_R, the (population) std of the 2b returns kept.
         let used: Vec<f64> = kept.iter().flat_map(|&k| [plus[k], minus[k]]).collect();
         let mean_r = used.iter().sum::<f64>() / used.len() as f64;
@@ -284,7 +266,7 @@ impl Optimizer for Ars {
         let mut step = vec![0.0; dim];
         if sigma_r > 0.0 {
             // Line 7: theta += alpha / (b sigma_R) sum_k (r_k+ - r_k-) delta_k.
-            let factor = self.config.step_size / (kept.len() as f64 * sigma_r);
+            let factor = self.core.config.step_size / (kept.len() as f64 * sigma_r);
             for &k in kept {
                 let delta = self.direction(k);
                 let weight = (plus[k] - minus[k]) * factor;
@@ -302,22 +284,20 @@ impl Optimizer for Ars {
                 hint: "lower step_size",
             });
         }
-        let report = Report {
-            generation: self.generation,
-            returns: stats.clone(),
-            best_candidate: candidates.get(stats.best).to_vec(),
+        Ok(Step {
             mean: theta.clone(),
+            next: theta,
             std: Some(self.noise.clone()),
             details: Details::Ars(ArsDetails {
                 reward_std: sigma_r / s,
                 step_norm: norm(&step),
             }),
-        }
-        .check_finite("ars")?;
+            best: None,
+        })
+    }
+
+    fn commit(&mut self, theta: Vec<f64>) {
         self.theta = theta;
-        self.generation += 1;
-        self.pending = None;
-        Ok(report)
     }
 }
 

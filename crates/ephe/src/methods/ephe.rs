@@ -27,9 +27,10 @@
 
 use crate::baseline::{Baseline, History};
 use crate::error::{Error, Result};
-use crate::optimizer::{Details, Optimizer, Report, ReturnStats, check_tell, oriented, ranking};
+use crate::optimizer::{Details, ranking};
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
+use crate::shell::{Core, Rule, Step};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
@@ -328,11 +329,9 @@ impl EpheConfig {
         Ok(Ephe {
             mean: self.initial_mean.clone(),
             std,
-            generation: 0,
-            pending: None,
             history: None,
             path: None,
-            config: self,
+            core: Core::new(self),
         })
     }
 }
@@ -341,11 +340,10 @@ impl EpheConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Ephe {
-    config: EpheConfig,
+    #[serde(flatten)]
+    core: Core<EpheConfig>,
     mean: Vec<f64>,
     std: Vec<f64>,
-    generation: u64,
-    pending: Option<Candidates>,
     /// The adaptive baseline's reward history (None before the first generation, and
     /// without a baseline).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -359,7 +357,7 @@ pub struct Ephe {
 impl Ephe {
     /// The configuration it was built from.
     pub fn config(&self) -> &EpheConfig {
-        &self.config
+        &self.core.config
     }
 
     /// The adaptive baseline's reward history, if any.
@@ -374,19 +372,19 @@ impl Ephe {
     /// it (the sizes, the stds, a baseline history without a baseline, the pending
     /// candidates).
     pub fn validate(&self) -> Result<()> {
-        let rebuilt = self.config.clone().assemble()?;
-        match (&self.history, &self.config.baseline) {
+        let rebuilt = self.core.config.clone().assemble()?;
+        match (&self.history, &self.core.config.baseline) {
             (Some(_), None) => {
                 return Err(Error::InvalidState(
                     "EPHE state: a baseline history without a baseline".into(),
                 ));
             }
-            (Some(h), Some(_)) if !h.is_valid() || h.generations != self.generation => {
+            (Some(h), Some(_)) if !h.is_valid() || h.generations != self.core.generation => {
                 return Err(Error::InvalidState(
                     "EPHE state: the baseline history is not finite or not of this many generations".into(),
                 ));
             }
-            (None, Some(_)) if self.generation > 0 => {
+            (None, Some(_)) if self.core.generation > 0 => {
                 return Err(Error::InvalidState(
                     "EPHE state: the baseline history is missing".into(),
                 ));
@@ -394,7 +392,7 @@ impl Ephe {
             _ => {}
         }
         if let Some(p) = &self.path
-            && (!self.config.step_size_control
+            && (!self.core.config.step_size_control
                 || p.len() != self.mean.len()
                 || p.iter().any(|v| !v.is_finite()))
         {
@@ -402,18 +400,8 @@ impl Ephe {
                 "EPHE state: an evolution path without step-size control, of the wrong length or not finite".into(),
             ));
         }
-        crate::optimizer::check_state(
-            rebuilt.mean.len(),
-            rebuilt.config.population,
-            self.generation,
-            &self.mean,
-            Some(&self.std),
-            self.pending.as_ref(),
-            self.config
-                .bounds
-                .as_ref()
-                .map(|b| (b, self.config.initial_mean.as_slice())),
-        )
+        self.core
+            .check(rebuilt.core.config.population, &self.mean, Some(&self.std))
     }
 }
 
@@ -454,56 +442,49 @@ pub(crate) fn sample_mirrored(
     }
 }
 
-impl Optimizer for Ephe {
-    fn dim(&self) -> usize {
-        self.mean.len()
+impl Rule for Ephe {
+    /// eta, sigma, the baseline's history and the evolution path after the update.
+    type Next = (Vec<f64>, Vec<f64>, Option<History>, Option<Vec<f64>>);
+
+    fn core(&self) -> &Core<EpheConfig> {
+        &self.core
     }
 
-    fn population(&self) -> usize {
-        self.config.population
+    fn core_mut(&mut self) -> &mut Core<EpheConfig> {
+        &mut self.core
     }
 
-    fn generation(&self) -> u64 {
-        self.generation
-    }
-
-    fn mean(&self) -> &[f64] {
+    fn centre(&self) -> &[f64] {
         &self.mean
     }
 
-    fn std(&self) -> Option<&[f64]> {
+    fn spread(&self) -> Option<&[f64]> {
         Some(&self.std)
     }
 
+    fn candidate_count(&self) -> usize {
+        self.core.config.population
+    }
+
     /// Algorithm box: draw theta_i^n ~ N(eta_i, sigma_i^2) for all i, n = 1..N.
-    fn ask(&mut self) -> &Candidates {
-        let (seed, generation) = (self.config.seed, self.generation);
-        let (mean, std, config) = (&self.mean, &self.std, &self.config);
-        self.pending.get_or_insert_with(|| {
-            let mut c = Candidates::zeros(config.population, mean.len());
-            if config.mirrored {
-                sample_mirrored(seed, generation, mean, std, &mut c);
-            } else {
-                sample_gaussian(seed, generation, mean, std, &mut c);
-            }
-            crate::bounds::apply(config.bounds.as_ref(), &config.initial_mean, &mut c);
-            c
-        })
+    fn sample(&mut self) -> Candidates {
+        let (config, generation) = (&self.core.config, self.core.generation);
+        let mut c = Candidates::zeros(config.population, self.mean.len());
+        if config.mirrored {
+            sample_mirrored(config.seed, generation, &self.mean, &self.std, &mut c);
+        } else {
+            sample_gaussian(config.seed, generation, &self.mean, &self.std, &mut c);
+        }
+        c
     }
 
-    fn pending(&self) -> Option<&Candidates> {
-        self.pending.as_ref()
-    }
-
-    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
-        let returns = &*oriented(returns, self.config.minimize);
-        let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
+    fn update(&self, candidates: &Candidates, returns: &[f64]) -> Result<Step<Self::Next>> {
         // "Select K best trajectories from the sorted R(h^n)".
         let order = ranking(returns);
-        let (elite, weights, threshold, history) = match &self.config.baseline {
+        let (elite, weights, threshold, history) = match &self.core.config.baseline {
             None => {
-                let k = self.config.elite;
-                let weights = elite_weights(self.config.weights, returns, &order, k)?;
+                let k = self.core.config.elite;
+                let weights = elite_weights(self.core.config.weights, returns, &order, k)?;
                 (&order[..k], weights, returns[order[k - 1]], None)
             }
             Some(b) => {
@@ -516,7 +497,7 @@ impl Optimizer for Ephe {
                     ));
                 }
                 let above = order.iter().take_while(|&&n| returns[n] > base).count();
-                let count = above.min(self.config.elite);
+                let count = above.min(self.core.config.elite);
                 let elite = &order[..count];
                 let s =
                     crate::optimizer::pow2_scale(elite.iter().map(|&n| returns[n]).chain([base]));
@@ -525,7 +506,7 @@ impl Optimizer for Ephe {
             }
         };
         let weight_sum: f64 = weights.iter().sum();
-        let with_baseline = self.config.baseline.is_some();
+        let with_baseline = self.core.config.baseline.is_some();
         let (mean, std) = match elite.len() {
             // The baseline's corner cases: nothing above it (no update), or one candidate
             // (the mean moves to it; one sample has no spread, so sigma stays). A fixed
@@ -538,7 +519,7 @@ impl Optimizer for Ephe {
                 (mean, std)
             }
         };
-        let (std, path) = if self.config.step_size_control && elite.len() > 1 {
+        let (std, path) = if self.core.config.step_size_control && elite.len() > 1 {
             let normalised: Vec<f64> = weights.iter().map(|w| w / weight_sum).collect();
             let (std, path) = self.step_size(&mean, std, &normalised);
             (std, Some(path))
@@ -546,12 +527,10 @@ impl Optimizer for Ephe {
             (std, self.path.clone())
         };
         check_update("ephe", &mean, &std)?;
-        let report = Report {
-            generation: self.generation,
-            returns: ReturnStats::of(returns),
-            best_candidate: candidates.get(order[0]).to_vec(),
+        Ok(Step {
             mean: mean.clone(),
             std: Some(std.clone()),
+            next: (mean, std, history, path),
             details: Details::Ephe(EpheDetails {
                 elite_threshold: threshold,
                 weight_sum: if weights.is_empty() {
@@ -560,15 +539,15 @@ impl Optimizer for Ephe {
                     relative_weight_sum(&weights, weight_sum)
                 },
             }),
-        }
-        .check_finite("ephe")?;
+            best: Some(order[0]),
+        })
+    }
+
+    fn commit(&mut self, (mean, std, history, path): Self::Next) {
         self.mean = mean;
         self.std = std;
         self.history = history;
         self.path = path;
-        self.generation += 1;
-        self.pending = None;
-        Ok(report)
     }
 }
 
@@ -595,7 +574,7 @@ impl Ephe {
         // sigma_i' = sigma_i^(Eq. 9) exp((c_sigma / d_sigma) (||p'|| / E||N(0, I)|| - 1))
         // (Eq. 44), at least the floor.
         let factor = ((c_sigma / d_sigma) * (norm / chi_n - 1.0)).exp();
-        let floor = self.config.std_floor;
+        let floor = self.core.config.std_floor;
         let std = std.into_iter().map(|s| (s * factor).max(floor)).collect();
         (std, path)
     }
@@ -611,7 +590,7 @@ impl Ephe {
         weight_sum: f64,
         mean: &[f64],
     ) -> Vec<f64> {
-        let estimate = self.config.sigma_estimate;
+        let estimate = self.core.config.sigma_estimate;
         let centre = estimate.centre(&self.mean, mean);
         let mut std = vec![0.0; self.mean.len()];
         for (&n, &w) in elite.iter().zip(weights) {
@@ -619,9 +598,9 @@ impl Ephe {
                 *v += w * (t - m) * (t - m);
             }
         }
-        let floor = self.config.std_floor;
+        let floor = self.core.config.std_floor;
         let correction = estimate.correction(weights, weight_sum);
-        let c = self.config.variance_learning_rate;
+        let c = self.core.config.variance_learning_rate;
         std.iter_mut().zip(&self.std).for_each(|(v, &s)| {
             let estimate = *v / weight_sum / correction;
             // c_v = 1 is the paper's: sigma is replaced by its estimate; otherwise
@@ -750,7 +729,7 @@ impl crate::optimizer::MethodDetails for EpheDetails {
 }
 
 impl crate::registry::Settings for EpheConfig {
-    crate::registry::common_settings!();
+    crate::registry::common_settings!(bounds);
     fn needs_positive_returns(&self) -> bool {
         // (A full-covariance config with a baseline is refused when it is built.)
         self.weights == Weights::Raw && self.baseline.is_none()

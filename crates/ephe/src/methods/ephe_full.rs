@@ -41,11 +41,10 @@
 
 use crate::ephe::{EpheConfig, elite_weights, relative_weight_sum, weighted_mean};
 use crate::error::{Error, Result};
-use crate::optimizer::{
-    Details, Dropped, Optimizer, Report, ReturnStats, check_state, check_tell, oriented, ranking,
-};
+use crate::optimizer::{Details, Dropped, Optimizer, ranking};
 use crate::param::Candidates;
 use crate::seed::{self, Stream};
+use crate::shell::{Core, Rule, Step};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
@@ -68,17 +67,14 @@ pub struct EpheFull {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EpheFullState {
-    /// The config it was built from.
-    pub config: EpheConfig,
+    /// The config, the generation counter and the pending candidates.
+    #[serde(flatten)]
+    pub core: Core<EpheConfig>,
     /// eta.
     pub mean: Vec<f64>,
     /// C, dim x dim, symmetric (with its ridge: the matrix that is sampled); stored packed.
     #[serde(with = "crate::packed")]
     pub covariance: Vec<f64>,
-    /// The generation counter.
-    pub generation: u64,
-    /// The candidates handed out and not yet told.
-    pub pending: Option<Candidates>,
     /// The Cholesky factor older versions stored (derived from C): read and dropped.
     #[serde(default, skip_serializing)]
     pub cholesky: Dropped,
@@ -118,10 +114,8 @@ impl EpheConfig {
         }
         EpheFull::from_parts(EpheFullState {
             mean: self.initial_mean.clone(),
-            config: self,
+            core: Core::new(self),
             covariance,
-            generation: 0,
-            pending: None,
             cholesky: Dropped,
             std: Dropped,
         })
@@ -132,7 +126,7 @@ impl EpheConfig {
 impl EpheFull {
     /// The configuration it was built from.
     pub fn config(&self) -> &EpheConfig {
-        &self.state.config
+        &self.state.core.config
     }
 
     /// The covariance C that the next candidates are drawn from, row-major.
@@ -144,9 +138,10 @@ impl EpheFull {
     /// from which sampling stays within f64, the mean, pending candidates) and derives the
     /// Cholesky factor and the stds.
     fn from_parts(state: EpheFullState) -> Result<EpheFull> {
-        state.config.clone().build()?;
-        let dim = state.config.initial_mean.len();
-        crate::param::check_sizes(state.config.population, dim, true)?;
+        let config = &state.core.config;
+        config.clone().build()?;
+        let dim = config.initial_mean.len();
+        crate::param::check_sizes(config.population, dim, true)?;
         let c = &state.covariance;
         let bad = |what: String| Err(Error::InvalidState(format!("ephe_full state: {what}")));
         if c.len() != dim * dim {
@@ -165,31 +160,20 @@ impl EpheFull {
             return bad("the covariance is not positive definite".into());
         };
         let std: Vec<f64> = (0..dim).map(|i| c[i * dim + i].sqrt()).collect();
-        check_state(
-            dim,
-            state.config.population,
-            state.generation,
-            &state.mean,
-            Some(&std),
-            state.pending.as_ref(),
-            state
-                .config
-                .bounds
-                .as_ref()
-                .map(|b| (b, state.config.initial_mean.as_slice())),
-        )?;
-        let opt = EpheFull {
+        state
+            .core
+            .check(config.population, &state.mean, Some(&std))?;
+        if let Some(i) = crate::optimizer::unsampleable(&state.mean, row_bounds(&cholesky, dim)) {
+            return bad(format!(
+                "mean[{i}] = {} with Cholesky row {i} would sample beyond the range of f64",
+                state.mean[i]
+            ));
+        }
+        Ok(EpheFull {
             state,
             cholesky,
             std,
-        };
-        if let Some(i) = crate::optimizer::unsampleable(&opt.state.mean, opt.row_bounds()) {
-            return bad(format!(
-                "mean[{i}] = {} with Cholesky row {i} would sample beyond the range of f64",
-                opt.state.mean[i]
-            ));
-        }
-        Ok(opt)
+        })
     }
 
     /// Checks a deserialised state (a checkpoint) for consistency. Deserialisation
@@ -201,14 +185,14 @@ impl EpheFull {
     pub fn validate(&self) -> Result<()> {
         Ok(())
     }
+}
 
-    /// Per coordinate, sum_j |L_ij|: the most |theta_i - eta_i| can move per unit of |z|.
-    fn row_bounds(&self) -> impl Iterator<Item = f64> + '_ {
-        let dim = self.state.mean.len();
-        self.cholesky
-            .chunks_exact(dim.max(1))
-            .map(|row| row.iter().map(|v| v.abs()).sum())
-    }
+/// Per coordinate, sum_j |L_ij| of the dim x dim Cholesky factor L (row-major): the most
+/// |theta_i - eta_i| can move per unit of |z|.
+fn row_bounds(cholesky: &[f64], dim: usize) -> impl Iterator<Item = f64> + '_ {
+    cholesky
+        .chunks_exact(dim.max(1))
+        .map(|row| row.iter().map(|v| v.abs()).sum())
 }
 
 /// The lower Cholesky factor of the dim x dim matrix `m` (row-major), if it is positive
@@ -274,69 +258,61 @@ fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> Option<(Vec<f64>, 
     Some((found.1, found.0))
 }
 
-impl Optimizer for EpheFull {
-    fn dim(&self) -> usize {
-        self.state.mean.len()
+impl Rule for EpheFull {
+    /// eta, C, its Cholesky factor and the stds after the update.
+    type Next = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
+
+    fn core(&self) -> &Core<EpheConfig> {
+        &self.state.core
     }
 
-    fn population(&self) -> usize {
-        self.state.config.population
+    fn core_mut(&mut self) -> &mut Core<EpheConfig> {
+        &mut self.state.core
     }
 
-    fn generation(&self) -> u64 {
-        self.state.generation
-    }
-
-    fn mean(&self) -> &[f64] {
+    fn centre(&self) -> &[f64] {
         &self.state.mean
     }
 
-    fn std(&self) -> Option<&[f64]> {
+    fn spread(&self) -> Option<&[f64]> {
         Some(&self.std)
+    }
+
+    fn candidate_count(&self) -> usize {
+        self.state.core.config.population
     }
 
     /// The sampling and the covariance update, about 2 N n^2, and the Cholesky factor of
     /// every tell, n^3 / 3.
-    fn work_estimate(&self) -> f64 {
-        let (n, population) = (self.dim() as f64, self.population() as f64);
+    fn work(&self) -> f64 {
+        let (n, population) = (self.dim() as f64, self.candidate_count() as f64);
         2.0 * population * n * n + n.powi(3) / 3.0
     }
 
     /// theta_n = eta + L z_n, z_n ~ N(0, I) from the stream (seed, generation, n), L L' = C.
-    fn ask(&mut self) -> &Candidates {
-        let st = &mut self.state;
-        let (seed, generation, dim) = (st.config.seed, st.generation, st.mean.len());
-        let (mean, l, population) = (&st.mean, &self.cholesky, st.config.population);
-        let config = &st.config;
-        st.pending.get_or_insert_with(|| {
-            let mut c = Candidates::zeros(population, dim);
-            let mut z = vec![0.0; dim];
-            for (n, row) in c.iter_mut().enumerate() {
-                let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, n as u64]);
-                for zi in z.iter_mut() {
-                    *zi = StandardNormal.sample(&mut rng);
-                }
-                for (i, t) in row.iter_mut().enumerate() {
-                    let lz: f64 = (0..=i).map(|j| l[i * dim + j] * z[j]).sum();
-                    *t = mean[i] + lz;
-                }
+    fn sample(&mut self) -> Candidates {
+        let (mean, l, core) = (&self.state.mean, &self.cholesky, &self.state.core);
+        let (seed, generation, dim) = (core.config.seed, core.generation, mean.len());
+        let mut c = Candidates::zeros(core.config.population, dim);
+        let mut z = vec![0.0; dim];
+        for (n, row) in c.iter_mut().enumerate() {
+            let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, n as u64]);
+            for zi in z.iter_mut() {
+                *zi = StandardNormal.sample(&mut rng);
             }
-            crate::bounds::apply(config.bounds.as_ref(), &config.initial_mean, &mut c);
-            c
-        })
+            for (i, t) in row.iter_mut().enumerate() {
+                let lz: f64 = (0..=i).map(|j| l[i * dim + j] * z[j]).sum();
+                *t = mean[i] + lz;
+            }
+        }
+        c
     }
 
-    fn pending(&self) -> Option<&Candidates> {
-        self.state.pending.as_ref()
-    }
-
-    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
-        let returns = &*oriented(returns, self.state.config.minimize);
-        let candidates = check_tell(self.state.generation, self.state.pending.as_ref(), returns)?;
-        let k = self.state.config.elite;
+    fn update(&self, candidates: &Candidates, returns: &[f64]) -> Result<Step<Self::Next>> {
+        let k = self.state.core.config.elite;
         let order = ranking(returns);
         let elite = &order[..k];
-        let weights = elite_weights(self.state.config.weights, returns, &order, k)?;
+        let weights = elite_weights(self.state.core.config.weights, returns, &order, k)?;
         let weight_sum: f64 = weights.iter().sum();
         let dim = self.state.mean.len();
         // Eq. (9), first line, as in diagonal EPHE.
@@ -344,7 +320,7 @@ impl Optimizer for EpheFull {
         // Eq. (9)'s second line generalised to the full matrix, around the new mean:
         // C_ij = sum_k R_k (theta_i^k - eta_i)(theta_j^k - eta_j) / sum_k R_k; or around the
         // old mean, or divided by 1 - sum w^^2 (see SigmaEstimate).
-        let estimate = self.state.config.sigma_estimate;
+        let estimate = self.state.core.config.sigma_estimate;
         let centre = estimate.centre(&self.state.mean, &mean);
         let correction = estimate.correction(&weights, weight_sum);
         let mut c = vec![0.0; dim * dim];
@@ -379,41 +355,31 @@ impl Optimizer for EpheFull {
             hint: "the candidates are too far apart for f64 arithmetic; rescale the parameters or the initial_std",
         };
         let Some((cholesky, covariance)) =
-            regularised_cholesky(&c, dim, self.state.config.std_floor)
+            regularised_cholesky(&c, dim, self.state.core.config.std_floor)
         else {
             return Err(diverged(0));
         };
         let std: Vec<f64> = (0..dim).map(|i| covariance[i * dim + i].sqrt()).collect();
-        let next = EpheFull {
-            state: EpheFullState {
-                config: self.state.config.clone(),
-                mean,
-                covariance,
-                generation: self.state.generation + 1,
-                pending: None,
-                cholesky: Dropped,
-                std: Dropped,
-            },
-            cholesky,
-            std,
-        };
-        if let Some(index) = crate::optimizer::unsampleable(&next.state.mean, next.row_bounds()) {
+        if let Some(index) = crate::optimizer::unsampleable(&mean, row_bounds(&cholesky, dim)) {
             return Err(diverged(index));
         }
-        let report = Report {
-            generation: self.state.generation,
-            returns: ReturnStats::of(returns),
-            best_candidate: candidates.get(order[0]).to_vec(),
-            mean: next.state.mean.clone(),
-            std: Some(next.std.clone()),
+        Ok(Step {
+            mean: mean.clone(),
+            std: Some(std.clone()),
+            next: (mean, covariance, cholesky, std),
             details: Details::EpheFull(crate::ephe::EpheDetails {
                 elite_threshold: returns[order[k - 1]],
                 weight_sum: relative_weight_sum(&weights, weight_sum),
             }),
-        }
-        .check_finite("ephe_full")?;
-        *self = next;
-        Ok(report)
+            best: Some(order[0]),
+        })
+    }
+
+    fn commit(&mut self, (mean, covariance, cholesky, std): Self::Next) {
+        self.state.mean = mean;
+        self.state.covariance = covariance;
+        self.cholesky = cholesky;
+        self.std = std;
     }
 }
 

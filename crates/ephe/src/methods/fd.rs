@@ -23,12 +23,10 @@
 //! section 3.1 (the EPHE paper's ref. \[3\]).
 
 use crate::error::{Error, Result};
-use crate::optimizer::{
-    Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm, oriented,
-    pow2_scale, unsampleable,
-};
+use crate::optimizer::{Details, check_diverged, norm, pow2_scale, unsampleable};
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
+use crate::shell::{Core, Rule, Step};
 use nalgebra::{DMatrix, DVector};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
@@ -109,9 +107,7 @@ impl FdConfig {
             theta: self.initial_mean.clone(),
             half_width,
             learning_rate,
-            generation: 0,
-            pending: None,
-            config: self,
+            core: Core::new(self),
         })
     }
 }
@@ -120,18 +116,17 @@ impl FdConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FiniteDifference {
-    config: FdConfig,
+    #[serde(flatten)]
+    core: Core<FdConfig>,
     theta: Vec<f64>,
     half_width: Vec<f64>,
     learning_rate: Vec<f64>,
-    generation: u64,
-    pending: Option<Candidates>,
 }
 
 impl FiniteDifference {
     /// The configuration it was built from.
     pub fn config(&self) -> &FdConfig {
-        &self.config
+        &self.core.config
     }
 
     /// Checks a deserialised state (a checkpoint) for consistency.
@@ -140,24 +135,14 @@ impl FiniteDifference {
     /// [`Error::InvalidState`] when the perturbation, the learning rate, the sizes or the
     /// pending candidates disagree with the config; the config's own build errors.
     pub fn validate(&self) -> Result<()> {
-        let rebuilt = self.config.clone().assemble()?;
+        let rebuilt = self.core.config.clone().assemble()?;
         if rebuilt.half_width != self.half_width || rebuilt.learning_rate != self.learning_rate {
             return Err(Error::InvalidState(
                 "perturbation or learning rate differs from the config".into(),
             ));
         }
-        crate::optimizer::check_state(
-            rebuilt.theta.len(),
-            rebuilt.config.population,
-            self.generation,
-            &self.theta,
-            None,
-            self.pending.as_ref(),
-            self.config
-                .bounds
-                .as_ref()
-                .map(|b| (b, self.config.initial_mean.as_slice())),
-        )?;
+        self.core
+            .check(self.core.config.population, &self.theta, None)?;
         match unsampleable(&self.theta, self.half_width.iter().copied()) {
             None => Ok(()),
             Some(i) => Err(Error::InvalidState(format!(
@@ -172,11 +157,12 @@ impl FiniteDifference {
     /// This generation's perturbations: dtheta_n,i = b_i (2 u - 1), u ~ U[0, 1) from the
     /// stream (seed, generation, n).
     pub fn perturbations(&self) -> Candidates {
-        let mut d = Candidates::zeros(self.config.population, self.theta.len());
+        let core = &self.core;
+        let mut d = Candidates::zeros(core.config.population, self.theta.len());
         for (n, row) in d.iter_mut().enumerate() {
             let mut rng = seed::rng(
-                self.config.seed,
-                &[Stream::Sample as u64, self.generation, n as u64],
+                core.config.seed,
+                &[Stream::Sample as u64, core.generation, n as u64],
             );
             for (x, &b) in row.iter_mut().zip(&self.half_width) {
                 let u: f64 = rng.random();
@@ -212,53 +198,43 @@ pub fn regress_gradient(perturbations: &[&[f64]], returns: &[f64]) -> (Vec<f64>,
     (x.as_slice()[..dim].to_vec(), x[dim])
 }
 
-impl Optimizer for FiniteDifference {
-    fn dim(&self) -> usize {
-        self.theta.len()
+impl Rule for FiniteDifference {
+    /// theta after the step.
+    type Next = Vec<f64>;
+
+    fn core(&self) -> &Core<FdConfig> {
+        &self.core
     }
 
-    fn population(&self) -> usize {
-        self.config.population
+    fn core_mut(&mut self) -> &mut Core<FdConfig> {
+        &mut self.core
     }
 
-    fn generation(&self) -> u64 {
-        self.generation
-    }
-
-    fn mean(&self) -> &[f64] {
+    fn centre(&self) -> &[f64] {
         &self.theta
     }
 
-    fn std(&self) -> Option<&[f64]> {
+    fn spread(&self) -> Option<&[f64]> {
         None
     }
 
+    fn candidate_count(&self) -> usize {
+        self.core.config.population
+    }
+
     /// Candidates theta + dtheta_n (see [`FiniteDifference::perturbations`]).
-    fn ask(&mut self) -> &Candidates {
-        if self.pending.is_none() {
-            let mut c = Candidates::zeros(self.config.population, self.theta.len());
-            for (row, delta) in c.iter_mut().zip(self.perturbations().iter()) {
-                for ((t, &m), &d) in row.iter_mut().zip(&self.theta).zip(delta) {
-                    *t = m + d;
-                }
-            }
-            let config = &self.config;
-            crate::bounds::apply(config.bounds.as_ref(), &config.initial_mean, &mut c);
-            self.pending = Some(c);
+    fn sample(&mut self) -> Candidates {
+        let mut c = self.perturbations();
+        for row in c.iter_mut() {
+            row.iter_mut().zip(&self.theta).for_each(|(d, &m)| *d += m);
         }
-        self.pending.as_ref().expect("pending was just filled")
+        c
     }
 
-    fn pending(&self) -> Option<&Candidates> {
-        self.pending.as_ref()
-    }
-
-    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
-        let returns = &*oriented(returns, self.config.minimize);
-        let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
+    fn update(&self, candidates: &Candidates, returns: &[f64]) -> Result<Step<Vec<f64>>> {
         // The exact perturbations, drawn again from their streams (candidate - theta
         // would round); with bounds, the perturbations the clipped candidates made.
-        let deltas = match &self.config.bounds {
+        let deltas = match &self.core.config.bounds {
             None => self.perturbations(),
             Some(_) => {
                 let mut d = candidates.clone();
@@ -293,23 +269,20 @@ impl Optimizer for FiniteDifference {
                 hint: "lower learning_rate",
             });
         }
-        let stats = ReturnStats::of(returns);
-        let report = Report {
-            generation: self.generation,
-            best_candidate: candidates.get(stats.best).to_vec(),
-            returns: stats,
+        Ok(Step {
             mean: theta.clone(),
+            next: theta,
             std: None,
             details: Details::Fd(FdDetails {
                 intercept,
                 gradient_norm: norm(&gradient),
             }),
-        }
-        .check_finite("fd")?;
+            best: None,
+        })
+    }
+
+    fn commit(&mut self, theta: Vec<f64>) {
         self.theta = theta;
-        self.generation += 1;
-        self.pending = None;
-        Ok(report)
     }
 }
 
@@ -330,7 +303,7 @@ impl crate::optimizer::MethodDetails for FdDetails {
 }
 
 impl crate::registry::Settings for FdConfig {
-    crate::registry::common_settings!();
+    crate::registry::common_settings!(bounds);
     fn spread_is_fixed(&self) -> bool {
         true
     }

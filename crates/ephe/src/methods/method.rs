@@ -3,8 +3,9 @@
 //!
 //! Adding a method: write its module (its config implementing
 //! [`Settings`], its optimizer implementing
-//! [`Method`] and [`Optimizer`], its details implementing
-//! [`MethodDetails`]), declare the module in `lib.rs`, and add one line to the list.
+//! [`Method`] and [`Rule`](crate::shell::Rule), its sampling and its update over the shared
+//! [`Core`](crate::shell::Core), from which it gets [`Optimizer`]; its details implementing
+//! [`MethodDetails`]), declare the module in `methods/mod.rs`, and add one line to the list.
 
 use crate::error::Result;
 use crate::optimizer::{MethodDetails, Optimizer, Report};
@@ -164,6 +165,7 @@ trait SettingsView {
     fn minimizes(&self) -> bool;
     fn scale_std(&mut self, factor: f64);
     fn scale_population(&mut self, factor: usize) -> Option<()>;
+    fn initial_mean(&self) -> &[f64];
     fn set_initial_mean(&mut self, mean: Vec<f64>);
     fn needs_positive_returns(&self) -> bool;
     fn spread_is_fixed(&self) -> bool;
@@ -185,6 +187,9 @@ impl<S: Settings> SettingsView for S {
     }
     fn scale_population(&mut self, factor: usize) -> Option<()> {
         Settings::scale_population(self, factor)
+    }
+    fn initial_mean(&self) -> &[f64] {
+        Settings::initial_mean(self)
     }
     fn set_initial_mean(&mut self, mean: Vec<f64>) {
         Settings::set_initial_mean(self, mean)
@@ -229,6 +234,11 @@ impl MethodConfig {
     pub fn with_population_scaled(mut self, factor: usize) -> Option<Self> {
         self.settings_mut().scale_population(factor)?;
         Some(self)
+    }
+
+    /// The initial mean (theta_0 for finite differences; the base method's for restarts).
+    pub fn initial_mean(&self) -> &[f64] {
+        self.settings().initial_mean()
     }
 
     /// Sets the initial mean (theta_0 for finite differences).

@@ -3,8 +3,9 @@
 //! [`baseline`]), EPHE with a full covariance ([`ephe_full`]), PGPE ([`pgpe`]), finite
 //! differences ([`fd`]), CMA-ES and sep-CMA-ES ([`cmaes`]), ARS ([`ars`]) and restarts of
 //! any of them ([`restart`]); [`method`] lists them once (`MethodConfig`, `AnyOptimizer`),
-//! and [`registry`] is what the front ends read of them. Each is re-exported at the crate
-//! root (`ephe::cmaes`, ...).
+//! [`registry`] is what the front ends read of them, and [`shell`] is the part of an
+//! optimizer they share (the config, the generation, the pending candidates, ask and
+//! tell). Each is re-exported at the crate root (`ephe::cmaes`, ...).
 
 pub mod ars;
 pub mod baseline;
@@ -16,3 +17,4 @@ pub mod method;
 pub mod pgpe;
 pub mod registry;
 pub mod restart;
+pub mod shell;

@@ -25,11 +25,9 @@
 
 use crate::ephe::sample_gaussian;
 use crate::error::{Error, Result};
-use crate::optimizer::{
-    Details, Optimizer, Report, ReturnStats, check_diverged, check_tell, norm, oriented,
-    pow2_scale, ranking, unsampleable,
-};
+use crate::optimizer::{Details, check_diverged, norm, pow2_scale, ranking, unsampleable};
 use crate::param::{Candidates, PerParam, check_mean};
+use crate::shell::{Core, Rule, Step};
 use serde::{Deserialize, Serialize};
 
 /// The settings of PGPE; [`build`](PgpeConfig::build) validates them.
@@ -160,9 +158,7 @@ impl PgpeConfig {
             std,
             lr_mean,
             lr_std,
-            generation: 0,
-            pending: None,
-            config: self,
+            core: Core::new(self),
         })
     }
 }
@@ -171,19 +167,18 @@ impl PgpeConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Pgpe {
-    config: PgpeConfig,
+    #[serde(flatten)]
+    core: Core<PgpeConfig>,
     mean: Vec<f64>,
     std: Vec<f64>,
     lr_mean: Vec<f64>,
     lr_std: Vec<f64>,
-    generation: u64,
-    pending: Option<Candidates>,
 }
 
 impl Pgpe {
     /// The configuration it was built from.
     pub fn config(&self) -> &PgpeConfig {
-        &self.config
+        &self.core.config
     }
 
     /// Checks a deserialised state (a checkpoint) for consistency.
@@ -192,24 +187,14 @@ impl Pgpe {
     /// [`Error::InvalidState`] when the learning rates, the sizes or the pending candidates
     /// disagree with the config; the config's own build errors.
     pub fn validate(&self) -> Result<()> {
-        let rebuilt = self.config.clone().assemble()?;
+        let rebuilt = self.core.config.clone().assemble()?;
         if rebuilt.lr_mean != self.lr_mean || rebuilt.lr_std != self.lr_std {
             return Err(Error::InvalidState(
                 "learning rates differ from the config".into(),
             ));
         }
-        crate::optimizer::check_state(
-            rebuilt.mean.len(),
-            rebuilt.config.population,
-            self.generation,
-            &self.mean,
-            Some(&self.std),
-            self.pending.as_ref(),
-            self.config
-                .bounds
-                .as_ref()
-                .map(|b| (b, self.config.initial_mean.as_slice())),
-        )
+        self.core
+            .check(self.core.config.population, &self.mean, Some(&self.std))
     }
 
     /// Symmetric pairs: candidates 2p and 2p+1 are eta + eps_p and eta - eps_p, with
@@ -217,8 +202,8 @@ impl Pgpe {
     /// sampler, the same layout and streams.
     fn sample_symmetric(&self, out: &mut Candidates) {
         crate::ephe::sample_mirrored(
-            self.config.seed,
-            self.generation,
+            self.core.config.seed,
+            self.core.generation,
             &self.mean,
             &self.std,
             out,
@@ -237,7 +222,7 @@ impl Pgpe {
         let dim = self.mean.len();
         let mut g_mean = vec![0.0; dim];
         let mut g_std = vec![0.0; dim];
-        if self.config.symmetric {
+        if self.core.config.symmetric {
             // Eqs. (7), (8) applied to a pair, whose two log-likelihood gradients in eta
             // are +-eps / sigma^2 and in sigma equal (eps^2 - sigma^2) / sigma^3:
             // grad_eta = (1/P) sum_p (R+ - R-)/2 eps / sigma^2,
@@ -279,56 +264,53 @@ impl Pgpe {
     }
 }
 
-impl Optimizer for Pgpe {
-    fn dim(&self) -> usize {
-        self.mean.len()
+impl Rule for Pgpe {
+    /// eta and sigma after the step.
+    type Next = (Vec<f64>, Vec<f64>);
+
+    fn core(&self) -> &Core<PgpeConfig> {
+        &self.core
     }
 
-    fn population(&self) -> usize {
-        self.config.population
+    fn core_mut(&mut self) -> &mut Core<PgpeConfig> {
+        &mut self.core
     }
 
-    fn generation(&self) -> u64 {
-        self.generation
-    }
-
-    fn mean(&self) -> &[f64] {
+    fn centre(&self) -> &[f64] {
         &self.mean
     }
 
-    fn std(&self) -> Option<&[f64]> {
+    fn spread(&self) -> Option<&[f64]> {
         Some(&self.std)
     }
 
-    fn ask(&mut self) -> &Candidates {
-        if self.pending.is_none() {
-            let mut c = Candidates::zeros(self.config.population, self.mean.len());
-            if self.config.symmetric {
-                self.sample_symmetric(&mut c);
-            } else {
-                sample_gaussian(
-                    self.config.seed,
-                    self.generation,
-                    &self.mean,
-                    &self.std,
-                    &mut c,
-                );
-                let config = &self.config;
-                crate::bounds::apply(config.bounds.as_ref(), &config.initial_mean, &mut c);
-            }
-            self.pending = Some(c);
+    fn candidate_count(&self) -> usize {
+        self.core.config.population
+    }
+
+    /// theta_n ~ N(eta, diag sigma^2), or symmetric pairs eta +- eps_p.
+    fn sample(&mut self) -> Candidates {
+        let core = &self.core;
+        let mut c = Candidates::zeros(core.config.population, self.mean.len());
+        if core.config.symmetric {
+            self.sample_symmetric(&mut c);
+        } else {
+            sample_gaussian(
+                core.config.seed,
+                core.generation,
+                &self.mean,
+                &self.std,
+                &mut c,
+            );
         }
-        self.pending.as_ref().expect("pending was just filled")
+        c
     }
 
-    fn pending(&self) -> Option<&Candidates> {
-        self.pending.as_ref()
-    }
-
-    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
-        let returns = &*oriented(returns, self.config.minimize);
-        let candidates = check_tell(self.generation, self.pending.as_ref(), returns)?;
-        let stats = ReturnStats::of(returns);
+    fn update(
+        &self,
+        candidates: &Candidates,
+        returns: &[f64],
+    ) -> Result<Step<(Vec<f64>, Vec<f64>)>> {
         // Sums run in rank order, so relabelling the candidates changes no bit.
         let order = ranking(returns);
         // The gradients are linear in the returns: estimate them from returns scaled by a
@@ -343,7 +325,6 @@ impl Optimizer for Pgpe {
             g_mean.iter().map(|g| g / s).collect(),
             g_std.iter().map(|g| g / s).collect(),
         );
-        let best_candidate = candidates.get(stats.best).to_vec();
         // Gradient ascent: eta += alpha_eta grad_eta; sigma += alpha_sigma grad_sigma,
         // sigma floored (after the divergence check, which a NaN must not slip past).
         let mean: Vec<f64> = (0..self.mean.len())
@@ -356,7 +337,7 @@ impl Optimizer for Pgpe {
         check_diverged("pgpe", &std, "lower learning_rate_std")?;
         let std: Vec<f64> = std
             .into_iter()
-            .map(|v| v.max(self.config.std_floor))
+            .map(|v| v.max(self.core.config.std_floor))
             .collect();
         if let Some(index) = unsampleable(&mean, std.iter().copied()) {
             return Err(Error::Diverged {
@@ -365,24 +346,22 @@ impl Optimizer for Pgpe {
                 hint: "lower learning_rate_std",
             });
         }
-        let report = Report {
-            generation: self.generation,
-            returns: stats,
-            best_candidate,
+        Ok(Step {
             mean: mean.clone(),
             std: Some(std.clone()),
+            next: (mean, std),
             details: Details::Pgpe(PgpeDetails {
                 baseline: b / s,
                 mean_gradient_norm: norm(&g_mean),
                 std_gradient_norm: norm(&g_std),
             }),
-        }
-        .check_finite("pgpe")?;
+            best: None,
+        })
+    }
+
+    fn commit(&mut self, (mean, std): (Vec<f64>, Vec<f64>)) {
         self.mean = mean;
         self.std = std;
-        self.generation += 1;
-        self.pending = None;
-        Ok(report)
     }
 }
 
@@ -409,7 +388,7 @@ impl crate::optimizer::MethodDetails for PgpeDetails {
 }
 
 impl crate::registry::Settings for PgpeConfig {
-    crate::registry::common_settings!();
+    crate::registry::common_settings!(bounds);
     fn scale_std(&mut self, factor: f64) {
         self.initial_std = self.initial_std.scaled(factor);
     }

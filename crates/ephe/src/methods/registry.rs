@@ -36,8 +36,14 @@ pub trait Settings: Clone + Serialize + DeserializeOwned + JsonSchema {
     /// Multiplies the population (and EPHE's K) by `factor`; None when the product
     /// overflows or the method cannot be scaled.
     fn scale_population(&mut self, factor: usize) -> Option<()>;
+    /// The initial mean (theta_0 for finite differences).
+    fn initial_mean(&self) -> &[f64];
     /// Sets the initial mean (theta_0 for finite differences).
     fn set_initial_mean(&mut self, mean: Vec<f64>);
+    /// The box every candidate is clipped to, for a method that takes bounds.
+    fn bounds(&self) -> Option<&crate::bounds::Bounds> {
+        None
+    }
     /// True when the update needs positive returns (EPHE with the paper's raw weights), so
     /// that restarts must not hand it shifted ones.
     fn needs_positive_returns(&self) -> bool {
@@ -343,8 +349,14 @@ fn kind_of(field: &Value) -> String {
 }
 
 /// The [`Settings`] methods on the fields every config has (`seed`, `minimize`,
-/// `initial_mean`), for a config's `impl Settings`.
+/// `initial_mean`, and with `bounds` its `bounds`), for a config's `impl Settings`.
 macro_rules! common_settings {
+    (bounds) => {
+        crate::registry::common_settings!();
+        fn bounds(&self) -> Option<&crate::bounds::Bounds> {
+            self.bounds.as_ref()
+        }
+    };
     () => {
         fn seed(&self) -> u64 {
             self.seed
@@ -354,6 +366,9 @@ macro_rules! common_settings {
         }
         fn minimizes(&self) -> bool {
             self.minimize
+        }
+        fn initial_mean(&self) -> &[f64] {
+            &self.initial_mean
         }
         fn set_initial_mean(&mut self, mean: Vec<f64>) {
             self.initial_mean = mean;

@@ -719,6 +719,9 @@ impl crate::registry::Settings for RestartsConfig {
     fn scale_population(&mut self, _factor: usize) -> Option<()> {
         None
     }
+    fn initial_mean(&self) -> &[f64] {
+        self.base.initial_mean()
+    }
     fn set_initial_mean(&mut self, mean: Vec<f64>) {
         *self.base = self.base.as_ref().clone().with_initial_mean(mean);
     }

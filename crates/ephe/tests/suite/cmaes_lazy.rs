@@ -172,7 +172,10 @@ fn a_state_without_the_schedule_loads_and_is_decomposed() {
         let object = json.as_object_mut().unwrap();
         assert!(object.remove("decomposition").is_some());
         let mut old: Cmaes = serde_json::from_value(json).unwrap();
-        assert_eq!(old.decomposed_at(), None);
+        // Pending candidates were drawn with the current C's B and D: the load decomposes
+        // it for their tell; with nothing pending, the next ask does.
+        let expected = pending.then(|| opt.generation());
+        assert_eq!(old.decomposed_at(), expected);
         for _ in 0..5 {
             step(&mut old, ellipsoid);
             step(&mut now, ellipsoid);

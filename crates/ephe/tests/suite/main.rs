@@ -23,5 +23,6 @@ mod restarts;
 mod robustness;
 mod runner;
 mod send_sync;
+mod shell;
 mod step_size;
 mod update_rules;

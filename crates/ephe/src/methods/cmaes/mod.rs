@@ -61,11 +61,10 @@
 //! ```
 
 use crate::error::{Error, Result};
-use crate::optimizer::{
-    Details, Dropped, Optimizer, Report, ReturnStats, check_state, check_tell, oriented, ranking,
-};
+use crate::optimizer::{Details, Dropped, ranking};
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
+use crate::shell::{Core, Rule, Step};
 use nalgebra::{DMatrix, DVector};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -213,9 +212,7 @@ impl CmaesConfig {
                 decomposed_covariance: None,
                 path_sigma: vec![0.0; n],
                 path_c: vec![0.0; n],
-                generation: 0,
-                pending: None,
-                config: self,
+                core: Core::new(self),
                 basis: Dropped,
                 scales: Dropped,
                 std: Dropped,
@@ -408,8 +405,9 @@ pub struct Cmaes {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CmaesState {
-    /// The config it was built from.
-    pub config: CmaesConfig,
+    /// The config, the generation counter and the pending candidates.
+    #[serde(flatten)]
+    pub core: Core<CmaesConfig>,
     /// m.
     pub mean: Vec<f64>,
     /// sigma.
@@ -438,10 +436,6 @@ pub struct CmaesState {
     pub path_sigma: Vec<f64>,
     /// p_c.
     pub path_c: Vec<f64>,
-    /// The generation counter.
-    pub generation: u64,
-    /// The candidates handed out and not yet told.
-    pub pending: Option<Candidates>,
     /// Derived values older versions stored (B, D, the stds, the strategy parameters):
     /// read and dropped.
     #[serde(default, skip_serializing)]
@@ -547,7 +541,7 @@ crate::optimizer::checkpointed_as!(Cmaes, CmaesState);
 impl Cmaes {
     /// The configuration it was built from.
     pub fn config(&self) -> &CmaesConfig {
-        &self.state.config
+        &self.state.core.config
     }
 
     /// The strategy parameters in use.
@@ -587,7 +581,7 @@ impl Cmaes {
     /// C_ii.
     fn c_ii(&self, i: usize) -> f64 {
         let st = &self.state;
-        if st.config.diagonal {
+        if st.core.config.diagonal {
             st.variances[i]
         } else {
             st.covariance[i * st.mean.len() + i]
@@ -603,7 +597,7 @@ impl Cmaes {
         let bad = |what: &str| Err(Error::InvalidState(format!("CMA-ES state: {what}")));
         let (at, old) = (state.decomposed_at, state.decomposed_covariance.as_ref());
         if state.decomposition.is_some() {
-            if state.config.diagonal {
+            if state.core.config.diagonal {
                 return bad("sep-CMA-ES (diagonal) decomposes nothing: no decomposition");
             }
             if at.is_some() || old.is_some() {
@@ -616,13 +610,13 @@ impl Cmaes {
             None if old.is_some() => {
                 return bad("decomposed_covariance without decomposed_at");
             }
-            Some(_) if state.config.diagonal => {
+            Some(_) if state.core.config.diagonal => {
                 return bad("sep-CMA-ES (diagonal) decomposes nothing: no decomposed_at");
             }
-            Some(g) if g > state.generation => {
+            Some(g) if g > state.core.generation => {
                 return bad("decomposed_at is after the current generation");
             }
-            Some(g) if (g < state.generation) != old.is_some() => {
+            Some(g) if (g < state.core.generation) != old.is_some() => {
                 return bad(
                     "decomposed_covariance is needed exactly when decomposed_at is before the current generation",
                 );
@@ -644,7 +638,16 @@ impl Cmaes {
             opt.state.decomposition = Some(Box::new(Decomposition::of(n, c, at)));
         }
         if let Some(d) = &opt.state.decomposition {
-            d.check(n, opt.state.generation, &opt.state.mean, opt.state.sigma)?;
+            d.check(
+                n,
+                opt.state.core.generation,
+                &opt.state.mean,
+                opt.state.sigma,
+            )?;
+        } else if !opt.state.core.config.diagonal && opt.state.core.pending.is_some() {
+            // Candidates handed out by a version that decomposed every generation (a state
+            // without the schedule) were drawn with the current C's B and D.
+            opt.decompose();
         }
         Ok(opt)
     }
@@ -653,11 +656,11 @@ impl Cmaes {
     /// positive-definiteness check only when `check_definite` (a state from outside; built
     /// and updated ones are by construction).
     fn assemble(state: CmaesState, check_definite: bool) -> Result<Cmaes> {
-        let lambda = state.config.check()?;
-        let n = state.config.initial_mean.len();
-        state.config.initial_std.positive("initial_std", n)?;
+        let lambda = state.core.config.check()?;
+        let n = state.core.config.initial_mean.len();
+        state.core.config.initial_std.positive("initial_std", n)?;
         let bad = |what: &str| Err(Error::InvalidState(format!("CMA-ES state: {what}")));
-        let (full, diagonal) = if state.config.diagonal {
+        let (full, diagonal) = if state.core.config.diagonal {
             (0, n)
         } else {
             (n * n, 0)
@@ -682,7 +685,7 @@ impl Cmaes {
         {
             return bad("the covariance and the paths must be finite");
         }
-        if state.config.diagonal {
+        if state.core.config.diagonal {
             if state.variances.iter().any(|v| !v.is_finite()) {
                 return bad("the covariance and the paths must be finite");
             }
@@ -694,7 +697,7 @@ impl Cmaes {
                 .map_err(|e| Error::InvalidState(format!("CMA-ES state: {e}")))?;
         }
         let c_ii = |i: usize| {
-            if state.config.diagonal {
+            if state.core.config.diagonal {
                 state.variances[i]
             } else {
                 state.covariance[i * n + i]
@@ -703,25 +706,13 @@ impl Cmaes {
         let std: Vec<f64> = (0..n).map(|i| state.sigma * c_ii(i).sqrt()).collect();
         // |(B D z)_i| <= sqrt(n C_ii) |z|_max, so this bounds every coordinate's draw.
         let spread = std.iter().map(|s| s * (n as f64).sqrt());
-        check_state(
-            n,
-            lambda,
-            state.generation,
-            &state.mean,
-            Some(&std),
-            state.pending.as_ref(),
-            state
-                .config
-                .bounds
-                .as_ref()
-                .map(|b| (b, state.config.initial_mean.as_slice())),
-        )?;
+        state.core.check(lambda, &state.mean, Some(&std))?;
         if let Some(i) = crate::optimizer::unsampleable(&state.mean, spread) {
             return bad(&format!(
                 "mean[{i}] would be sampled beyond the range of f64"
             ));
         }
-        let config = &state.config;
+        let config = &state.core.config;
         Ok(Cmaes {
             params: Parameters::of(
                 n,
@@ -751,7 +742,7 @@ impl Cmaes {
     fn decomposition_due(&self) -> bool {
         match &self.state.decomposition {
             Some(d) => {
-                let since = self.state.generation - d.generation;
+                let since = self.state.core.generation - d.generation;
                 since > 0 && since as f64 >= self.params.decomposition_gap
             }
             None => true,
@@ -765,15 +756,15 @@ impl Cmaes {
         self.state.decomposition = Some(Box::new(Decomposition::of(
             n,
             &self.state.covariance,
-            self.state.generation,
+            self.state.core.generation,
         )));
     }
 
     /// sep-CMA-ES's tell: the tutorial's Eqs. 41-47 with a diagonal C (Ros and Hansen
     /// 2008): C^(-1/2) y = y / sqrt(diag C), and only the diagonal of Eq. 47 is kept.
-    fn tell_diagonal(&self, returns: &[f64]) -> Result<(Report, Cmaes)> {
+    fn tell_diagonal(&self, returns: &[f64]) -> Result<Step<Cmaes>> {
         let st = &self.state;
-        let candidates = st.pending.as_ref().expect("checked by check_tell");
+        let candidates = st.core.pending.as_ref().expect("checked by check_tell");
         let n = st.mean.len();
         let p = &self.params;
         let order = ranking(returns);
@@ -861,7 +852,7 @@ impl Cmaes {
     /// h_sigma of Eq. 45: 1 unless ||p_sigma|| is large (then p_c stalls), as a factor.
     fn h_sigma(&self, ps_norm: f64) -> f64 {
         let (p, n) = (&self.params, self.state.mean.len());
-        let g = (self.state.generation + 1) as f64;
+        let g = (self.state.core.generation + 1) as f64;
         let h_sigma = ps_norm / (1.0 - (1.0 - p.c_sigma).powf(2.0 * g)).sqrt()
             < (1.4 + 2.0 / (n as f64 + 1.0)) * p.chi_n;
         if h_sigma { 1.0 } else { 0.0 }
@@ -880,8 +871,9 @@ impl Cmaes {
         norm2: impl Fn(usize) -> f64,
     ) -> Vec<(usize, f64, f64)> {
         let (st, p) = (&self.state, &self.params);
-        let candidates = st.pending.as_ref().expect("checked by check_tell");
-        let faces = crate::bounds::resolved(st.config.bounds.as_ref(), &st.config.initial_mean);
+        let candidates = st.core.pending.as_ref().expect("checked by check_tell");
+        let faces =
+            crate::bounds::resolved(st.core.config.bounds.as_ref(), &st.core.config.initial_mean);
         let mut negative = Vec::new();
         for (i, (&w, &k)) in p.negative_weights.iter().zip(&order[p.mu..]).enumerate() {
             if faces.as_ref().is_some_and(|f| f.touches(candidates.get(k))) {
@@ -913,20 +905,23 @@ impl Cmaes {
 
     /// The next generation's state from `update` (nothing pending, no decomposition yet),
     /// checked as strictly as a loaded one (an overflowed C, sigma or mean is an error and
-    /// leaves this optimizer unchanged), and the report.
+    /// leaves this optimizer unchanged), and the report's figures.
     fn finish(
         &self,
         update: Update,
         returns: &[f64],
         order: &[usize],
         ps_norm: f64,
-    ) -> Result<(Report, Cmaes)> {
+    ) -> Result<Step<Cmaes>> {
         let st = &self.state;
         let p = &self.params;
-        let candidates = st.pending.as_ref().expect("checked by check_tell");
         let new_sigma = update.sigma;
         let next = CmaesState {
-            config: st.config.clone(),
+            core: Core {
+                config: st.core.config.clone(),
+                generation: st.core.generation + 1,
+                pending: None,
+            },
             mean: update.mean,
             sigma: update.sigma,
             covariance: update.covariance,
@@ -936,8 +931,6 @@ impl Cmaes {
             decomposed_covariance: None,
             path_sigma: update.path_sigma,
             path_c: update.path_c,
-            generation: st.generation + 1,
-            pending: None,
             basis: Dropped,
             scales: Dropped,
             std: Dropped,
@@ -950,20 +943,17 @@ impl Cmaes {
             )),
             other => other,
         })?;
-        let report = Report {
-            generation: st.generation,
-            returns: ReturnStats::of(returns),
-            best_candidate: candidates.get(order[0]).to_vec(),
+        Ok(Step {
             mean: next.state.mean.clone(),
             std: Some(next.std.clone()),
+            next,
             details: Details::Cmaes(CmaesDetails {
                 elite_threshold: returns[order[p.mu - 1]],
                 sigma: new_sigma,
                 path_ratio: ps_norm / p.chi_n,
             }),
-        }
-        .check_finite("cmaes")?;
-        Ok((report, next))
+            best: Some(order[0]),
+        })
     }
 }
 
@@ -1003,113 +993,104 @@ fn check_covariance(n: usize, c: &[f64], definite: bool) -> std::result::Result<
     Ok(())
 }
 
-impl Optimizer for Cmaes {
-    fn dim(&self) -> usize {
-        self.state.mean.len()
+impl Rule for Cmaes {
+    /// The next generation's optimizer, before the schedule's B and D are carried over.
+    type Next = Cmaes;
+
+    fn core(&self) -> &Core<CmaesConfig> {
+        &self.state.core
     }
 
-    fn population(&self) -> usize {
-        self.state.config.lambda()
+    fn core_mut(&mut self) -> &mut Core<CmaesConfig> {
+        &mut self.state.core
     }
 
-    fn generation(&self) -> u64 {
-        self.state.generation
-    }
-
-    fn mean(&self) -> &[f64] {
+    fn centre(&self) -> &[f64] {
         &self.state.mean
     }
 
-    fn std(&self) -> Option<&[f64]> {
+    fn spread(&self) -> Option<&[f64]> {
         Some(&self.std)
+    }
+
+    fn candidate_count(&self) -> usize {
+        self.state.core.config.lambda()
     }
 
     /// x_k = m + sigma B D z_k, z_k ~ N(0, I) from the stream (seed, generation, k)
     /// (the tutorial's Eqs. 38-40), with the B and D of the last decomposition, which runs
     /// first when the lazy schedule finds it due; sep-CMA-ES: x_k = m + sigma D z_k with
     /// D = sqrt(diag C) (Ros and Hansen 2008).
-    fn ask(&mut self) -> &Candidates {
-        if self.state.pending.is_none() {
-            let diagonal = self.state.config.diagonal;
-            if !diagonal && self.decomposition_due() {
-                self.decompose();
+    fn sample(&mut self) -> Candidates {
+        let diagonal = self.state.core.config.diagonal;
+        if !diagonal && self.decomposition_due() {
+            self.decompose();
+        }
+        let (n, lambda) = (self.state.mean.len(), self.state.core.config.lambda());
+        let (seed, generation) = (self.state.core.config.seed, self.state.core.generation);
+        let (d, b): (Vec<f64>, Option<&[f64]>) = if diagonal {
+            (
+                self.state.variances.iter().map(|v| v.sqrt()).collect(),
+                None,
+            )
+        } else {
+            let eigen = self.state.decomposition.as_ref().expect("decomposed above");
+            (eigen.scales.clone(), Some(&eigen.basis))
+        };
+        let (mean, sigma) = (&self.state.mean, self.state.sigma);
+        let mut c = Candidates::zeros(lambda, n);
+        let draw = |k: usize, dz: &mut [f64]| {
+            let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, k as u64]);
+            for (j, v) in dz.iter_mut().enumerate() {
+                let z: f64 = StandardNormal.sample(&mut rng);
+                *v = d[j] * z;
             }
-            let (n, lambda) = (self.state.mean.len(), self.state.config.lambda());
-            let (seed, generation) = (self.state.config.seed, self.state.generation);
-            let (d, b): (Vec<f64>, Option<&[f64]>) = if diagonal {
-                (
-                    self.state.variances.iter().map(|v| v.sqrt()).collect(),
-                    None,
-                )
-            } else {
-                let eigen = self.state.decomposition.as_ref().expect("decomposed above");
-                (eigen.scales.clone(), Some(&eigen.basis))
-            };
-            let (mean, sigma) = (&self.state.mean, self.state.sigma);
-            let mut c = Candidates::zeros(lambda, n);
-            let draw = |k: usize, dz: &mut [f64]| {
-                let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, k as u64]);
-                for (j, v) in dz.iter_mut().enumerate() {
-                    let z: f64 = StandardNormal.sample(&mut rng);
-                    *v = d[j] * z;
+        };
+        match b {
+            Some(b) if n >= FAER_FROM => {
+                // Y = B (D Z) for the whole generation in one product, written into the
+                // candidates (row k is column k of the n x lambda Y).
+                let mut dz = vec![0.0; n * lambda];
+                for (k, column) in dz.chunks_exact_mut(n).enumerate() {
+                    draw(k, column);
                 }
-            };
-            match b {
-                Some(b) if n >= FAER_FROM => {
-                    // Y = B (D Z) for the whole generation in one product, written into the
-                    // candidates (row k is column k of the n x lambda Y).
-                    let mut dz = vec![0.0; n * lambda];
-                    for (k, column) in dz.chunks_exact_mut(n).enumerate() {
-                        draw(k, column);
-                    }
-                    products::basis_times(b, n, &dz, c.as_mut_slice());
-                    for row in c.iter_mut() {
-                        for (x, m) in row.iter_mut().zip(mean) {
-                            *x = m + sigma * *x;
-                        }
+                products::basis_times(b, n, &dz, c.as_mut_slice());
+                for row in c.iter_mut() {
+                    for (x, m) in row.iter_mut().zip(mean) {
+                        *x = m + sigma * *x;
                     }
                 }
-                _ => {
-                    let mut dz = vec![0.0; n];
-                    let mut y = vec![0.0; n];
-                    for (k, row) in c.iter_mut().enumerate() {
-                        draw(k, &mut dz);
-                        match b {
-                            None => y.copy_from_slice(&dz),
-                            Some(b) => {
-                                // y = B (D z), column by column: y_i = sum_j B_ij (D z)_j
-                                // summed over j in order, as the row-by-row dot product
-                                // did, but reading B contiguously.
-                                y.fill(-0.0);
-                                for (column, &s) in b.chunks_exact(n).zip(&dz) {
-                                    for (v, &b) in y.iter_mut().zip(column) {
-                                        *v += b * s;
-                                    }
+            }
+            _ => {
+                let mut dz = vec![0.0; n];
+                let mut y = vec![0.0; n];
+                for (k, row) in c.iter_mut().enumerate() {
+                    draw(k, &mut dz);
+                    match b {
+                        None => y.copy_from_slice(&dz),
+                        Some(b) => {
+                            // y = B (D z), column by column: y_i = sum_j B_ij (D z)_j
+                            // summed over j in order, as the row-by-row dot product
+                            // did, but reading B contiguously.
+                            y.fill(-0.0);
+                            for (column, &s) in b.chunks_exact(n).zip(&dz) {
+                                for (v, &b) in y.iter_mut().zip(column) {
+                                    *v += b * s;
                                 }
                             }
                         }
-                        for ((x, m), v) in row.iter_mut().zip(mean).zip(&y) {
-                            *x = m + sigma * v;
-                        }
+                    }
+                    for ((x, m), v) in row.iter_mut().zip(mean).zip(&y) {
+                        *x = m + sigma * v;
                     }
                 }
             }
-            let config = &self.state.config;
-            crate::bounds::apply(config.bounds.as_ref(), &config.initial_mean, &mut c);
-            self.state.pending = Some(c);
         }
-        self.state
-            .pending
-            .as_ref()
-            .expect("pending was just filled")
-    }
-
-    fn pending(&self) -> Option<&Candidates> {
-        self.state.pending.as_ref()
+        c
     }
 
     /// sigma max(|p_c,i|, sqrt(C_ii)), pycma's TolX quantity.
-    fn step_scales(&self) -> Option<Vec<f64>> {
+    fn tolx_scales(&self) -> Option<Vec<f64>> {
         let st = &self.state;
         Some(
             (0..st.mean.len())
@@ -1122,18 +1103,18 @@ impl Optimizer for Cmaes {
     /// sep-CMA-ES: lambda n. Full: the sampling and the rank-mu update, about 2 lambda n^2,
     /// and the eigendecomposition, about 10 n^3, once every `decomposition_gap`
     /// generations.
-    fn work_estimate(&self) -> f64 {
-        let (n, lambda) = (self.state.mean.len() as f64, self.population() as f64);
-        if self.state.config.diagonal {
+    fn work(&self) -> f64 {
+        let (n, lambda) = (self.state.mean.len() as f64, self.candidate_count() as f64);
+        if self.state.core.config.diagonal {
             lambda * n
         } else {
             2.0 * lambda * n * n + 10.0 * n.powi(3) / self.params.decomposition_gap.max(1.0)
         }
     }
 
-    fn condition_number(&self) -> Option<f64> {
+    fn covariance_condition(&self) -> Option<f64> {
         let n = self.state.mean.len();
-        let (lo, hi) = if self.state.config.diagonal {
+        let (lo, hi) = if self.state.core.config.diagonal {
             self.state
                 .variances
                 .iter()
@@ -1149,22 +1130,17 @@ impl Optimizer for Cmaes {
 
     /// The tutorial's Eqs. 41-47 (see the module doc), with C^(-1/2) = B D^-1 B' from the
     /// B and D the candidates were sampled with.
-    fn tell(&mut self, returns: &[f64]) -> Result<Report> {
-        let returns = &*oriented(returns, self.state.config.minimize);
-        check_tell(self.state.generation, self.state.pending.as_ref(), returns)?;
-        if self.state.config.diagonal {
-            let (report, next) = self.tell_diagonal(returns)?;
-            *self = next;
-            return Ok(report);
+    fn update(&self, _candidates: &Candidates, returns: &[f64]) -> Result<Step<Cmaes>> {
+        if self.state.core.config.diagonal {
+            return self.tell_diagonal(returns);
         }
-        if self.state.decomposition.is_none() {
-            // Candidates handed out by a version that decomposed every generation (a state
-            // without the schedule): they were drawn with the current C's B and D.
-            self.decompose();
-        }
-        let eigen = self.state.decomposition.as_ref().expect("decomposed above");
+        let eigen = self
+            .state
+            .decomposition
+            .as_ref()
+            .expect("ask decomposes, and a loaded state with candidates pending has B and D");
         let st = &self.state;
-        let candidates = st.pending.as_ref().expect("checked by check_tell");
+        let candidates = st.core.pending.as_ref().expect("checked by check_tell");
         let n = st.mean.len();
         let p = &self.params;
         let order = ranking(returns);
@@ -1304,11 +1280,14 @@ impl Optimizer for Cmaes {
             path_sigma,
             path_c,
         };
-        let (report, mut next) = self.finish(update, returns, &order, ps_norm)?;
-        // The schedule goes on with the same B and D.
-        next.state.decomposition = self.state.decomposition.take();
+        self.finish(update, returns, &order, ps_norm)
+    }
+
+    fn commit(&mut self, next: Cmaes) {
+        // The schedule goes on with the same B and D (sep-CMA-ES has none).
+        let decomposition = self.state.decomposition.take();
         *self = next;
-        Ok(report)
+        self.state.decomposition = decomposition;
     }
 }
 
@@ -1361,7 +1340,7 @@ impl crate::optimizer::MethodDetails for CmaesDetails {
 }
 
 impl crate::registry::Settings for CmaesConfig {
-    crate::registry::common_settings!();
+    crate::registry::common_settings!(bounds);
     fn scale_std(&mut self, factor: f64) {
         self.initial_std = self.initial_std.scaled(factor);
     }
