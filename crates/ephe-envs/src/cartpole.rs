@@ -112,7 +112,14 @@ impl CartPole {
 
     /// True when the state lies in the target region |x|, |theta| <= target.
     pub fn in_target(&self, s: &[f64; 4]) -> bool {
-        s[0].abs() <= self.config.target && s[2].abs() <= self.config.target
+        self.config.in_target(s)
+    }
+}
+
+impl CartPoleConfig {
+    /// True when the state lies in the target region |x|, |theta| <= target.
+    pub fn in_target(&self, s: &[f64; 4]) -> bool {
+        s[0].abs() <= self.target && s[2].abs() <= self.target
     }
 }
 

@@ -51,4 +51,6 @@ pub use error::EnvError;
 pub use pendulum::{Pendulum, PendulumConfig};
 pub use policy::{LinearPolicy, Policy, RbfPolicy};
 pub use robot::{Robot, RobotConfig};
-pub use task::{EndReason, Episode, Evaluation, Task, TaskKind, Trajectory};
+pub use task::{
+    EndReason, Episode, Evaluation, Protocol, ProtocolEpisode, Task, TaskKind, Trajectory,
+};

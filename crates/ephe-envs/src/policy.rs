@@ -28,6 +28,11 @@ impl LinearPolicy {
             gains: gains.to_vec(),
         }
     }
+
+    /// The gains.
+    pub fn gains(&self) -> &[f64] {
+        &self.gains
+    }
 }
 
 impl Policy for LinearPolicy {

@@ -4,74 +4,106 @@ use super::{
     EndReason, Episode, PENDULUM_SUCCESS_ANGLE, PENDULUM_SUCCESS_WINDOW, Task, Trajectory,
 };
 use crate::cartpole::CartPole;
-use crate::controller::SwitchingController;
 use crate::env::Env;
 use crate::error::EnvError;
+use crate::generic::{
+    self, EpisodicEnv, ParamPolicy, Rbf, Rollout, ScalarAction, Switching, Transition, Watch,
+};
 use crate::pendulum::{Pendulum, wrap_angle};
-use crate::policy::{LinearPolicy, Policy, RbfPolicy};
+use crate::policy::LinearPolicy;
 use crate::robot::Robot;
 
-/// Running statistics of one rollout.
-struct Rollout {
-    ret: f64,
-    steps: usize,
-    end: EndReason,
-    /// Every pre-step state in the final window satisfied the task's predicate.
+/// What a task's episode watches besides the return: the success window (every pre-step
+/// state x_t with t >= `window_start` satisfies `ok`) and, when asked, the trajectory.
+struct TaskWatch<F> {
+    window_start: usize,
+    ok: F,
     window_ok: bool,
-    final_state: Vec<f64>,
+    trajectory: Option<Trajectory>,
 }
 
-/// Runs one episode from observation `obs` until termination or truncation.
-///
-/// `window` and `ok` define the success window: `window_ok` is true when every pre-step
-/// state x_t with t >= max_steps - window satisfies `ok` and the episode reached max_steps.
-fn rollout<E: Env, P: Policy>(
-    env: &mut E,
-    policy: &mut P,
-    mut obs: E::Obs,
+impl<E, P, F> Watch<ScalarAction<E>, P> for TaskWatch<F>
+where
+    E: Env,
+    P: ParamPolicy,
+    F: Fn(&E::Obs) -> bool,
+{
+    #[inline]
+    fn before_step(&mut self, env: &ScalarAction<E>, observation: &[f64]) {
+        let state = env.0.state();
+        if env.0.steps() >= self.window_start && !(self.ok)(&state) {
+            self.window_ok = false;
+        }
+        if let Some(tr) = self.trajectory.as_mut() {
+            tr.states.push(state.as_ref().to_vec());
+            tr.observations.push(observation.to_vec());
+        }
+    }
+
+    #[inline]
+    fn after_step(&mut self, policy: &P, action: &[f64], transition: &Transition) {
+        if let Some(tr) = self.trajectory.as_mut() {
+            tr.actions.push(action[0]);
+            tr.rewards.push(transition.reward);
+            tr.modes.push(policy.mode());
+        }
+    }
+}
+
+/// What a task's episode gave: the rollout, whether its window held (and it was not
+/// terminated), the state after the last step, and the trajectory when recorded.
+struct Ran<O> {
+    rollout: Rollout,
+    window_ok: bool,
+    final_state: O,
+    trajectory: Option<Trajectory>,
+}
+
+/// Runs one episode of `policy` on `env` through the one episode loop
+/// ([`generic::run_episode`]), from `start`, `seed` driving its draws; the window is the
+/// last `window` of `max_steps` pre-step states, judged by `ok`.
+#[allow(clippy::too_many_arguments)]
+fn run_task<E, P>(
+    env: E,
+    mut policy: P,
+    seed: u64,
+    start: Start<'_>,
     max_steps: usize,
     window: usize,
     ok: impl Fn(&E::Obs) -> bool,
-    mut record: Option<&mut Trajectory>,
-) -> Rollout {
-    policy.reset();
-    let window_start = max_steps.saturating_sub(window);
-    let mut ret = 0.0;
-    let mut window_ok = true;
-    loop {
-        let t = env.steps();
-        let state = env.state();
-        if t >= window_start && !ok(&state) {
-            window_ok = false;
-        }
-        let u = policy.act(obs.as_ref());
-        let step = env.step(u);
-        ret += step.reward;
-        if let Some(tr) = record.as_deref_mut() {
-            tr.states.push(state.as_ref().to_vec());
-            tr.observations.push(obs.as_ref().to_vec());
-            tr.actions.push(u);
-            tr.rewards.push(step.reward);
-            tr.modes.push(policy.mode());
-        }
-        obs = step.observation;
-        if step.terminated || step.truncated {
-            let final_state = env.state().as_ref().to_vec();
-            if let Some(tr) = record.as_deref_mut() {
-                tr.final_state = final_state.clone();
-            }
-            return Rollout {
-                ret,
-                steps: env.steps(),
-                end: if step.terminated {
-                    EndReason::Terminated
-                } else {
-                    EndReason::Truncated
-                },
-                window_ok: window_ok && !step.terminated,
-                final_state,
-            };
-        }
+    record: bool,
+) -> Ran<E::Obs>
+where
+    E: Env,
+    for<'a> E::Obs: TryFrom<&'a [f64]>,
+    P: ParamPolicy,
+{
+    let mut env = ScalarAction(env);
+    let mut buffer = [0.0; 4];
+    let obs = &mut buffer[..env.observation_dim()];
+    match start {
+        Start::Random => env.reset(seed, obs),
+        Start::At(s) => env
+            .reset_to(s, seed, obs)
+            .expect("the start state's length was checked"),
+    }
+    let mut watch = TaskWatch {
+        window_start: max_steps.saturating_sub(window),
+        ok,
+        window_ok: true,
+        trajectory: record.then(Trajectory::default),
+    };
+    // The environment truncates at its own max_steps.
+    let rollout = generic::run_episode(&mut env, &mut policy, obs, usize::MAX, &mut watch);
+    let final_state = env.0.state();
+    if let Some(tr) = watch.trajectory.as_mut() {
+        tr.final_state = final_state.as_ref().to_vec();
+    }
+    Ran {
+        window_ok: watch.window_ok && !rollout.terminated,
+        rollout,
+        final_state,
+        trajectory: watch.trajectory,
     }
 }
 
@@ -135,79 +167,67 @@ impl Task {
     }
 
     pub(super) fn run(&self, params: &[f64], seed: u64, start: Start<'_>, record: bool) -> Episode {
-        let mut traj = record.then(Trajectory::default);
-        let (r, success) = match self {
+        match self {
             Task::Pendulum(c) => {
-                let mut env = Pendulum::new(c.clone());
-                let obs = match start {
-                    Start::Random => env.reset(seed),
-                    Start::At(s) => env.reset_to([s[0], s[1]], seed),
-                };
-                let mut policy = RbfPolicy::new(params, c.max_torque);
-                let r = rollout(
-                    &mut env,
-                    &mut policy,
-                    obs,
+                let ran = run_task(
+                    Pendulum::new(c.clone()),
+                    Rbf::with_checked(params, c.max_torque),
+                    seed,
+                    start,
                     c.max_steps,
                     PENDULUM_SUCCESS_WINDOW,
                     |x| wrap_angle(x[0]).abs() < PENDULUM_SUCCESS_ANGLE,
-                    traj.as_mut(),
+                    record,
                 );
-                let ok = r.window_ok && r.end == EndReason::Truncated;
-                (r, ok)
+                let ok = ran.window_ok;
+                ran.into_episode(ok)
             }
             Task::Cartpole(c) => {
-                let mut env = CartPole::new(c.clone());
-                let obs = match start {
-                    Start::Random => env.reset(seed),
-                    Start::At(s) => env.reset_to([s[0], s[1], s[2], s[3]], seed),
-                };
-                let mut policy = LinearPolicy::new(params);
-                let r = rollout(
-                    &mut env,
-                    &mut policy,
-                    obs,
+                let ran = run_task(
+                    CartPole::new(c.clone()),
+                    LinearPolicy::new(params),
+                    seed,
+                    start,
                     c.max_steps,
                     0,
                     |_| true,
-                    traj.as_mut(),
+                    record,
                 );
-                let fs = [
-                    r.final_state[0],
-                    r.final_state[1],
-                    r.final_state[2],
-                    r.final_state[3],
-                ];
-                let ok = r.end == EndReason::Truncated && env.in_target(&fs);
-                (r, ok)
+                let ok = !ran.rollout.terminated && c.in_target(&ran.final_state);
+                ran.into_episode(ok)
             }
             Task::Robot(c) => {
-                let mut env = Robot::new(c.clone());
-                let obs = match start {
-                    Start::Random => env.reset(seed),
-                    Start::At(s) => env.reset_to([s[0], s[1], s[2], s[3]], seed),
-                };
-                let mut policy = SwitchingController::new(params, c.dt, c.max_torque);
                 let limit = c.success_angle_deg.to_radians();
-                let r = rollout(
-                    &mut env,
-                    &mut policy,
-                    obs,
+                let ran = run_task(
+                    Robot::new(c.clone()),
+                    Switching::with_checked(params, c.dt, c.max_torque),
+                    seed,
+                    start,
                     c.max_steps,
                     c.success_window,
                     |x| x[0].abs() < limit,
-                    traj.as_mut(),
+                    record,
                 );
-                let ok = r.window_ok;
-                (r, ok)
+                let ok = ran.window_ok;
+                ran.into_episode(ok)
             }
-        };
+        }
+    }
+}
+
+impl<O> Ran<O> {
+    /// The episode, a success or not by the task's rule.
+    fn into_episode(self, success: bool) -> Episode {
         Episode {
-            ret: r.ret,
-            steps: r.steps,
-            end: r.end,
+            ret: self.rollout.ret,
+            steps: self.rollout.steps,
+            end: if self.rollout.terminated {
+                EndReason::Terminated
+            } else {
+                EndReason::Truncated
+            },
             success,
-            trajectory: traj,
+            trajectory: self.trajectory,
         }
     }
 }

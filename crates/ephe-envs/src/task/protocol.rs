@@ -67,6 +67,49 @@ pub struct Protocol {
     pub success_min: usize,
 }
 
+impl Protocol {
+    /// The checks of a protocol against a state of `len` values (`state` words it for the
+    /// messages, `names` names its values where it can): at least one episode,
+    /// `success_min` at most their number, each start state of `len` finite values.
+    pub(crate) fn check_shape(
+        &self,
+        len: usize,
+        names: &[&str],
+        state: impl Fn() -> String,
+    ) -> Result<(), EnvError> {
+        let bad = |what: String| Err(EnvError::InvalidProtocol(what));
+        let n = self.episodes.len();
+        if n == 0 {
+            return bad("it has no episodes; give at least one".into());
+        }
+        if self.success_min > n {
+            return bad(format!(
+                "success_min = {} is more than its {n} episodes; lower it",
+                self.success_min
+            ));
+        }
+        for (k, e) in self.episodes.iter().enumerate() {
+            if let Some(s) = &e.start {
+                if s.len() != len {
+                    return bad(format!(
+                        "episode {k} starts from {} values; {}",
+                        s.len(),
+                        state()
+                    ));
+                }
+                if let Some(i) = s.iter().position(|v| !v.is_finite()) {
+                    let name = names.get(i).map_or(format!("value {i}"), |n| n.to_string());
+                    return bad(format!(
+                        "episode {k}'s start {name} is {}; every value must be finite",
+                        s[i]
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Task {
     /// The task's deterministic evaluation protocol (TASKS.md):
     /// pendulum, the 10 starts phi0_k = -pi + (k + 0.5) 2 pi / 10 at rest;
@@ -130,38 +173,15 @@ impl Task {
     /// # Errors
     /// [`EnvError::InvalidProtocol`] saying what to change.
     pub fn check_protocol(&self, protocol: &Protocol) -> Result<(), EnvError> {
-        let bad = |what: String| Err(EnvError::InvalidProtocol(what));
-        let n = protocol.episodes.len();
-        if n == 0 {
-            return bad("it has no episodes; give at least one".into());
-        }
-        if protocol.success_min > n {
-            return bad(format!(
-                "success_min = {} is more than its {n} episodes; lower it",
-                protocol.success_min
-            ));
-        }
-        let len = self.state_names().len();
-        for (k, e) in protocol.episodes.iter().enumerate() {
-            if let Some(s) = &e.start {
-                if s.len() != len {
-                    return bad(format!(
-                        "episode {k} starts from {} values; the {} task's state has {len} ({})",
-                        s.len(),
-                        self.name(),
-                        self.state_names().join(", ")
-                    ));
-                }
-                if let Some(i) = s.iter().position(|v| !v.is_finite()) {
-                    return bad(format!(
-                        "episode {k}'s start {} is {}; every value must be finite",
-                        self.state_names()[i],
-                        s[i]
-                    ));
-                }
-            }
-        }
-        Ok(())
+        let names = self.state_names();
+        protocol.check_shape(names.len(), names, || {
+            format!(
+                "the {} task's state has {} ({})",
+                self.name(),
+                names.len(),
+                names.join(", ")
+            )
+        })
     }
 
     /// The task that runs `protocol` on `params` (quiet or not), once both are checked: the
