@@ -26,12 +26,15 @@
 //! that does not read its stdin is caught by `--timeout` however large the request, and
 //! replies are read by a thread per evaluator, a line at most [`MAX_REPLY_BYTES`] long.
 
+mod error;
+
 use crate::protocol::{Journal, State, told_record};
 use anyhow::{Context, Result, bail};
 use ephe::Report;
 use ephe::runner::{
     Control, EvalContext, Objective, Outcome, Progress, Runner, StopReason, StopRules,
 };
+pub use error::{DriveError, exit_code};
 use serde_json::{Value, json};
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
@@ -471,6 +474,7 @@ fn drive_generations(
         restarts: 0,
         options,
         interrupted: std::sync::Arc::clone(&interrupted),
+        failure: None,
     };
     for i in 0..options.workers {
         let worker = spawn(&options.command, i, 0, &evaluators.tx)?;
@@ -486,7 +490,9 @@ fn drive_generations(
         ..options.rules.clone()
     };
     let episode_seed = state.episode_seed;
-    let outcome = Runner::new(&mut state)
+    // A commit's error, kept typed while the runner unwinds (see `Evaluators::failure`).
+    let mut commit_failure: Option<anyhow::Error> = None;
+    let result = Runner::new(&mut state)
         .episode_seed(episode_seed)
         .max_invalid(options.max_invalid)
         .stop(rules)
@@ -495,17 +501,26 @@ fn drive_generations(
             let state = state.with_progress(progress);
             commit(state_path, report, &state, &mut told, committed)
                 .map(|()| Control::Continue)
-                .map_err(|e| ephe::Error::Observer(format!("{e:#}")))
+                .map_err(|e| {
+                    let text = format!("{e:#}");
+                    commit_failure = Some(e);
+                    ephe::Error::Observer(text)
+                })
         })
-        .run(&mut evaluators)
-        .map_err(|e| match e {
-            // The evaluators' own errors keep their wording.
-            ephe::Error::Objective(m) | ephe::Error::Observer(m) => anyhow::anyhow!(m),
-            ephe::Error::TooManyInvalid { .. } => {
-                anyhow::anyhow!("{e}").context("raise --max-invalid or fix the evaluator")
-            }
-            other => other.into(),
-        })?;
+        .run(&mut evaluators);
+    let outcome = result.map_err(|e| match e {
+        // The evaluators' and the commit's own errors, as they were raised (typed, with
+        // their context), not a string of them.
+        ephe::Error::Objective(m) => evaluators
+            .failure
+            .take()
+            .unwrap_or_else(|| anyhow::anyhow!(m)),
+        ephe::Error::Observer(m) => commit_failure.take().unwrap_or_else(|| anyhow::anyhow!(m)),
+        ephe::Error::TooManyInvalid { .. } => {
+            anyhow::anyhow!("{e}").context("raise --max-invalid or fix the evaluator")
+        }
+        other => other.into(),
+    })?;
     // A new run that ran no generation (--generations 0) is still created, as asked.
     if is_new && committed.get() == 0 {
         crate::protocol::save(&state, state_path)?;
@@ -564,6 +579,8 @@ struct Evaluators<'a> {
     options: &'a DriveOptions,
     /// Set by SIGINT, SIGTERM or SIGHUP.
     interrupted: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    /// The error that ended the evaluation, kept typed while the runner unwinds.
+    failure: Option<anyhow::Error>,
 }
 
 impl Objective for Evaluators<'_> {
@@ -572,8 +589,13 @@ impl Objective for Evaluators<'_> {
         params: &[&[f64]],
         contexts: &[EvalContext],
     ) -> ephe::Result<Vec<Outcome>> {
-        self.evaluate_all(params, contexts)
-            .map_err(|e| ephe::Error::Objective(format!("{e:#}")))
+        self.evaluate_all(params, contexts).map_err(|e| {
+            // The runner carries the wording; the error itself, typed, waits here for
+            // `drive` to return it as it is.
+            let text = format!("{e:#}");
+            self.failure = Some(e);
+            ephe::Error::Objective(text)
+        })
     }
 }
 
@@ -582,10 +604,11 @@ impl Evaluators<'_> {
     fn restart(&mut self, w: usize, why: String) -> Result<()> {
         self.restarts += 1;
         if self.restarts > self.options.max_restarts {
-            bail!(
-                "{why}; the evaluators were restarted {} times, the limit (--max-restarts)",
-                self.options.max_restarts
-            );
+            return Err(DriveError::RestartLimit {
+                why,
+                limit: self.options.max_restarts,
+            }
+            .into());
         }
         eprintln!("warning: {why}; restarting it");
         let workers = &mut self.pool.workers;
@@ -652,9 +675,7 @@ impl Evaluators<'_> {
             let wait = deadline.map_or(timeout, |d| d.saturating_duration_since(Instant::now()));
             // Woken at least every 100 ms to see a signal.
             if self.interrupted.load(std::sync::atomic::Ordering::Relaxed) {
-                bail!(
-                    "interrupted by a signal; the evaluators were shut down and the state keeps the last completed generation"
-                );
+                return Err(DriveError::Interrupted.into());
             }
             match self.rx.recv_timeout(wait.min(Duration::from_millis(100))) {
                 Ok((w, epoch, line)) => {
@@ -662,16 +683,17 @@ impl Evaluators<'_> {
                         continue; // a line from a process already replaced
                     }
                     if matches!(line, Received::TooLong) {
-                        bail!(
-                            "evaluator {w} printed a line longer than {MAX_REPLY_BYTES} bytes; a reply is one JSON object on one line"
-                        );
+                        return Err(DriveError::ReplyTooLong { worker: w }.into());
                     }
                     let Some((k, sent)) = self.pool.workers[w].busy else {
                         match line {
-                            Received::Line(l) => bail!(
-                                "evaluator {w} printed {:?} without being asked",
-                                truncate_reason(&l)
-                            ),
+                            Received::Line(l) => {
+                                return Err(DriveError::Unasked {
+                                    worker: w,
+                                    line: truncate_reason(&l).to_string(),
+                                }
+                                .into());
+                            }
                             _ => {
                                 self.restart(w, format!("evaluator {w} exited while idle"))?;
                                 continue;
@@ -729,7 +751,7 @@ impl Evaluators<'_> {
                         }
                     }
                 }
-                Err(RecvTimeoutError::Disconnected) => bail!("every evaluator is gone"),
+                Err(RecvTimeoutError::Disconnected) => return Err(DriveError::AllGone.into()),
             }
         }
         // Every slot is filled: the loop ends only then.

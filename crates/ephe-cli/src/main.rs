@@ -202,7 +202,7 @@ fn main() {
     if let Err(e) = dispatch(Cli::parse()) {
         // A closed stderr must not turn the error into a panic.
         let _ = writeln!(std::io::stderr(), "error: {e:#}");
-        std::process::exit(1);
+        std::process::exit(ephe_cli::drive::exit_code(&e));
     }
 }
 

@@ -388,7 +388,7 @@ fn drive_bounds_reply_lines_cuts_reasons_and_retries_nan() {
 }
 
 /// Ctrl-C (SIGINT to ephe alone: the evaluators are in their own groups) shuts the
-/// evaluators and what they started down, as an error does.
+/// evaluators and what they started down, as an error does, and exits with 130.
 #[test]
 fn an_interrupted_drive_shuts_its_evaluators_down() {
     if !python_ok() {
@@ -430,7 +430,8 @@ fn an_interrupted_drive_shuts_its_evaluators_down() {
     let o = child.wait_with_output().unwrap();
     let child_alive = !dead(pid);
     kill(pid);
-    assert_eq!(exited.and_then(|s| s.code()), Some(1), "{}", stderr(&o));
+    // 130, as a shell reports an interrupted command (every other error exits with 1).
+    assert_eq!(exited.and_then(|s| s.code()), Some(130), "{}", stderr(&o));
     assert!(stderr(&o).contains("interrupted"), "{}", stderr(&o));
     assert!(
         !child_alive,
