@@ -76,16 +76,11 @@ def _wrap(text: str, indent: int, hanging: int = 4) -> list[str]:
     )
 
 
-def _class_source(method: dict[str, Any]) -> str:
-    """The source of one method's class."""
-    name, cls = method["name"], method["class"]
-    settings = method["settings"]
+def _init_source(cls: str, settings: list[dict[str, Any]]) -> list[str]:
+    """The ``__init__`` of a class taking these settings (``cls`` names it in its doc)."""
     required = [s for s in settings if s["required"]]
     optional = [s for s in settings if not s["required"]]
-    out = [f"class {cls}(Optimizer):"]
-    summary = _wrap(f'"""{_clean(method["summary"])}"""', 4, 0)
-    out += summary
-    out += ["", f'    method = "{name}"', "", "    def __init__(", "        self,"]
+    out = ["    def __init__(", "        self,"]
     out += [f"        {s['key']}: {_annotation(s)}," for s in required]
     out.append("        *,")
     out += [f"        {s['key']}: {_annotation(s)} = None," for s in optional]
@@ -101,6 +96,26 @@ def _class_source(method: dict[str, Any]) -> str:
     out += ['        """', "        super().__init__("]
     out += [f"            {s['key']}={s['key']}," for s in settings]
     out += ["            episode_seed=episode_seed,", "        )"]
+    return out
+
+
+def _class_source(method: dict[str, Any], base: str = "Optimizer") -> str:
+    """The source of one method's class; with a ``base`` of the same settings, only its
+    name, doc and method tag."""
+    name, cls = method["name"], method["class"]
+    out = [f"class {cls}({base}):"]
+    out += _wrap(f'"""{_clean(method["summary"])}"""', 4, 0)
+    out += ["", f'    method = "{name}"']
+    if base == "Optimizer":
+        out += ["", *_init_source(cls, method["settings"])]
+    return "\n".join(out)
+
+
+def _shared_source(base: str, first: dict[str, Any]) -> str:
+    """A private base class holding the ``__init__`` of methods that share one config."""
+    out = [f"class {base}(Optimizer):"]
+    out += [f'    """The settings of {first["class"]} and the methods that share its config."""']
+    out += ["", *_init_source("the optimizer", first["settings"])]
     return "\n".join(out)
 
 
@@ -111,7 +126,20 @@ def source() -> str:
     classes = sorted((m["class"] for m in methods), key=lambda c: (not c.isupper(), c))
     names = ", ".join(f'"{c}"' for c in classes)
     head = f"{_HEADER}\n\n__all__ = [{names}]"
-    return "\n\n\n".join([head] + [_class_source(m) for m in methods]) + "\n"
+    # Methods of one config (EPHE and EPHE with a full covariance) share one __init__,
+    # written once in a private base that each of them extends.
+    key = [(m["arguments"], m["settings"]) for m in methods]
+    blocks = []
+    for i, m in enumerate(methods):
+        first = key.index(key[i])
+        if key.count(key[i]) == 1:
+            blocks.append(_class_source(m))
+            continue
+        base = f"_{methods[first]['class']}Settings"
+        if first == i:
+            blocks.append(_shared_source(base, m))
+        blocks.append(_class_source(m, base))
+    return "\n\n\n".join([head, *blocks]) + "\n"
 
 
 def path() -> Path:
