@@ -1,25 +1,29 @@
-//! The batched pendulum against its C anchor in the same process (issue 21, item 4):
-//! `cargo bench -p ephe-envs --features c-anchor --bench c_anchor`.
+//! The batched pendulum and cart-pole against their C anchors in the same process (issue
+//! 21, item 4): `cargo bench -p ephe-envs --features c-anchor --bench c_anchor`.
 //!
-//! Three kernels run the same 16 episodes of 1,000 steps in lockstep: the Rust kernel
-//! ([`Task::episodes_batch`]), `anchor/pendulum.c` with the Rust kernel's own arithmetic
-//! (`c_same_math`, no fused operations), and the same C with the platform's vector math
-//! library and fused operations allowed (`c_libmvec`). Before timing, the first C kernel's
-//! returns, steps and successes must equal the Rust kernel's bit for bit (else the bench
-//! stops: the two would not be computing the same thing), and the libmvec kernel's largest
-//! difference from them is printed.
+//! For each task three kernels run the same 16 episodes of 1,000 steps in lockstep: the
+//! Rust kernel ([`Task::episodes_batch`]), `anchor/<task>.c` with the Rust kernel's own
+//! arithmetic (`c_same_math`, no fused operations), and the same C with the platform's
+//! vector math library and fused operations allowed (`c_libmvec`). Before timing, the first
+//! C kernel's returns, steps and successes must equal the Rust kernel's bit for bit (else
+//! the bench stops: the two would not be computing the same thing), and the libmvec
+//! kernel's largest difference from them is printed. The cart-pole is the quiet one (its
+//! dynamics noise comes from the library's random streams, which the C does not port).
 
 // The C kernels are called through FFI; this bench is their only caller.
 #![allow(unsafe_code)]
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use ephe_envs::batch::PENDULUM_LANES as LANES;
+use ephe_envs::batch::{CARTPOLE_LANES, PENDULUM_LANES as LANES};
 use ephe_envs::policy::RBF_GRID;
 use ephe_envs::*;
 use std::hint::black_box;
 
-// anchor/pendulum.c is written for 16 lanes: its buffers are these.
-const _: () = assert!(LANES == 16, "anchor/pendulum.c steps 16 lanes");
+// anchor/pendulum.c and anchor/cartpole.c are written for 16 lanes: their buffers are these.
+const _: () = assert!(
+    LANES == 16 && CARTPOLE_LANES == 16,
+    "the C anchors step 16 lanes"
+);
 
 /// `config` of anchor/pendulum.c.
 #[repr(C)]
@@ -115,7 +119,7 @@ impl Inputs {
     }
 
     /// (return, steps, terminated, success) per lane.
-    fn run(&self, kernel: Kernel) -> Vec<(f64, usize, bool, bool)> {
+    fn run(&self, kernel: Kernel) -> Vec<Outcome> {
         let mut ret = [0.0; LANES];
         let mut steps = [0i64; LANES];
         let (mut term, mut ok) = ([0i32; LANES], [0i32; LANES]);
@@ -139,6 +143,41 @@ impl Inputs {
     }
 }
 
+/// Stops the bench unless the same-arithmetic C kernel's (return, steps, terminated,
+/// success) equal the Rust kernel's bit for bit in every lane; prints the libmvec kernel's
+/// largest relative difference in a return.
+fn compare(name: &str, rust: &[Outcome], same: &[Outcome], libm: &[Outcome]) {
+    for (l, (r, s)) in rust.iter().zip(same).enumerate() {
+        assert!(
+            r.0.to_bits() == s.0.to_bits() && (r.1, r.2, r.3) == (s.1, s.2, s.3),
+            "{name}, lane {l}: Rust {r:?} and C {s:?} differ; the anchor must compute what the Rust kernel does"
+        );
+    }
+    let worst = rust
+        .iter()
+        .zip(libm)
+        .map(|(r, m)| (r.0 - m.0).abs() / r.0.abs().max(1e-300))
+        .fold(0.0f64, f64::max);
+    let steps: usize = rust.iter().map(|r| r.1).sum();
+    println!(
+        "{name}: C (same arithmetic) equals Rust bit for bit in all {} lanes ({steps} steps); libmvec's largest relative difference in a return {worst:.1e}",
+        rust.len()
+    );
+}
+
+/// One lane's (return, steps, terminated, success).
+type Outcome = (f64, usize, bool, bool);
+
+/// The Rust kernel's outcomes of `params` in every lane from `seeds`.
+fn rust_outcomes(task: &Task, params: &[f64], seeds: &[u64]) -> Vec<Outcome> {
+    let refs: Vec<&[f64]> = vec![params; seeds.len()];
+    task.episodes_batch(&refs, seeds)
+        .unwrap()
+        .into_iter()
+        .map(|e| (e.ret, e.steps, e.end == EndReason::Terminated, e.success))
+        .collect()
+}
+
 /// The bench's policies: all zeros (the `episodes_batched_1000_steps` bench's) and one with
 /// torques that swing the pendulum and saturate (both tanh branches).
 fn policies() -> [(&'static str, Vec<f64>); 2] {
@@ -156,29 +195,12 @@ fn anchor(c: &mut Criterion) {
     let seeds: Vec<u64> = (0..LANES as u64).collect();
     for (name, params) in policies() {
         let inputs = Inputs::new(config, &params, &seeds);
-        let refs: Vec<&[f64]> = vec![params.as_slice(); LANES];
-        let rust: Vec<_> = task
-            .episodes_batch(&refs, &seeds)
-            .unwrap()
-            .into_iter()
-            .map(|e| (e.ret, e.steps, e.end == EndReason::Terminated, e.success))
-            .collect();
-        let same = inputs.run(pendulum_same_math);
-        for (l, (r, s)) in rust.iter().zip(&same).enumerate() {
-            assert!(
-                r.0.to_bits() == s.0.to_bits() && (r.1, r.2, r.3) == (s.1, s.2, s.3),
-                "{name}, lane {l}: Rust {r:?} and C {s:?} differ; the anchor must compute what the Rust kernel does"
-            );
-        }
-        let libm = inputs.run(pendulum_libm);
-        let worst = rust
-            .iter()
-            .zip(&libm)
-            .map(|(r, m)| (r.0 - m.0).abs() / r.0.abs().max(1e-300))
-            .fold(0.0f64, f64::max);
-        let steps: usize = rust.iter().map(|r| r.1).sum();
-        println!(
-            "{name}: C (same arithmetic) equals Rust bit for bit in all {LANES} lanes ({steps} steps); libmvec's largest relative difference in a return {worst:.1e}"
+        let rust = rust_outcomes(&task, &params, &seeds);
+        compare(
+            name,
+            &rust,
+            &inputs.run(pendulum_same_math),
+            &inputs.run(pendulum_libm),
         );
     }
     let (_, params) = &policies()[0];
@@ -199,5 +221,153 @@ fn anchor(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, anchor);
+/// `config` of anchor/cartpole.c.
+#[repr(C)]
+struct CartPoleAnchorConfig {
+    gravity: f64,
+    cart_mass: f64,
+    pole_mass: f64,
+    half_length: f64,
+    dt: f64,
+    x_limit: f64,
+    theta_limit: f64,
+    q: [f64; 4],
+    r: f64,
+    target: f64,
+    /// Negative: no limit.
+    max_force: f64,
+    max_steps: i64,
+}
+
+type CartPoleKernel = unsafe extern "C" fn(
+    *const CartPoleAnchorConfig,
+    *const f64,
+    *const f64,
+    *mut f64,
+    *mut i64,
+    *mut i32,
+    *mut i32,
+);
+
+unsafe extern "C" {
+    fn cartpole_same_math(
+        c: *const CartPoleAnchorConfig,
+        k: *const f64,
+        s: *const f64,
+        ret: *mut f64,
+        steps: *mut i64,
+        terminated: *mut i32,
+        success: *mut i32,
+    );
+    fn cartpole_libm(
+        c: *const CartPoleAnchorConfig,
+        k: *const f64,
+        s: *const f64,
+        ret: *mut f64,
+        steps: *mut i64,
+        terminated: *mut i32,
+        success: *mut i32,
+    );
+}
+
+/// One cart-pole C chunk's inputs: the config, the gains and the starts, [4][lane] each.
+struct CartPoleInputs {
+    config: CartPoleAnchorConfig,
+    gains: [f64; 4 * LANES],
+    starts: [f64; 4 * LANES],
+}
+
+impl CartPoleInputs {
+    fn new(c: &CartPoleConfig, gains: &[f64], seeds: &[u64]) -> CartPoleInputs {
+        let (mut k, mut s) = ([0.0; 4 * LANES], [0.0; 4 * LANES]);
+        for (l, &seed) in seeds.iter().enumerate() {
+            let start = CartPole::new(c.clone()).reset(seed);
+            for i in 0..4 {
+                k[i * LANES + l] = gains[i];
+                s[i * LANES + l] = start[i];
+            }
+        }
+        CartPoleInputs {
+            config: CartPoleAnchorConfig {
+                gravity: c.gravity,
+                cart_mass: c.cart_mass,
+                pole_mass: c.pole_mass,
+                half_length: c.half_length,
+                dt: c.dt,
+                x_limit: c.x_limit,
+                theta_limit: c.theta_limit,
+                q: c.q,
+                r: c.r,
+                target: c.target,
+                max_force: c.max_force.unwrap_or(-1.0),
+                max_steps: c.max_steps as i64,
+            },
+            gains: k,
+            starts: s,
+        }
+    }
+
+    fn run(&self, kernel: CartPoleKernel) -> Vec<Outcome> {
+        let mut ret = [0.0; LANES];
+        let mut steps = [0i64; LANES];
+        let (mut term, mut ok) = ([0i32; LANES], [0i32; LANES]);
+        // SAFETY: every pointer is to a live buffer of the length the C kernel reads or
+        // writes (LANES values; the gains and starts 4 * LANES), and the kernel keeps none.
+        unsafe {
+            kernel(
+                &self.config,
+                self.gains.as_ptr(),
+                self.starts.as_ptr(),
+                ret.as_mut_ptr(),
+                steps.as_mut_ptr(),
+                term.as_mut_ptr(),
+                ok.as_mut_ptr(),
+            );
+        }
+        (0..LANES)
+            .map(|l| (ret[l], steps[l] as usize, term[l] != 0, ok[l] != 0))
+            .collect()
+    }
+}
+
+fn cartpole_anchor(c: &mut Criterion) {
+    let task = Task::cartpole().quiet();
+    let Task::Cartpole(config) = &task else {
+        unreachable!()
+    };
+    let seeds: Vec<u64> = (0..LANES as u64).collect();
+    // The LQR gains of the bench `episode_1000_steps` (balanced for all 1,000 steps), and
+    // no force at all (the pole falls: the termination path).
+    let lqr = vec![10.0, 11.1, 66.3, 17.2];
+    for (name, gains) in [
+        ("cartpole lqr", lqr.clone()),
+        ("cartpole falling", vec![0.0; 4]),
+    ] {
+        let inputs = CartPoleInputs::new(config, &gains, &seeds);
+        let rust = rust_outcomes(&task, &gains, &seeds);
+        compare(
+            name,
+            &rust,
+            &inputs.run(cartpole_same_math),
+            &inputs.run(cartpole_libm),
+        );
+    }
+    let inputs = CartPoleInputs::new(config, &lqr, &seeds);
+    let refs: Vec<&[f64]> = vec![lqr.as_slice(); LANES];
+    let mut g = c.benchmark_group("cartpole_c_anchor");
+    g.sample_size(30);
+    g.throughput(Throughput::Elements(1000 * LANES as u64));
+    g.bench_function("rust", |b| {
+        b.iter(|| black_box(task.episodes_batch(&refs, &seeds).unwrap()[0].ret))
+    });
+    g.bench_function("c_same_math", |b| {
+        b.iter(|| black_box(inputs.run(cartpole_same_math)[0].0))
+    });
+    g.bench_function("c_libmvec", |b| {
+        b.iter(|| black_box(inputs.run(cartpole_libm)[0].0))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, anchor, cartpole_anchor);
 criterion_main!(benches);
