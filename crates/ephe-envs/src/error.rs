@@ -32,6 +32,14 @@ pub enum EnvError {
     /// An evaluation protocol that cannot be run on the task.
     #[error("evaluation protocol: {0}")]
     InvalidProtocol(String),
+    /// A task's constant out of its range (a negative torque limit, a time step of 0, ...).
+    #[error("task {task}: {message}")]
+    InvalidConfig {
+        /// Task name.
+        task: &'static str,
+        /// Which constant, what it must be, and what it is.
+        message: String,
+    },
     /// Two inputs that must have the same length do not.
     #[error("{what}: expected {expected}, got {found}")]
     LengthMismatch {

@@ -5,6 +5,7 @@
 //! - `episode`: one episode, rolled out (training episodes, recorded episodes);
 //! - `protocol`: evaluation protocols as values ([`Protocol`]), and each task's own.
 
+mod config_check;
 mod episode;
 pub mod outcome;
 mod protocol;
@@ -48,9 +49,10 @@ impl std::str::FromStr for TaskKind {
 }
 
 /// A task with its constants: `task = "pendulum" | "cartpole" | "robot"` in TOML and JSON,
-/// the other keys being the environment's config.
+/// the other keys being the environment's config; read, its constants are checked
+/// ([`Task::check_config`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "task", rename_all = "lowercase")]
+#[serde(tag = "task", rename_all = "lowercase", try_from = "TaskSpec")]
 pub enum Task {
     /// Pendulum swing-up with the 16x16 RBF policy (256 parameters).
     Pendulum(PendulumConfig),
@@ -58,6 +60,28 @@ pub enum Task {
     Cartpole(CartPoleConfig),
     /// The smartphone robot with the switching controller (7 parameters).
     Robot(RobotConfig),
+}
+
+/// [`Task`] as it is read, before its constants are checked.
+#[derive(Deserialize)]
+#[serde(tag = "task", rename_all = "lowercase")]
+enum TaskSpec {
+    Pendulum(PendulumConfig),
+    Cartpole(CartPoleConfig),
+    Robot(RobotConfig),
+}
+
+impl TryFrom<TaskSpec> for Task {
+    type Error = EnvError;
+    fn try_from(spec: TaskSpec) -> Result<Task, EnvError> {
+        let task = match spec {
+            TaskSpec::Pendulum(c) => Task::Pendulum(c),
+            TaskSpec::Cartpole(c) => Task::Cartpole(c),
+            TaskSpec::Robot(c) => Task::Robot(c),
+        };
+        task.check_config()?;
+        Ok(task)
+    }
 }
 
 impl Task {
@@ -144,12 +168,15 @@ impl Task {
         }
     }
 
-    /// Checks a parameter vector's length and finiteness.
+    /// Checks the task's constants ([`Task::check_config`]) and a parameter vector's length
+    /// and finiteness.
     ///
     /// # Errors
-    /// [`EnvError::ParamCount`] or [`EnvError::NonFiniteParam`] for a parameter vector of the wrong
-    /// length or with a value that is not finite.
+    /// [`EnvError::InvalidConfig`] for a constant out of its range; [`EnvError::ParamCount`]
+    /// or [`EnvError::NonFiniteParam`] for a parameter vector of the wrong length or with a
+    /// value that is not finite.
     pub fn check_params(&self, params: &[f64]) -> Result<(), EnvError> {
+        self.check_config()?;
         if params.len() != self.dim() {
             return Err(EnvError::ParamCount {
                 task: self.name(),
