@@ -1,18 +1,18 @@
 //! Builds the C anchors of the batched kernels' benchmark (`anchor/pendulum.c`,
-//! `anchor/cartpole.c`), only with the `c-anchor` feature; without it there is nothing to
-//! build.
+//! `anchor/cartpole.c`, `anchor/robot.c`), only with the `c-anchor` feature; without it
+//! there is nothing to build.
 
 fn main() {
     #[cfg(feature = "c-anchor")]
     c_anchor();
 }
 
-/// The anchor twice: the Rust kernel's own arithmetic (no fused operations: its returns
+/// Each anchor twice: the Rust kernel's own arithmetic (no fused operations: its returns
 /// are the Rust kernel's bit for bit) and the platform's vector math library (libmvec).
 #[cfg(feature = "c-anchor")]
 fn c_anchor() {
     println!("cargo:rerun-if-changed=anchor/polymath.h");
-    for kernel in ["pendulum", "cartpole"] {
+    for kernel in ["pendulum", "cartpole", "robot"] {
         let file = format!("anchor/{kernel}.c");
         println!("cargo:rerun-if-changed={file}");
         cc::Build::new()

@@ -22,13 +22,11 @@
 #define ENTRY cartpole_libm
 #define SIMD _Pragma("omp simd")
 #define EXP exp
-#define SIN_COS(x, s, c) ((s) = sin(x), (c) = cos(x))
 #else
 #include "polymath.h"
 #define ENTRY cartpole_same_math
 #define SIMD
 #define EXP exp_poly
-#define SIN_COS(x, s, c) sincos_poly((x), &(s), &(c))
 #endif
 
 /* The constants of CartPoleConfig the loop reads (max_force < 0: none). */
@@ -68,7 +66,14 @@ void ENTRY(const config *c, const double *k_in, const double *s_in, double *ret,
             cost[l] = -x - c->r * u[l] * u[l];
         }
         SIMD for (int l = 0; l < LANES; l++) reward[l] = EXP(cost[l]);
-        SIMD for (int l = 0; l < LANES; l++) SIN_COS(s[2][l], sn[l], cs[l]);
+        #ifdef ANCHOR_LIBM
+    /* Two loops, so that GCC calls libmvec's vector sin and cos (one loop of both becomes
+     * a scalar sincos per lane). */
+    SIMD for (int l = 0; l < LANES; l++) sn[l] = sin(s[2][l]);
+    SIMD for (int l = 0; l < LANES; l++) cs[l] = cos(s[2][l]);
+#else
+    for (int l = 0; l < LANES; l++) sincos_poly(s[2][l], &sn[l], &cs[l]);
+#endif
         /* CartPole::euler_step, Gymnasium's order. */
         SIMD for (int l = 0; l < LANES; l++) {
             double xdot = s[1][l], thetadot = s[3][l];

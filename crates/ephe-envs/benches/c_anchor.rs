@@ -1,21 +1,24 @@
-//! The batched pendulum and cart-pole against their C anchors in the same process (issue
-//! 21, item 4): `cargo bench -p ephe-envs --features c-anchor --bench c_anchor`.
+//! The batched pendulum, cart-pole and robot against their C anchors in the same process
+//! (issue 21, item 4): `cargo bench -p ephe-envs --features c-anchor --bench c_anchor`.
 //!
-//! For each task three kernels run the same 16 episodes of 1,000 steps in lockstep: the
+//! For each task three kernels run the same episodes of 1,000 steps in lockstep (16 lanes, the
+//! robot's 8): the
 //! Rust kernel ([`Task::episodes_batch`]), `anchor/<task>.c` with the Rust kernel's own
 //! arithmetic (`c_same_math`, no fused operations), and the same C with the platform's
 //! vector math library and fused operations allowed (`c_libmvec`). Before timing, the first
 //! C kernel's returns, steps and successes must equal the Rust kernel's bit for bit (else
 //! the bench stops: the two would not be computing the same thing), and the libmvec
-//! kernel's largest difference from them is printed. The cart-pole is the quiet one (its
-//! dynamics noise comes from the library's random streams, which the C does not port).
+//! kernel's largest difference from them is printed. The cart-pole and the robot are the
+//! quiet ones (their noise comes from the library's random streams, which the C does not
+//! port).
 
 // The C kernels are called through FFI; this bench is their only caller.
 #![allow(unsafe_code)]
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use ephe_envs::batch::{CARTPOLE_LANES, PENDULUM_LANES as LANES};
+use ephe_envs::batch::{CARTPOLE_LANES, PENDULUM_LANES as LANES, ROBOT_LANES};
 use ephe_envs::policy::RBF_GRID;
+use ephe_envs::robot::RobotModel;
 use ephe_envs::*;
 use std::hint::black_box;
 
@@ -369,5 +372,189 @@ fn cartpole_anchor(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, anchor, cartpole_anchor);
+/// `config` of anchor/robot.c: RobotModel's constants, the config's, the success rule.
+#[repr(C)]
+struct RobotAnchorConfig {
+    model: [f64; 10],
+    dt: f64,
+    max_torque: f64,
+    q: [f64; 4],
+    r: f64,
+    limit: f64,
+    substeps: i64,
+    max_steps: i64,
+    window: i64,
+}
+
+/// `controllers` of anchor/robot.c.
+#[repr(C)]
+struct RobotControllers {
+    gains: [[f64; ROBOT_LANES]; 4],
+    threshold: [f64; ROBOT_LANES],
+    beta: [f64; ROBOT_LANES],
+    cos: [f64; ROBOT_LANES],
+    sin: [f64; ROBOT_LANES],
+    input_x: [f64; ROBOT_LANES],
+    input_y: [f64; ROBOT_LANES],
+}
+
+type RobotKernel = unsafe extern "C" fn(
+    *const RobotAnchorConfig,
+    *const RobotControllers,
+    *const f64,
+    *mut f64,
+    *mut i64,
+    *mut i32,
+);
+
+unsafe extern "C" {
+    fn robot_same_math(
+        c: *const RobotAnchorConfig,
+        ctl: *const RobotControllers,
+        x: *const f64,
+        ret: *mut f64,
+        steps: *mut i64,
+        success: *mut i32,
+    );
+    fn robot_libm(
+        c: *const RobotAnchorConfig,
+        ctl: *const RobotControllers,
+        x: *const f64,
+        ret: *mut f64,
+        steps: *mut i64,
+        success: *mut i32,
+    );
+}
+
+/// One robot C chunk's inputs.
+struct RobotInputs {
+    config: RobotAnchorConfig,
+    controllers: RobotControllers,
+    starts: [f64; 4 * ROBOT_LANES],
+}
+
+impl RobotInputs {
+    fn new(c: &RobotConfig, params: &[Vec<f64>], seeds: &[u64]) -> RobotInputs {
+        let m = RobotModel::new(c);
+        let z = [0.0; ROBOT_LANES];
+        let mut ctl = RobotControllers {
+            gains: [z; 4],
+            threshold: z,
+            beta: z,
+            cos: z,
+            sin: z,
+            input_x: z,
+            input_y: z,
+        };
+        let mut starts = [0.0; 4 * ROBOT_LANES];
+        for (l, (p, &seed)) in params.iter().zip(seeds).enumerate() {
+            let (g, thr, beta, cos, sin, ix, iy) =
+                SwitchingController::new(p, c.dt, c.max_torque).coefficients();
+            for i in 0..4 {
+                ctl.gains[i][l] = g[i];
+            }
+            (ctl.threshold[l], ctl.beta[l], ctl.cos[l], ctl.sin[l]) = (thr, beta, cos, sin);
+            (ctl.input_x[l], ctl.input_y[l]) = (ix, iy);
+            let start = Robot::new(c.clone()).reset(seed);
+            for i in 0..4 {
+                starts[i * ROBOT_LANES + l] = start[i];
+            }
+        }
+        RobotInputs {
+            config: RobotAnchorConfig {
+                model: [
+                    m.e11, m.mlr, m.e22, m.two_jm, m.mgl, m.fm, m.fw, m.phi_c, m.k_b, m.c_b,
+                ],
+                dt: c.dt,
+                max_torque: c.max_torque,
+                q: c.q,
+                r: c.r,
+                limit: c.success_angle_deg.to_radians(),
+                substeps: c.substeps as i64,
+                max_steps: c.max_steps as i64,
+                window: c.success_window as i64,
+            },
+            controllers: ctl,
+            starts,
+        }
+    }
+
+    fn run(&self, kernel: RobotKernel) -> Vec<Outcome> {
+        let mut ret = [0.0; ROBOT_LANES];
+        let mut steps = [0i64; ROBOT_LANES];
+        let mut ok = [0i32; ROBOT_LANES];
+        // SAFETY: every pointer is to a live buffer of the length the C kernel reads or
+        // writes (ROBOT_LANES values; the starts 4 * ROBOT_LANES), and the kernel keeps none.
+        unsafe {
+            kernel(
+                &self.config,
+                &self.controllers,
+                self.starts.as_ptr(),
+                ret.as_mut_ptr(),
+                steps.as_mut_ptr(),
+                ok.as_mut_ptr(),
+            );
+        }
+        (0..ROBOT_LANES)
+            .map(|l| (ret[l], steps[l] as usize, false, ok[l] != 0))
+            .collect()
+    }
+}
+
+fn robot_anchor(c: &mut Criterion) {
+    let task = Task::robot().quiet();
+    let Task::Robot(config) = &task else {
+        unreachable!()
+    };
+    let seeds: Vec<u64> = (0..ROBOT_LANES as u64).collect();
+    let standing: Vec<f64> =
+        serde_json::from_str(include_str!("../tests/fixtures/robot_standing.json")).unwrap();
+    // The standing controller of the step bench, its gains a little different in each lane;
+    // and one that swings up and falls onto the bumpers (the CPG and the bumper torque).
+    let lanes = |scale: f64| -> Vec<Vec<f64>> {
+        (0..ROBOT_LANES)
+            .map(|l| {
+                let f = 1.0 + scale * l as f64;
+                standing.iter().map(|p| p * f).collect()
+            })
+            .collect()
+    };
+    let falling: Vec<Vec<f64>> = (0..ROBOT_LANES)
+        .map(|l| vec![0.5, 0.1, 0.01, 0.05, 40.0 + l as f64, 12.0, 10.0])
+        .collect();
+    for (name, params) in [("robot standing", lanes(0.01)), ("robot swinging", falling)] {
+        let inputs = RobotInputs::new(config, &params, &seeds);
+        let refs: Vec<&[f64]> = params.iter().map(Vec::as_slice).collect();
+        let rust: Vec<Outcome> = task
+            .episodes_batch(&refs, &seeds)
+            .unwrap()
+            .into_iter()
+            .map(|e| (e.ret, e.steps, e.end == EndReason::Terminated, e.success))
+            .collect();
+        compare(
+            name,
+            &rust,
+            &inputs.run(robot_same_math),
+            &inputs.run(robot_libm),
+        );
+    }
+    let params = lanes(0.01);
+    let inputs = RobotInputs::new(config, &params, &seeds);
+    let refs: Vec<&[f64]> = params.iter().map(Vec::as_slice).collect();
+    let mut g = c.benchmark_group("robot_c_anchor");
+    g.sample_size(30);
+    g.throughput(Throughput::Elements(1000 * ROBOT_LANES as u64));
+    g.bench_function("rust", |b| {
+        b.iter(|| black_box(task.episodes_batch(&refs, &seeds).unwrap()[0].ret))
+    });
+    g.bench_function("c_same_math", |b| {
+        b.iter(|| black_box(inputs.run(robot_same_math)[0].0))
+    });
+    g.bench_function("c_libmvec", |b| {
+        b.iter(|| black_box(inputs.run(robot_libm)[0].0))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, anchor, cartpole_anchor, robot_anchor);
 criterion_main!(benches);

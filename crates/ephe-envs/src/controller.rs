@@ -81,7 +81,7 @@ impl SwitchingController {
 
     /// (gains, threshold \[rad\], beta, cos(omega dt), sin(omega dt), input_x, input_y): what the
     /// batched rollout needs to run this controller lane-wise.
-    pub(crate) fn coefficients(&self) -> ([f64; 4], f64, f64, f64, f64, f64, f64) {
+    pub fn coefficients(&self) -> ([f64; 4], f64, f64, f64, f64, f64, f64) {
         (
             self.gains,
             self.threshold,
