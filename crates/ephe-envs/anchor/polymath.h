@@ -58,28 +58,6 @@ static const double COS_TAYLOR[8] = {
     -1.0 / 720.0,              1.0 / 24.0,
 };
 
-static inline double sin_poly(double x) {
-    const double FRAC_2_PI = 0.6366197723675814;
-    uint64_t b1 = 0x3FF921FB54400000ULL, b2 = 0x3DD0B4611A600000ULL, b3 = 0x3BA3198A2E000000ULL;
-    double p1, p2, p3;
-    memcpy(&p1, &b1, 8);
-    memcpy(&p2, &b2, 8);
-    memcpy(&p3, &b3, 8);
-    int64_t ni;
-    double n = round_int(x * FRAC_2_PI, &ni);
-    double r = ((x - n * p1) - n * p2) - n * p3;
-    double r2 = r * r;
-    double s = SIN_TAYLOR[0];
-    for (int k = 1; k < 8; k++) s = s * r2 + SIN_TAYLOR[k];
-    s = r + r * r2 * s;
-    double c = COS_TAYLOR[0];
-    for (int k = 1; k < 8; k++) c = c * r2 + COS_TAYLOR[k];
-    c = 1.0 - 0.5 * r2 + r2 * r2 * c;
-    int64_t q = ni & 3;
-    double sn = (q & 1) == 0 ? s : c;
-    return (q & 2) == 0 ? sn : -sn;
-}
-
 /* math.rs's sin_cos: both of the same reduction. */
 static inline void sincos_poly(double x, double *sin_out, double *cos_out) {
     const double FRAC_2_PI = 0.6366197723675814;
@@ -102,6 +80,13 @@ static inline void sincos_poly(double x, double *sin_out, double *cos_out) {
     double sn = (q & 1) == 0 ? s : c, cs = (q & 1) == 0 ? c : s;
     *sin_out = (q & 2) == 0 ? sn : -sn;
     *cos_out = ((q + 1) & 2) == 0 ? cs : -cs;
+}
+
+/* math.rs's sin (the cos of sincos_poly, unused, is left out by the compiler). */
+static inline double sin_poly(double x) {
+    double s, c;
+    sincos_poly(x, &s, &c);
+    return s;
 }
 
 static const double TANH_TAYLOR[16] = {

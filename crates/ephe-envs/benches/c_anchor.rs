@@ -168,6 +168,25 @@ fn compare(name: &str, rust: &[Outcome], same: &[Outcome], libm: &[Outcome]) {
     );
 }
 
+/// Times the Rust kernel and the two C builds of one task, `lanes` episodes of 1,000 steps
+/// each call, in one criterion group.
+fn time_three(
+    c: &mut Criterion,
+    group: &str,
+    lanes: usize,
+    rust: impl Fn() -> f64,
+    same_math: impl Fn() -> f64,
+    libmvec: impl Fn() -> f64,
+) {
+    let mut g = c.benchmark_group(group);
+    g.sample_size(30);
+    g.throughput(Throughput::Elements(1000 * lanes as u64));
+    g.bench_function("rust", |b| b.iter(|| black_box(rust())));
+    g.bench_function("c_same_math", |b| b.iter(|| black_box(same_math())));
+    g.bench_function("c_libmvec", |b| b.iter(|| black_box(libmvec())));
+    g.finish();
+}
+
 /// One lane's (return, steps, terminated, success).
 type Outcome = (f64, usize, bool, bool);
 
@@ -209,19 +228,14 @@ fn anchor(c: &mut Criterion) {
     let (_, params) = &policies()[0];
     let inputs = Inputs::new(config, params, &seeds);
     let refs: Vec<&[f64]> = vec![params.as_slice(); LANES];
-    let mut g = c.benchmark_group("pendulum_c_anchor");
-    g.sample_size(30);
-    g.throughput(Throughput::Elements(1000 * LANES as u64));
-    g.bench_function("rust", |b| {
-        b.iter(|| black_box(task.episodes_batch(&refs, &seeds).unwrap()[0].ret))
-    });
-    g.bench_function("c_same_math", |b| {
-        b.iter(|| black_box(inputs.run(pendulum_same_math)[0].0))
-    });
-    g.bench_function("c_libmvec", |b| {
-        b.iter(|| black_box(inputs.run(pendulum_libm)[0].0))
-    });
-    g.finish();
+    time_three(
+        c,
+        "pendulum_c_anchor",
+        LANES,
+        || task.episodes_batch(&refs, &seeds).unwrap()[0].ret,
+        || inputs.run(pendulum_same_math)[0].0,
+        || inputs.run(pendulum_libm)[0].0,
+    );
 }
 
 /// `config` of anchor/cartpole.c.
@@ -357,19 +371,14 @@ fn cartpole_anchor(c: &mut Criterion) {
     }
     let inputs = CartPoleInputs::new(config, &lqr, &seeds);
     let refs: Vec<&[f64]> = vec![lqr.as_slice(); LANES];
-    let mut g = c.benchmark_group("cartpole_c_anchor");
-    g.sample_size(30);
-    g.throughput(Throughput::Elements(1000 * LANES as u64));
-    g.bench_function("rust", |b| {
-        b.iter(|| black_box(task.episodes_batch(&refs, &seeds).unwrap()[0].ret))
-    });
-    g.bench_function("c_same_math", |b| {
-        b.iter(|| black_box(inputs.run(cartpole_same_math)[0].0))
-    });
-    g.bench_function("c_libmvec", |b| {
-        b.iter(|| black_box(inputs.run(cartpole_libm)[0].0))
-    });
-    g.finish();
+    time_three(
+        c,
+        "cartpole_c_anchor",
+        LANES,
+        || task.episodes_batch(&refs, &seeds).unwrap()[0].ret,
+        || inputs.run(cartpole_same_math)[0].0,
+        || inputs.run(cartpole_libm)[0].0,
+    );
 }
 
 /// `config` of anchor/robot.c: RobotModel's constants, the config's, the success rule.
@@ -450,8 +459,8 @@ impl RobotInputs {
         for (l, (p, &seed)) in params.iter().zip(seeds).enumerate() {
             let (g, thr, beta, cos, sin, ix, iy) =
                 SwitchingController::new(p, c.dt, c.max_torque).coefficients();
-            for i in 0..4 {
-                ctl.gains[i][l] = g[i];
+            for (row, gi) in ctl.gains.iter_mut().zip(g) {
+                row[l] = gi;
             }
             (ctl.threshold[l], ctl.beta[l], ctl.cos[l], ctl.sin[l]) = (thr, beta, cos, sin);
             (ctl.input_x[l], ctl.input_y[l]) = (ix, iy);
@@ -541,19 +550,14 @@ fn robot_anchor(c: &mut Criterion) {
     let params = lanes(0.01);
     let inputs = RobotInputs::new(config, &params, &seeds);
     let refs: Vec<&[f64]> = params.iter().map(Vec::as_slice).collect();
-    let mut g = c.benchmark_group("robot_c_anchor");
-    g.sample_size(30);
-    g.throughput(Throughput::Elements(1000 * ROBOT_LANES as u64));
-    g.bench_function("rust", |b| {
-        b.iter(|| black_box(task.episodes_batch(&refs, &seeds).unwrap()[0].ret))
-    });
-    g.bench_function("c_same_math", |b| {
-        b.iter(|| black_box(inputs.run(robot_same_math)[0].0))
-    });
-    g.bench_function("c_libmvec", |b| {
-        b.iter(|| black_box(inputs.run(robot_libm)[0].0))
-    });
-    g.finish();
+    time_three(
+        c,
+        "robot_c_anchor",
+        ROBOT_LANES,
+        || task.episodes_batch(&refs, &seeds).unwrap()[0].ret,
+        || inputs.run(robot_same_math)[0].0,
+        || inputs.run(robot_libm)[0].0,
+    );
 }
 
 criterion_group!(benches, anchor, cartpole_anchor, robot_anchor);
