@@ -25,9 +25,8 @@ pub(crate) fn cholesky_lower(m: &[f64], n: usize) -> Option<Vec<f64>> {
     cholesky_lower_into(m, n, &mut out).then_some(out)
 }
 
-/// [`cholesky_lower`] into `out` (resized to n x n, its allocation reused), for a caller
-/// that factors again and again (a ridge search): true when `m` is positive definite;
-/// otherwise `out` holds no factor.
+/// [`cholesky_lower`] into `out` (resized to n x n, its allocation reused): true when `m`
+/// is positive definite; otherwise `out` holds no factor.
 pub(crate) fn cholesky_lower_into(m: &[f64], n: usize, out: &mut Vec<f64>) -> bool {
     out.clear();
     if n < FAER_FROM {
@@ -48,13 +47,56 @@ pub(crate) fn cholesky_lower_into(m: &[f64], n: usize, out: &mut Vec<f64>) -> bo
     if !faer_cholesky_in_place(out, n) {
         return false;
     }
+    lower_to_row_major(out, n);
+    true
+}
+
+/// [`cholesky_lower_into`] of `m + rho I`, the shifted matrix formed in `out` itself and
+/// factored there: a ridge search's attempt copies `m` once, and keeps no shifted matrix
+/// it may not need (the same values, and so the same factor, as shifting a copy first).
+pub(crate) fn cholesky_lower_shifted_into(
+    m: &[f64],
+    n: usize,
+    rho: f64,
+    out: &mut Vec<f64>,
+) -> bool {
+    out.clear();
+    if n < FAER_FROM {
+        let mut a = DMatrix::from_row_slice(n, n, m);
+        for i in 0..n {
+            a[(i, i)] += rho;
+        }
+        let Some(l) = a.cholesky().map(|c| c.l()) else {
+            return false;
+        };
+        out.resize(n * n, 0.0);
+        for i in 0..n {
+            for j in 0..=i {
+                out[i * n + j] = l[(i, j)];
+            }
+        }
+        return true;
+    }
+    out.extend_from_slice(m);
+    for i in 0..n {
+        out[i * n + i] += rho;
+    }
+    if !faer_cholesky_in_place(out, n) {
+        return false;
+    }
+    lower_to_row_major(out, n);
+    true
+}
+
+/// faer's in-place factor (L_ij, i >= j, at [j n + i], column-major; the matrix's values
+/// above) into the row-major lower factor with zeros above the diagonal.
+fn lower_to_row_major(out: &mut [f64], n: usize) {
     for j in 0..n {
         for i in j + 1..n {
             out[i * n + j] = out[j * n + i];
             out[j * n + i] = 0.0;
         }
     }
-    true
 }
 
 /// Whether the symmetric n x n matrix `m` is positive definite (its Cholesky factorisation
@@ -193,6 +235,26 @@ pub(crate) mod tests {
             }
         }
         m
+    }
+
+    #[test]
+    fn a_shifted_factor_is_that_of_the_shifted_copy() {
+        // Both libraries' sides of FAER_FROM, bit for bit; and a shift that leaves the
+        // matrix indefinite is refused.
+        for n in [7, FAER_FROM + 6] {
+            let m = spd(n);
+            for rho in [0.0, 1e-9, 0.3] {
+                let mut shifted = m.clone();
+                for i in 0..n {
+                    shifted[i * n + i] += rho;
+                }
+                let mut out = vec![1.0; 3];
+                assert!(cholesky_lower_shifted_into(&m, n, rho, &mut out));
+                assert_eq!(Some(out), cholesky_lower(&shifted, n), "n {n}, rho {rho}");
+            }
+            let mut out = Vec::new();
+            assert!(!cholesky_lower_shifted_into(&m, n, -1e6, &mut out));
+        }
     }
 
     #[test]

@@ -222,21 +222,24 @@ fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> Option<(Vec<f64>, 
         ridges.push(rho);
         rho *= 10.0;
     }
-    // Two pairs of buffers (the shifted matrix and its factor) serve every attempt: the
-    // last success and the trial (at 256 parameters a fresh pair per attempt was most of
-    // the fresh memory, and so of the time, of an `ephe tell`).
-    let mut trial = (Vec::new(), Vec::new());
-    let attempt = |k: usize, (m, l): &mut (Vec<f64>, Vec<f64>)| {
-        m.clear();
-        m.extend_from_slice(c);
+    // Two factor buffers serve every attempt, the last success and the trial (at 256
+    // parameters a fresh buffer per attempt was most of the fresh memory, and so of the
+    // time, of an `ephe tell`); each attempt forms its shifted matrix in the factor's
+    // buffer, and only the ridge kept has its C + rho I formed again, at the end.
+    let mut trial = Vec::new();
+    let attempt = |k: usize, l: &mut Vec<f64>| {
+        crate::linalg::cholesky_lower_shifted_into(c, dim, ridges[k], l)
+    };
+    let shifted = |k: usize| {
+        let mut m = c.to_vec();
         for i in 0..dim {
             m[i * dim + i] += ridges[k];
         }
-        crate::linalg::cholesky_lower_into(m, dim, l)
+        m
     };
     if dim < crate::linalg::FAER_FROM {
-        (0..ridges.len()).find(|&k| attempt(k, &mut trial))?;
-        return Some((trial.1, trial.0));
+        let k = (0..ridges.len()).find(|&k| attempt(k, &mut trial))?;
+        return Some((trial, shifted(k)));
     }
     let largest = (0..dim).map(|i| c[i * dim + i]).fold(0.0, f64::max);
     let rounding = dim as f64 * f64::EPSILON * largest;
@@ -244,18 +247,19 @@ fn regularised_cholesky(c: &[f64], dim: usize, floor: f64) -> Option<(Vec<f64>, 
         .iter()
         .position(|&r| r >= rounding)
         .unwrap_or(ridges.len().saturating_sub(1));
-    let mut found = (Vec::new(), Vec::new());
-    if attempt(start, &mut found) {
+    let mut found = Vec::new();
+    let kept = if attempt(start, &mut found) {
         // Down while the factorisation still succeeds.
         let mut k = start;
         while k > 0 && attempt(k - 1, &mut trial) {
             std::mem::swap(&mut found, &mut trial);
             k -= 1;
         }
+        k
     } else {
-        (start + 1..ridges.len()).find(|&k| attempt(k, &mut found))?;
-    }
-    Some((found.1, found.0))
+        (start + 1..ridges.len()).find(|&k| attempt(k, &mut found))?
+    };
+    Some((found, shifted(kept)))
 }
 
 impl Rule for EpheFull {
@@ -426,7 +430,13 @@ mod tests {
 
     #[test]
     fn the_faster_ridge_search_finds_the_ordered_scans_ridge() {
-        let dim = 80;
+        // Both libraries' sides of FAER_FROM.
+        for dim in [20, 80] {
+            ridge_search_matches_the_ordered_scan(dim);
+        }
+    }
+
+    fn ridge_search_matches_the_ordered_scan(dim: usize) {
         // Rank 9 (K - 1 for K = 10): sum of 9 outer products of fixed vectors, scaled up
         // and down; a full-rank matrix; and a diverged one (an infinite entry).
         let mut cases = Vec::new();
@@ -455,8 +465,12 @@ mod tests {
                 );
             }
         }
-        let mut diverged = crate::linalg::tests::spd(dim);
-        diverged[0] = f64::INFINITY;
-        assert!(regularised_cholesky(&diverged, dim, 1e-12).is_none());
+        // faer's factorisation refuses an infinite entry; nalgebra's need not (the update
+        // refuses a C that is not finite before the search, on both sides).
+        if dim >= crate::linalg::FAER_FROM {
+            let mut diverged = crate::linalg::tests::spd(dim);
+            diverged[0] = f64::INFINITY;
+            assert!(regularised_cholesky(&diverged, dim, 1e-12).is_none());
+        }
     }
 }
