@@ -23,9 +23,30 @@ use std::path::{Path, PathBuf};
 /// [`State::from_json`] refuses (not a state file of this version, or a state whose parts
 /// do not fit together).
 pub fn load(path: &Path) -> Result<State> {
+    reuse_freed_blocks();
     let text = read_file_bounded(path, MAX_STATE_BYTES)
         .with_context(|| format!("reading the state file {}", path.display()))?;
     State::from_json(&text).with_context(|| format!("in the state file {}", path.display()))
+}
+
+/// Has the allocator keep and reuse the large blocks of a state once freed, for the rest of
+/// the process (the first call does it; later calls do nothing).
+///
+/// A state of n^2 values (CMA-ES or ephe_full at 256 parameters: a file of 0.4 to 1.2 MB,
+/// matrices of 512 kB, the factorisations' copies and scratch) is a dozen blocks above
+/// glibc's initial mmap threshold of 128 kB, each then a fresh mapping: every page of it a
+/// page fault when first touched, and unmapped again when freed, so that the next block
+/// faults in its pages anew. glibc raises that threshold to the size of a freed mapped block
+/// (its dynamic threshold, mallopt(3); the heap's trim threshold to twice that): one
+/// untouched 8 MB block, mapped and freed here, has every later block below 8 MB served
+/// from the heap, where freed memory is reused. Measured on a CMA-ES `ephe ask` + `ephe
+/// tell` at 256 parameters: about 1.2 ms of 23 (ephe_full's the same of 18), paired runs,
+/// docs/PERFORMANCE.md. Only where memory is placed changes, never a result; with another
+/// allocator this is one allocation and its free.
+fn reuse_freed_blocks() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    // black_box: an allocation freed unused may otherwise be removed by the optimiser.
+    ONCE.call_once(|| drop(std::hint::black_box(Vec::<u8>::with_capacity(8 << 20))));
 }
 
 /// Writes the state atomically and durably (synced before the rename).
