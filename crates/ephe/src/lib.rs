@@ -63,7 +63,7 @@ pub mod seed;
 pub mod store;
 
 pub use crate::methods::{
-    ars, baseline, cmaes, ephe, ephe_full, fd, method, pgpe, registry, restart, shell,
+    ars, baseline, cmaes, ephe, ephe_full, fd, method, pgpe, registry, restart,
 };
 pub use crate::store::{files, packed, state, strict_json};
 
@@ -82,4 +82,3 @@ pub use crate::runner::{
     EvalContext, Outcome, RunOptions, RunOutcome, Runner, StopReason, StopRules, generation,
     generation_batched, run,
 };
-pub use crate::shell::{Core, Rule, Step};

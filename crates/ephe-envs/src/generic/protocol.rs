@@ -33,11 +33,14 @@ pub fn check_protocol<E: EpisodicEnv + ?Sized>(
 /// from its start state ([`EpisodicEnv::reset_to`]) or from its seed, at most `max_steps`
 /// steps, with the noise off for a quiet protocol ([`EpisodicEnv::set_quiet`], turned on
 /// again after); an episode succeeds when the environment says so
-/// ([`EpisodicEnv::success`]), and the evaluation when at least `success_min` did.
+/// ([`EpisodicEnv::success`]; an environment without a success rule counts none), and the
+/// evaluation when at least `success_min` did.
 ///
 /// # Errors
 /// Those of [`check_protocol`], of the policy's [`set_params`](ParamPolicy::set_params)
-/// and of [`EpisodicEnv::set_quiet`]; nothing is run then.
+/// and of [`EpisodicEnv::set_quiet`], before any episode; and [`EpisodicEnv::reset_to`]'s
+/// at the first episode with a start state it refuses (an environment that gives a
+/// `state_dim` but keeps the default `reset_to`), after the episodes before it.
 pub fn evaluate_protocol<E, P>(
     env: &mut E,
     policy: &mut P,
@@ -78,11 +81,14 @@ where
             trajectory: None,
         });
     }
-    if protocol.quiet {
-        env.set_quiet(false)?;
-    }
+    let restored = if protocol.quiet {
+        env.set_quiet(false)
+    } else {
+        Ok(())
+    };
+    // A start the environment refused is the error to report, before one of restoring.
     match failed {
         Some(error) => Err(error),
-        None => Ok(Evaluation::with_threshold(&episodes, protocol.success_min)),
+        None => restored.map(|()| Evaluation::with_threshold(&episodes, protocol.success_min)),
     }
 }

@@ -46,10 +46,11 @@ impl Check {
             self.fail(format!("{name} must be at least 1, got 0"));
         }
     }
-    /// The weights of the quadratic reward: finite and >= 0.
+    /// The weights of the quadratic reward: finite and >= 0 (each name formatted only for a
+    /// weight that fails: this runs before every episode).
     fn weights(&mut self, q: &[f64], r: f64) {
-        for (i, &v) in q.iter().enumerate() {
-            self.non_negative(&format!("q[{i}]"), v);
+        if let Some(i) = q.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+            self.non_negative(&format!("q[{i}]"), q[i]);
         }
         self.non_negative("r", r);
     }
@@ -67,7 +68,7 @@ impl Check {
 impl Task {
     /// Checks the task's constants: masses, lengths, the time step and the torque or force
     /// limits finite and > 0; frictions, noises, the target region and the reward's weights
-    /// finite and >= 0; at least one substep and one step; the limits that end an episode
+    /// finite and >= 0 (the robot's gravity too; the others' finite); at least one substep and one step; the limits that end an episode
     /// (the pendulum's speed, the cart-pole's x and theta) > 0, infinity allowed; the
     /// robot's bumper angle in [0, rest angle) and its rest angle below 90 degrees. Every
     /// deserialised task is checked (a TOML or JSON config), and so is a task built in code
@@ -120,7 +121,9 @@ impl Task {
                 c.non_negative("motor_inertia", p.motor_inertia);
                 c.non_negative("motor_friction", p.motor_friction);
                 c.non_negative("wheel_friction", p.wheel_friction);
-                c.finite("gravity", p.gravity);
+                // The bumper's damping is 2 zeta sqrt(k_eff J_eff), k_eff proportional to
+                // the gravity: a negative one would make it NaN.
+                c.non_negative("gravity", p.gravity);
                 c.non_negative("bumper_angle_deg", p.bumper_angle_deg);
                 c.positive("rest_angle_deg", p.rest_angle_deg);
                 if !(p.rest_angle_deg < 90.0 && p.bumper_angle_deg < p.rest_angle_deg) {
@@ -196,6 +199,20 @@ mod tests {
                     ..Default::default()
                 }),
                 "observation_noise",
+            ),
+            (
+                Task::Robot(RobotConfig {
+                    gravity: -9.81,
+                    ..Default::default()
+                }),
+                "gravity",
+            ),
+            (
+                Task::Cartpole(CartPoleConfig {
+                    q: [1.0, -1.0, 1.0, 1.0],
+                    ..Default::default()
+                }),
+                "q[1]",
             ),
         ];
         for (task, name) in bad {

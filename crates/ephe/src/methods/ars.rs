@@ -35,10 +35,10 @@
 
 use crate::error::{Error, Result};
 use crate::method::Details;
+use crate::methods::shell::{Core, Rule, Step};
 use crate::optimizer::{check_diverged, norm, pow2_scale, unsampleable};
 use crate::param::{Candidates, check_mean};
 use crate::seed::{self, Stream};
-use crate::shell::{Core, Rule, Step};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 

@@ -27,10 +27,10 @@
 
 use crate::baseline::{Baseline, History};
 use crate::error::{Error, Result};
+use crate::methods::shell::{Core, Rule, Step};
 use crate::optimizer::{Details, ranking};
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
-use crate::shell::{Core, Rule, Step};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 

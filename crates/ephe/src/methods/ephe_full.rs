@@ -41,10 +41,10 @@
 
 use crate::ephe::{EpheConfig, elite_weights, relative_weight_sum, weighted_mean};
 use crate::error::{Error, Result};
+use crate::methods::shell::{Core, Rule, Step};
 use crate::optimizer::{Details, Dropped, Optimizer, ranking};
 use crate::param::Candidates;
 use crate::seed::{self, Stream};
-use crate::shell::{Core, Rule, Step};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
@@ -69,7 +69,7 @@ pub struct EpheFull {
 pub struct EpheFullState {
     /// The config, the generation counter and the pending candidates.
     #[serde(flatten)]
-    pub core: Core<EpheConfig>,
+    pub(crate) core: Core<EpheConfig>,
     /// eta.
     pub mean: Vec<f64>,
     /// C, dim x dim, symmetric (with its ridge: the matrix that is sampled); stored packed.

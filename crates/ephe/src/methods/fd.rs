@@ -23,10 +23,10 @@
 //! section 3.1 (the EPHE paper's ref. \[3\]).
 
 use crate::error::{Error, Result};
+use crate::methods::shell::{Core, Rule, Step};
 use crate::optimizer::{Details, check_diverged, norm, pow2_scale, unsampleable};
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
-use crate::shell::{Core, Rule, Step};
 use nalgebra::{DMatrix, DVector};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};

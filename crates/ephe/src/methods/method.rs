@@ -3,8 +3,8 @@
 //!
 //! Adding a method: write its module (its config implementing
 //! [`Settings`], its optimizer implementing
-//! [`Method`] and [`Rule`](crate::shell::Rule), its sampling and its update over the shared
-//! [`Core`](crate::shell::Core), from which it gets [`Optimizer`]; its details implementing
+//! [`Method`] and the crate's `shell::Rule`, its sampling and its update over the shared
+//! `shell::Core`, from which it gets [`Optimizer`]; its details implementing
 //! [`MethodDetails`]), declare the module in `methods/mod.rs`, and add one line to the list.
 
 use crate::error::Result;

@@ -25,9 +25,9 @@
 
 use crate::ephe::sample_gaussian;
 use crate::error::{Error, Result};
+use crate::methods::shell::{Core, Rule, Step};
 use crate::optimizer::{Details, check_diverged, norm, pow2_scale, ranking, unsampleable};
 use crate::param::{Candidates, PerParam, check_mean};
-use crate::shell::{Core, Rule, Step};
 use serde::{Deserialize, Serialize};
 
 /// The settings of PGPE; [`build`](PgpeConfig::build) validates them.

@@ -629,6 +629,14 @@ impl Optimizer for Restarts {
         let best_candidate = batch.get(stats.best).to_vec();
         let mut all = self.told.clone();
         all.extend_from_slice(returns);
+        if self.generation + 1 == u64::MAX {
+            // A state at the counter's maximum does not load (see `validate`), as for every
+            // method (the shell's guard).
+            return Err(Error::InvalidState(
+                "the generation counter would reach its maximum; start a new run from this mean"
+                    .into(),
+            ));
+        }
         let mut next = self.clone();
         next.pending = None;
         next.generation += 1;

@@ -61,10 +61,10 @@
 //! ```
 
 use crate::error::{Error, Result};
+use crate::methods::shell::{Core, Rule, Step};
 use crate::optimizer::{Details, Dropped, ranking};
 use crate::param::{Candidates, PerParam, check_mean};
 use crate::seed::{self, Stream};
-use crate::shell::{Core, Rule, Step};
 use nalgebra::{DMatrix, DVector};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -407,7 +407,7 @@ pub struct Cmaes {
 pub struct CmaesState {
     /// The config, the generation counter and the pending candidates.
     #[serde(flatten)]
-    pub core: Core<CmaesConfig>,
+    pub(crate) core: Core<CmaesConfig>,
     /// m.
     pub mean: Vec<f64>,
     /// sigma.
