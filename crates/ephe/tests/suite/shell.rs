@@ -110,9 +110,9 @@ fn a_tell_that_would_leave_an_unreadable_counter_is_refused_and_changes_nothing(
         assert_eq!(edge, before, "{}", opt.name());
     }
     // Restarts count their own generations: the same guard.
-    let config = MethodConfig::Restarts(ephe::restart::RestartsConfig::ipop(
-        MethodConfig::Ephe(EpheConfig::new(vec![0.5, -0.25, 1.0], 0.5)),
-    ));
+    let config = MethodConfig::Restarts(ephe::restart::RestartsConfig::ipop(MethodConfig::Ephe(
+        EpheConfig::new(vec![0.5, -0.25, 1.0], 0.5),
+    )));
     let opt = asked(config);
     let mut json = serde_json::to_value(&opt).unwrap();
     json["generation"] = json!(u64::MAX - 1);
