@@ -30,25 +30,10 @@ pub(crate) fn cholesky_lower(m: &[f64], n: usize) -> Option<Vec<f64>> {
 pub(crate) fn cholesky_lower_into(m: &[f64], n: usize, out: &mut Vec<f64>) -> bool {
     out.clear();
     if n < FAER_FROM {
-        let Some(l) = DMatrix::from_row_slice(n, n, m).cholesky().map(|c| c.l()) else {
-            return false;
-        };
-        out.resize(n * n, 0.0);
-        for i in 0..n {
-            for j in 0..=i {
-                out[i * n + j] = l[(i, j)];
-            }
-        }
-        return true;
+        return nalgebra_lower_into(DMatrix::from_row_slice(n, n, m), out);
     }
-    // Factored in place (m is symmetric: its column-major form is itself), then turned
-    // into the row-major lower factor: L_ij, i >= j, is at [j n + i] column-major.
     out.extend_from_slice(m);
-    if !faer_cholesky_in_place(out, n) {
-        return false;
-    }
-    lower_to_row_major(out, n);
-    true
+    faer_lower_in_place(out, n)
 }
 
 /// [`cholesky_lower_into`] of `m + rho I`, the shifted matrix formed in `out` itself and
@@ -66,21 +51,35 @@ pub(crate) fn cholesky_lower_shifted_into(
         for i in 0..n {
             a[(i, i)] += rho;
         }
-        let Some(l) = a.cholesky().map(|c| c.l()) else {
-            return false;
-        };
-        out.resize(n * n, 0.0);
-        for i in 0..n {
-            for j in 0..=i {
-                out[i * n + j] = l[(i, j)];
-            }
-        }
-        return true;
+        return nalgebra_lower_into(a, out);
     }
     out.extend_from_slice(m);
     for i in 0..n {
         out[i * n + i] += rho;
     }
+    faer_lower_in_place(out, n)
+}
+
+/// nalgebra's lower Cholesky factor of the symmetric `a` into `out` (row-major, zeros
+/// above the diagonal): true when `a` is positive definite.
+fn nalgebra_lower_into(a: DMatrix<f64>, out: &mut Vec<f64>) -> bool {
+    let n = a.nrows();
+    let Some(l) = a.cholesky().map(|c| c.l()) else {
+        return false;
+    };
+    out.resize(n * n, 0.0);
+    for i in 0..n {
+        for j in 0..=i {
+            out[i * n + j] = l[(i, j)];
+        }
+    }
+    true
+}
+
+/// faer's factor of the symmetric n x n matrix in `out`, in place (its column-major form
+/// is itself), turned into the row-major lower factor (L_ij, i >= j, is at [j n + i]
+/// column-major): true when it is positive definite.
+fn faer_lower_in_place(out: &mut [f64], n: usize) -> bool {
     if !faer_cholesky_in_place(out, n) {
         return false;
     }
