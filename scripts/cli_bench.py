@@ -6,7 +6,10 @@ each timed around its own process; prints the median and the maximum of ask, tel
 ask + tell per generation (the first generation left out: it warms the page cache), and
 the state file's size. With two binaries, both run in the same minutes, alternating.
 
-    python3 scripts/cli_bench.py [--dim 256] [--rounds 15] BINARY [BINARY ...]
+    python3 scripts/cli_bench.py [--dim 256] [--rounds 15] [--encodings json,cbor] BINARY ...
+
+With `--encodings json,cbor` each method runs with a JSON state file and with a CBOR one
+(`<name>.cbor`, the binary encoding).
 """
 
 from __future__ import annotations
@@ -37,9 +40,11 @@ def timed(command: list[str]) -> tuple[float, bytes]:
     return (time.perf_counter() - start) * 1e3, done.stdout
 
 
-def run(binary: str, method: str, dim: int, rounds: int, directory: Path) -> dict[str, float]:
-    """One method's figures with one binary."""
-    state = directory / f"{Path(binary).name}-{method}.json"
+def run(
+    binary: str, method: str, dim: int, rounds: int, directory: Path, suffix: str
+) -> dict[str, float]:
+    """One method's figures with one binary and one state encoding (the file's suffix)."""
+    state = directory / f"{Path(binary).name}-{method}.{suffix}"
     mean = json.dumps([0.5] * dim)
     subprocess.run([binary, "init", "--state", str(state), "--initial-mean", mean,
                     *METHODS[method]], check=True, capture_output=True)  # fmt: skip
@@ -70,17 +75,25 @@ def main() -> None:
     parser.add_argument("--dim", type=int, default=256)
     parser.add_argument("--rounds", type=int, default=15)
     parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument(
+        "--encodings",
+        default="json",
+        help="state file suffixes to run, comma-separated: json, cbor (the binary state)",
+    )
     args = parser.parse_args()
     print(f"n = {args.dim}, {args.rounds} generations; median ms (max of ask + tell)")
     head = ("method", "binary", "ask", "tell", "ask+tell", "max", "state kB")
-    print("{:<10} {:<28} {:>6} {:>6} {:>9} {:>6} {:>9}".format(*head))
+    print("{:<10} {:<5} {:<28} {:>6} {:>6} {:>9} {:>6} {:>9}".format(head[0], "file", *head[1:]))
     with tempfile.TemporaryDirectory() as tmp:
         for method in args.methods.split(","):
-            for binary in args.binaries:
-                r = run(binary, method, args.dim, args.rounds, Path(tmp))
-                figures = (r["ask"], r["tell"], r["ask+tell"], r["max ask+tell"], r["state kB"])
-                line = "{:<10} {:<28} {:6.1f} {:6.1f} {:9.1f} {:6.1f} {:9.0f}"
-                print(line.format(method, binary[-28:], *figures))
+            for suffix in args.encodings.split(","):
+                for binary in args.binaries:
+                    r = run(binary, method, args.dim, args.rounds, Path(tmp), suffix)
+                    figures = (
+                        r["ask"], r["tell"], r["ask+tell"], r["max ask+tell"], r["state kB"]
+                    )  # fmt: skip
+                    line = "{:<10} {:<5} {:<28} {:6.1f} {:6.1f} {:9.1f} {:6.1f} {:9.0f}"
+                    print(line.format(method, suffix, binary[-28:], *figures))
 
 
 if __name__ == "__main__":

@@ -8,25 +8,25 @@
 //! (`<state>.journal.jsonl`) after the state that includes it is written. See
 //! `docs/protocol.md`.
 
-use crate::io::{MAX_STATE_BYTES, read_file_bounded};
+use crate::io::MAX_STATE_BYTES;
 use anyhow::{Context, Result, bail};
-pub use ephe::state::{State, parse_returns, status};
+pub use ephe::state::{Encoding, State, parse_returns, status};
 use ephe::{Optimizer, Report};
 use serde_json::Value;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// Reads and checks a state file.
+/// Reads and checks a state file, JSON or CBOR (see [`ephe::state::Encoding`]).
 ///
 /// # Errors
-/// A file that cannot be read or is larger than [`MAX_STATE_BYTES`]; text that
-/// [`State::from_json`] refuses (not a state file of this version, or a state whose parts
+/// A file that cannot be read or is larger than [`MAX_STATE_BYTES`]; bytes that
+/// [`State::from_bytes`] refuses (not a state file of this version, or a state whose parts
 /// do not fit together).
 pub fn load(path: &Path) -> Result<State> {
     reuse_freed_blocks();
-    let text = read_file_bounded(path, MAX_STATE_BYTES)
+    let bytes = ephe::files::read_file_bytes_bounded(path, MAX_STATE_BYTES)
         .with_context(|| format!("reading the state file {}", path.display()))?;
-    State::from_json(&text).with_context(|| format!("in the state file {}", path.display()))
+    State::from_bytes(&bytes).with_context(|| format!("in the state file {}", path.display()))
 }
 
 /// Has the allocator keep and reuse the large blocks of a state once freed, for the rest of
@@ -69,9 +69,11 @@ pub fn save_redrawable(state: &State, path: &Path) -> Result<()> {
     write_state(state, path, false)
 }
 
-/// The state streamed into the file as it is serialised (see [`State::write_json`]).
+/// The state streamed into the file as it is serialised, in the encoding its name chooses
+/// (see [`Encoding::for_path`] and [`State::write_encoded`]).
 fn write_state(state: &State, path: &Path, durable: bool) -> Result<()> {
-    ephe::files::write_atomically_with(path, durable, |out| state.write_json(out))
+    let encoding = Encoding::for_path(path);
+    ephe::files::write_atomically_with(path, durable, |out| state.write_encoded(out, encoding))
         .with_context(|| format!("writing the state file {}", path.display()))
 }
 
@@ -161,13 +163,12 @@ pub fn told_record(report: &Report) -> Value {
     })
 }
 
-/// True for a file that parses as JSON with an `"ephe-state/..."` format tag: a state file,
-/// of this version or an older one, valid or not.
+/// True for a file that parses as JSON or CBOR with an `"ephe-state/..."` format tag: a
+/// state file, of this version or an older one, valid or not.
 pub fn looks_like_a_state(path: &Path) -> bool {
-    read_file_bounded(path, MAX_STATE_BYTES)
+    ephe::files::read_file_bytes_bounded(path, MAX_STATE_BYTES)
         .ok()
-        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-        .and_then(|v| v.get("format").and_then(Value::as_str).map(str::to_owned))
+        .and_then(|bytes| ephe::state::format_tag(&bytes))
         .is_some_and(|f| f.starts_with("ephe-state/"))
 }
 

@@ -213,7 +213,7 @@ fn notify(
     target: &Py<PyState>,
     report: &Report,
     state: &State,
-    saved: Option<(&Path, &str)>,
+    saved: Option<(&Path, &[u8])>,
 ) -> PyResult<Control> {
     {
         let mut target = target
@@ -378,7 +378,7 @@ pub fn run(
     let target = state.clone_ref(py);
     let (inner, outcome, mut failure, last_text, episodes_at) = py.detach(move || {
         let failure = RefCell::new(Failure::default());
-        let last_text = RefCell::new(None::<String>);
+        let last_text = RefCell::new(None::<Vec<u8>>);
         // The progress and objective state of the last observed generation, for the state
         // the run leaves.
         let last = RefCell::new(None::<State>);
@@ -396,56 +396,56 @@ pub fn run(
                 )
             })
         };
-        let observer =
-            |report: &Report, state: &State, progress: &Progress| -> ephe::Result<Control> {
-                let stop = |e: PyErr| failure.borrow_mut().stop(e);
-                // The objective's state (after its end_generation, which the runner called)
-                // goes into the state file with the loop's progress.
-                episodes_at.borrow_mut().push(progress.episodes);
-                let mut state = state.with_progress(progress);
-                state.objective = Python::attach(|py| -> PyResult<_> {
-                    target
-                        .bind(py)
-                        .try_borrow_mut()
-                        .map_err(|e| error(format!("the optimizer is in use: {e}")))?
-                        .set_inner(state.clone());
-                    // A state_dict() of None: the objective has no state to keep (no section).
-                    state_dict
-                        .as_ref()
-                        .map(|f| f.bind(py).call0())
-                        .transpose()?
-                        .filter(|d| !d.is_none())
-                        .map(|d| {
-                            pythonize::depythonize(&d).map_err(|e| {
-                                error(format!(
-                                    "the objective's state_dict() is not plain data (dicts, lists, \
+        let observer = |report: &Report,
+                        state: &State,
+                        progress: &Progress|
+         -> ephe::Result<Control> {
+            let stop = |e: PyErr| failure.borrow_mut().stop(e);
+            // The objective's state (after its end_generation, which the runner called)
+            // goes into the state file with the loop's progress.
+            episodes_at.borrow_mut().push(progress.episodes);
+            let mut state = state.with_progress(progress);
+            state.objective = Python::attach(|py| -> PyResult<_> {
+                target
+                    .bind(py)
+                    .try_borrow_mut()
+                    .map_err(|e| error(format!("the optimizer is in use: {e}")))?
+                    .set_inner(state.clone());
+                // A state_dict() of None: the objective has no state to keep (no section).
+                state_dict
+                    .as_ref()
+                    .map(|f| f.bind(py).call0())
+                    .transpose()?
+                    .filter(|d| !d.is_none())
+                    .map(|d| {
+                        pythonize::depythonize(&d).map_err(|e| {
+                            error(format!(
+                                "the objective's state_dict() is not plain data (dicts, lists, \
                                  numbers, strings, None): {e}"
-                                ))
-                            })
+                            ))
                         })
-                        .transpose()
-                })
-                .map_err(stop)?;
-                let state = &state;
-                *last.borrow_mut() = Some(state.clone());
-                let written = match &checkpoint_path {
-                    Some(path) => {
-                        let text = state.to_json()?;
-                        ephe::files::write_atomically(path, text.as_bytes(), true)
-                            .map_err(|e| stop(error(e)))?;
-                        Some((path.as_path(), text))
-                    }
-                    None => None,
-                };
-                let saved = written.as_ref().map(|(p, t)| (*p, t.as_str()));
-                let control = Python::attach(|py| {
-                    notify(py, callback.as_ref(), &target, report, state, saved)
-                });
-                if let Some((_, text)) = written {
-                    *last_text.borrow_mut() = Some(text);
+                    })
+                    .transpose()
+            })
+            .map_err(stop)?;
+            let state = &state;
+            *last.borrow_mut() = Some(state.clone());
+            let written = match &checkpoint_path {
+                Some(path) => {
+                    let text = state.encode(ephe::state::Encoding::for_path(path))?;
+                    ephe::files::write_atomically(path, &text, true).map_err(|e| stop(error(e)))?;
+                    Some((path.as_path(), text))
                 }
-                control.map_err(stop)
+                None => None,
             };
+            let saved = written.as_ref().map(|(p, t)| (*p, t.as_slice()));
+            let control =
+                Python::attach(|py| notify(py, callback.as_ref(), &target, report, state, saved));
+            if let Some((_, text)) = written {
+                *last_text.borrow_mut() = Some(text);
+            }
+            control.map_err(stop)
+        };
         let mut runner = Runner::new(&mut inner)
             .episode_seed(root)
             .stop(rules)

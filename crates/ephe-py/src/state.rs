@@ -103,7 +103,7 @@ impl Claimant {
 }
 
 /// The fingerprint of a state file's text (change detection, not security).
-fn fingerprint(text: &str) -> u64 {
+fn fingerprint(text: &[u8]) -> u64 {
     use std::hash::{Hash, Hasher};
     let mut h = std::collections::hash_map::DefaultHasher::new();
     text.hash(&mut h);
@@ -161,7 +161,7 @@ impl PyState {
     }
 
     /// Records that `text` is now the file at `path` (resolved).
-    pub(crate) fn saved(&mut self, path: PathBuf, text: &str) {
+    pub(crate) fn saved(&mut self, path: PathBuf, text: &[u8]) {
         self.origin = Some(Origin {
             path,
             fingerprint: fingerprint(text),
@@ -221,8 +221,8 @@ fn in_state_file(e: &ephe::Error, path: &Path) -> PyErr {
 }
 
 /// Reads a state file's text, refusing files larger than the CLI reads.
-fn read_state(path: &Path) -> PyResult<String> {
-    ephe::files::read_file_bounded(path, ephe::files::MAX_STATE_BYTES).map_err(|e| {
+fn read_state(path: &Path) -> PyResult<Vec<u8>> {
+    ephe::files::read_file_bytes_bounded(path, ephe::files::MAX_STATE_BYTES).map_err(|e| {
         let context = format!("reading the state file {}: {e}", path.display());
         crate::errors::library_error(&e, Some(context))
     })
@@ -263,7 +263,7 @@ impl PyState {
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
         let resolved = resolved(&path)?;
         let text = py.detach(|| read_state(&resolved))?;
-        let mut state = State::from_json(&text)
+        let mut state = State::from_bytes(&text)
             .map(PyState::fresh)
             .map_err(|e| in_state_file(&e, &path))?;
         state.saved(resolved, &text);
@@ -303,7 +303,7 @@ impl PyState {
             )?;
             Ok((held, read_state(&resolved)?))
         })?;
-        let mut state = State::from_json(&text)
+        let mut state = State::from_bytes(&text)
             .map(PyState::fresh)
             .map_err(|e| in_state_file(&e, &path))?;
         state.saved(resolved.clone(), &text);
@@ -343,11 +343,14 @@ impl PyState {
                 error("this state was not read from a file: give the path to save it to")
             })?,
         };
-        let text = self.to_json()?;
+        let text = self
+            .inner
+            .encode(ephe::state::Encoding::for_path(&path))
+            .map_err(error)?;
         let claimant = self.claimant();
         py.detach(|| -> PyResult<()> {
             let _claim = claimant.claim(&path, overwrite)?;
-            ephe::files::write_atomically(&path, text.as_bytes(), true).map_err(error)
+            ephe::files::write_atomically(&path, &text, true).map_err(error)
         })?;
         self.saved(path, &text);
         Ok(())

@@ -246,9 +246,9 @@ struct StateInfo {
 }
 
 fn read_state(path: &Path) -> Result<StateInfo, String> {
-    let text = ephe::files::read_file_bounded(path, ephe::files::MAX_STATE_BYTES)
+    let bytes = ephe::files::read_file_bytes_bounded(path, ephe::files::MAX_STATE_BYTES)
         .map_err(|e| e.to_string())?;
-    let state = ephe::state::State::from_json(&text).map_err(|e| e.to_string())?;
+    let state = ephe::state::State::from_bytes(&bytes).map_err(|e| e.to_string())?;
     use ephe::Optimizer;
     let mut info = StateInfo {
         method: state.config.name().to_string(),

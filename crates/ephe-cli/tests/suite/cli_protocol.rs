@@ -491,3 +491,76 @@ fn drive_resumed_by_every_stop_rule_ends_as_the_uninterrupted_run() {
         assert!(a == b, "{rule:?}: the journals differ");
     }
 }
+
+/// A `.cbor` state runs the generations a `.json` one runs, bit for bit (the same
+/// candidates, reports and status), in a smaller file that begins with CBOR's tag; either
+/// encoding is read whatever the file's name, and written as the name says.
+#[test]
+fn a_cbor_state_runs_what_a_json_state_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let method = [
+        "--method",
+        "cmaes",
+        "--initial-mean",
+        "[0.5, 0.5, 0.5, 0.5, 0.5, 0.5]",
+        "--initial-std",
+        "0.3",
+        "--seed",
+        "3",
+    ];
+    let paths = [tmp.path().join("run.json"), tmp.path().join("run.cbor")];
+    for p in &paths {
+        json(&ephe(&[&["init", "--state", s(p)], &method[..]].concat()));
+    }
+    for g in 0..4 {
+        let asked: Vec<Value> = paths
+            .iter()
+            .map(|p| json(&ephe(&["ask", "--state", s(p)])))
+            .collect();
+        assert_eq!(asked[0], asked[1], "generation {g}");
+        let n = asked[0]["candidates"].as_array().unwrap().len();
+        let returns: Vec<f64> = (0..n).map(|i| ((i * 5 + g) % n) as f64).collect();
+        let returns = serde_json::to_string(&returns).unwrap();
+        let told: Vec<Value> = paths
+            .iter()
+            .map(|p| {
+                json(&ephe_stdin(
+                    &["tell", "--state", s(p), "--returns", "-"],
+                    &returns,
+                ))
+            })
+            .collect();
+        assert_eq!(told[0], told[1], "generation {g}");
+    }
+    let status: Vec<Value> = paths
+        .iter()
+        .map(|p| json(&ephe(&["status", "--state", s(p)])))
+        .collect();
+    assert_eq!(status[0], status[1]);
+    let (text, cbor) = (
+        std::fs::read(&paths[0]).unwrap(),
+        std::fs::read(&paths[1]).unwrap(),
+    );
+    assert_eq!(&cbor[..3], &[0xd9, 0xd9, 0xf7]);
+    assert_eq!(text[0], b'{');
+    assert!(cbor.len() < text.len(), "{} {}", cbor.len(), text.len());
+    // JSON under a .cbor name is read, and written back as CBOR; CBOR under a .json name
+    // is read, and written back as JSON.
+    let swapped = [tmp.path().join("json.cbor"), tmp.path().join("cbor.json")];
+    std::fs::write(&swapped[0], &text).unwrap();
+    std::fs::write(&swapped[1], &cbor).unwrap();
+    for p in &swapped {
+        let asked = json(&ephe(&["ask", "--state", s(p)]));
+        let n = asked["candidates"].as_array().unwrap().len();
+        let returns = serde_json::to_string(&vec![1.0; n]).unwrap();
+        json(&ephe_stdin(
+            &["tell", "--state", s(p), "--returns", "-"],
+            &returns,
+        ));
+    }
+    assert_eq!(
+        &std::fs::read(&swapped[0]).unwrap()[..3],
+        &[0xd9, 0xd9, 0xf7]
+    );
+    assert_eq!(std::fs::read(&swapped[1]).unwrap()[0], b'{');
+}

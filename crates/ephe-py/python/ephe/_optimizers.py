@@ -284,6 +284,10 @@ class Optimizer:
         A symbolic link is written through to its target (the link stays), so every name
         of a state file reaches the same file and the same lock.
 
+        A path ending in ``.cbor`` is written as CBOR (the same state, its matrices as raw
+        bytes: smaller and faster to read and write for CMA-ES and ``EPHEFull`` with many
+        parameters); any other as JSON. Loading reads either, whatever the name.
+
         Args:
             path: the state file; ``ephe status --state path`` reads it. Default: the file
                 this optimizer was loaded from (or last saved to). Fails with
@@ -319,7 +323,8 @@ class Optimizer:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Optimizer:
-        """Reads a state file (from :meth:`save`, ``ephe init`` or ``ephe drive``).
+        """Reads a state file (from :meth:`save`, ``ephe init`` or ``ephe drive``), JSON or
+        CBOR.
 
         Args:
             path: the state file. On a method class the state must be of that method.

@@ -211,6 +211,12 @@ pub fn read_bounded(reader: impl Read, limit: u64, what: &str) -> Result<String>
 /// [`read_bounded`] into a buffer of `expected` bytes to start with (a file's length), so
 /// that a large file is read without growing and copying the buffer.
 fn read_bounded_sized(reader: impl Read, limit: u64, what: &str, expected: u64) -> Result<String> {
+    let bytes = read_bytes_sized(reader, limit, what, expected)?;
+    String::from_utf8(bytes).map_err(|_| file_error(format!("{what} is not UTF-8 text")))
+}
+
+/// The bytes of [`read_bounded_sized`], text or not.
+fn read_bytes_sized(reader: impl Read, limit: u64, what: &str, expected: u64) -> Result<Vec<u8>> {
     let capacity = usize::try_from(expected.min(limit).saturating_add(1)).unwrap_or(0);
     let mut bytes = Vec::with_capacity(capacity);
     reader
@@ -222,7 +228,7 @@ fn read_bounded_sized(reader: impl Read, limit: u64, what: &str, expected: u64) 
             "{what} is larger than {limit} bytes; is it the right file?"
         )));
     }
-    String::from_utf8(bytes).map_err(|_| file_error(format!("{what} is not UTF-8 text")))
+    Ok(bytes)
 }
 
 /// Reads a file of at most `limit` bytes as text.
@@ -235,6 +241,18 @@ pub fn read_file_bounded(path: &Path, limit: u64) -> Result<String> {
     let file = File::open(path).map_err(|e| io_error(format!("opening {what}"), e))?;
     let expected = file.metadata().map(|m| m.len()).unwrap_or(0);
     read_bounded_sized(file, limit, &what, expected)
+}
+
+/// Reads a file of at most `limit` bytes, text or not (a state file, JSON or CBOR: see
+/// [`crate::state::State::from_bytes`]).
+///
+/// # Errors
+/// As [`read_file_bounded`], but for the UTF-8 check.
+pub fn read_file_bytes_bounded(path: &Path, limit: u64) -> Result<Vec<u8>> {
+    let what = path.display().to_string();
+    let file = File::open(path).map_err(|e| io_error(format!("opening {what}"), e))?;
+    let expected = file.metadata().map(|m| m.len()).unwrap_or(0);
+    read_bytes_sized(file, limit, &what, expected)
 }
 
 /// The lock file beside a state file.

@@ -1,38 +1,141 @@
 //! Symmetric matrices in checkpoints, packed: the lower triangle's n(n+1)/2 values, row by
-//! row, as little-endian IEEE 754 doubles in standard base64 (`{"lower_f64le_base64":
-//! "..."}`). Lossless, a quarter of the size of a JSON array of the whole matrix, and read
-//! in a fraction of the time; any language decodes it (`numpy.frombuffer(base64.b64decode(s),
-//! "<f8")`). A plain JSON array of all n x n values (the format before packing) is read too.
-//! [`dense`] packs any vector whole the same way (`{"f64le_base64": "..."}`), for matrices
-//! that are not symmetric (CMA-ES's eigenvectors).
+//! row, as little-endian IEEE 754 doubles: in standard base64 in a JSON file
+//! (`{"lower_f64le_base64": "..."}`), as a byte string in a CBOR one (`{"lower_f64le":
+//! bytes}`, see [`crate::state::Encoding`]). Lossless, a quarter of the size of a JSON array
+//! of the whole matrix, and read in a fraction of the time; any language decodes it
+//! (`numpy.frombuffer(base64.b64decode(s), "<f8")`, or `numpy.frombuffer(b, "<f8")` of the
+//! bytes). A plain JSON array of all n x n values (the format before packing) is read too.
+//! [`dense`] packs any vector whole the same way (`{"f64le_base64": "..."}` or `{"f64le":
+//! bytes}`), for matrices that are not symmetric (CMA-ES's eigenvectors).
 //!
 //! The matrix in memory is n x n; being symmetric, it is the same row-major and
 //! column-major.
 
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
-use serde::de::Error as _;
+use serde::de::{Error as _, MapAccess, Visitor};
+use serde::ser::SerializeMap;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::borrow::Cow;
+use std::cell::Cell;
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Packed<'a> {
-    /// Borrowed from the text being read where it can be (no copy of a large string).
-    #[serde(borrow)]
-    lower_f64le_base64: Cow<'a, str>,
+/// The keys of a packed symmetric matrix: its base64 text (JSON), its raw bytes (CBOR).
+const SYMMETRIC_KEYS: &[&str] = &["lower_f64le_base64", "lower_f64le"];
+
+/// The keys of a vector packed whole ([`dense`]), likewise.
+const DENSE_KEYS: &[&str] = &["f64le_base64", "f64le"];
+
+thread_local! {
+    /// Set while a state is written as CBOR (see [`raw_bytes`]).
+    static RAW: Cell<bool> = const { Cell::new(false) };
 }
 
-/// [`Packed`] as it is written: the base64 encoded as it is serialised.
-#[derive(Serialize)]
-struct PackedOut<I> {
-    lower_f64le_base64: I,
+/// Runs `f` (a serialisation) with the packed vectors written as raw byte strings
+/// (`{"lower_f64le": bytes}`, `{"f64le": bytes}`) instead of base64 text: what a binary
+/// format such as CBOR holds natively, with nothing to encode or decode.
+///
+/// A flag rather than `Serializer::is_human_readable`, because serde's wrappers for
+/// internally tagged enums and flattened fields (the optimizer in a state, its shared
+/// core) do not pass that on: below them every serializer says it is human-readable.
+pub(crate) fn raw_bytes<R>(f: impl FnOnce() -> R) -> R {
+    struct Restore(bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            RAW.with(|raw| raw.set(self.0));
+        }
+    }
+    let _restore = Restore(RAW.with(|raw| raw.replace(true)));
+    f()
+}
+
+/// True inside [`raw_bytes`].
+fn writing_raw() -> bool {
+    RAW.with(Cell::get)
+}
+
+/// A packed vector as it is read: base64 text (borrowed from a JSON text where it can be:
+/// no copy of a large string) or raw bytes.
+enum Encoded<'a> {
+    Base64(Cow<'a, str>),
+    Raw(Vec<u8>),
+}
+
+/// A string, borrowed from the text being read where it can be (serde's own `Cow<str>`
+/// always copies).
+struct Text<'a>(Cow<'a, str>);
+
+impl<'de> Deserialize<'de> for Text<'de> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct TextVisitor;
+        impl<'de> Visitor<'de> for TextVisitor {
+            type Value = Text<'de>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a string")
+            }
+            fn visit_borrowed_str<E>(self, v: &'de str) -> Result<Text<'de>, E> {
+                Ok(Text(Cow::Borrowed(v)))
+            }
+            fn visit_str<E>(self, v: &str) -> Result<Text<'de>, E> {
+                Ok(Text(Cow::Owned(v.to_owned())))
+            }
+            fn visit_string<E>(self, v: String) -> Result<Text<'de>, E> {
+                Ok(Text(Cow::Owned(v)))
+            }
+        }
+        d.deserialize_str(TextVisitor)
+    }
+}
+
+/// A byte string.
+struct Bytes(Vec<u8>);
+
+impl<'de> Deserialize<'de> for Bytes {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct BytesVisitor;
+        impl Visitor<'_> for BytesVisitor {
+            type Value = Bytes;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a byte string of little-endian doubles")
+            }
+            fn visit_bytes<E>(self, v: &[u8]) -> Result<Bytes, E> {
+                Ok(Bytes(v.to_vec()))
+            }
+            fn visit_byte_buf<E>(self, v: Vec<u8>) -> Result<Bytes, E> {
+                Ok(Bytes(v))
+            }
+        }
+        d.deserialize_byte_buf(BytesVisitor)
+    }
+}
+
+/// Reads the one-key map of a packed vector: `{keys[0]: "base64"}` or `{keys[1]: bytes}`.
+fn read_encoded<'de, A: MapAccess<'de>>(
+    mut map: A,
+    keys: &'static [&'static str],
+) -> Result<Encoded<'de>, A::Error> {
+    let mut found: Option<Encoded<'de>> = None;
+    while let Some(Text(key)) = map.next_key::<Text<'de>>()? {
+        let value = if key == keys[0] {
+            Encoded::Base64(map.next_value::<Text<'de>>()?.0)
+        } else if key == keys[1] {
+            Encoded::Raw(map.next_value::<Bytes>()?.0)
+        } else {
+            return Err(A::Error::unknown_field(&key, keys));
+        };
+        if found.replace(value).is_some() {
+            return Err(A::Error::custom(format!(
+                "a packed vector holds one of `{}` and `{}`, once",
+                keys[0], keys[1]
+            )));
+        }
+    }
+    found.ok_or_else(|| A::Error::missing_field(keys[0]))
 }
 
 /// The packed form or a full JSON array, told apart by their first token (serde's
 /// untagged enums would buffer a copy of the whole value first).
 enum Stored<'a> {
-    Packed(Packed<'a>),
+    Packed(Encoded<'a>),
     Full(Vec<f64>),
 }
 
@@ -48,13 +151,75 @@ impl<'de> serde::de::Visitor<'de> for StoredVisitor {
     type Value = Stored<'de>;
 
     fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        f.write_str(r#"{"lower_f64le_base64": "..."} or an array of numbers"#)
+        f.write_str(
+            r#"{"lower_f64le_base64": "..."}, {"lower_f64le": bytes} or an array of numbers"#,
+        )
     }
-    fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<Stored<'de>, A::Error> {
-        Packed::deserialize(serde::de::value::MapAccessDeserializer::new(map)).map(Stored::Packed)
+    fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<Stored<'de>, A::Error> {
+        read_encoded(map, SYMMETRIC_KEYS).map(Stored::Packed)
     }
     fn visit_seq<A: serde::de::SeqAccess<'de>>(self, seq: A) -> Result<Stored<'de>, A::Error> {
         Vec::<f64>::deserialize(serde::de::value::SeqAccessDeserializer::new(seq)).map(Stored::Full)
+    }
+}
+
+/// A one-key map `{key: value}`, as a packed vector is written.
+struct OneKey<'k, V> {
+    key: &'k str,
+    value: V,
+}
+
+impl<V: Serialize> Serialize for OneKey<'_, V> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut map = s.serialize_map(Some(1))?;
+        map.serialize_entry(self.key, &self.value)?;
+        map.end()
+    }
+}
+
+/// The values of `runs` (slices, in order) as one byte string of little-endian doubles.
+struct RawDoubles<I> {
+    runs: I,
+    count: usize,
+}
+
+impl<'a, I: Iterator<Item = &'a [f64]> + Clone> Serialize for RawDoubles<I> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut runs = self.runs.clone();
+        let first = runs.next().unwrap_or_default();
+        #[cfg(target_endian = "little")]
+        if first.len() == self.count {
+            // One run (a dense vector): its memory is already the bytes to write.
+            return s.serialize_bytes(bytemuck::cast_slice(first));
+        }
+        let mut bytes = Vec::with_capacity(self.count * 8);
+        for v in std::iter::once(first).chain(runs).flatten() {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        s.serialize_bytes(&bytes)
+    }
+}
+
+/// Writes the values of `runs` (slices, in order, `count` values in all) packed under
+/// `keys`: base64 text, or raw bytes inside [`raw_bytes`].
+fn serialize_runs<'a, S: Serializer>(
+    runs: impl Iterator<Item = &'a [f64]> + Clone,
+    count: usize,
+    keys: &'static [&'static str],
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    if writing_raw() {
+        OneKey {
+            key: keys[1],
+            value: RawDoubles { runs, count },
+        }
+        .serialize(s)
+    } else {
+        OneKey {
+            key: keys[0],
+            value: Base64Doubles { runs },
+        }
+        .serialize(s)
     }
 }
 
@@ -153,23 +318,58 @@ fn decode_each(text: &str, what: &str, mut each: impl FnMut(f64)) -> Result<(), 
                     .map_or_else(|| format!("{what} are not base64"), not_base64));
             }
         };
-        for c in block[..decoded].chunks_exact(8) {
-            let v = f64::from_le_bytes(c.try_into().expect("chunks of 8"));
-            if !v.is_finite() {
-                return Err(format!("{what} hold {v}"));
-            }
-            each(v);
-        }
+        finite_each(&block[..decoded], what, &mut each)?;
     }
     Ok(())
 }
 
-/// The finite doubles of `text` (little-endian, standard base64); `what` names them in the
-/// message of what is refused (not base64, not a whole number of doubles, not finite).
+/// Hands the little-endian doubles of `bytes` (a whole number of them) to `each` in order,
+/// refusing a value that is not finite.
+fn finite_each(bytes: &[u8], what: &str, each: &mut impl FnMut(f64)) -> Result<(), String> {
+    for c in bytes.chunks_exact(8) {
+        let v = f64::from_le_bytes(c.try_into().expect("chunks of 8"));
+        if !v.is_finite() {
+            return Err(format!("{what} hold {v}"));
+        }
+        each(v);
+    }
+    Ok(())
+}
+
+impl Encoded<'_> {
+    /// The number of doubles held, or why the text or bytes cannot hold a whole number.
+    fn count(&self, what: &str) -> Result<usize, String> {
+        match self {
+            Encoded::Base64(text) => decoded_count(text, what),
+            Encoded::Raw(bytes) if bytes.len().is_multiple_of(8) => Ok(bytes.len() / 8),
+            Encoded::Raw(_) => Err(format!("{what} are not a whole number of f64")),
+        }
+    }
+
+    /// Hands each value to `each` in order (see [`decode_each`] and [`finite_each`]).
+    fn each(&self, what: &str, mut each: impl FnMut(f64)) -> Result<(), String> {
+        match self {
+            Encoded::Base64(text) => decode_each(text, what, each),
+            Encoded::Raw(bytes) => {
+                self.count(what)?;
+                finite_each(bytes, what, &mut each)
+            }
+        }
+    }
+
+    /// The finite doubles held; `what` names them in the message of what is refused (not
+    /// base64, not a whole number of doubles, not finite).
+    fn values(&self, what: &str) -> Result<Vec<f64>, String> {
+        let mut values = Vec::with_capacity(self.count(what)?);
+        self.each(what, |v| values.push(v))?;
+        Ok(values)
+    }
+}
+
+/// The finite doubles of `text` (little-endian, standard base64), for the tests.
+#[cfg(test)]
 fn decode(text: &str, what: &str) -> Result<Vec<f64>, String> {
-    let mut values = Vec::with_capacity(decoded_count(text, what)?);
-    decode_each(text, what, |v| values.push(v))?;
-    Ok(values)
+    Encoded::Base64(Cow::Borrowed(text)).values(what)
 }
 
 /// The side n of a square matrix of `len` values, if `len` is a square.
@@ -186,10 +386,7 @@ fn side(len: usize) -> Option<usize> {
 pub fn serialize<S: Serializer>(m: &[f64], s: S) -> Result<S::Ok, S::Error> {
     let n = side(m.len()).ok_or_else(|| serde::ser::Error::custom("matrix is not square"))?;
     let runs = (0..n).map(|i| &m[i * n..=i * n + i]);
-    PackedOut {
-        lower_f64le_base64: Base64Doubles { runs },
-    }
-    .serialize(s)
+    serialize_runs(runs, n * (n + 1) / 2, SYMMETRIC_KEYS, s)
 }
 
 /// Reads a packed matrix (or a full JSON array) back into n x n values.
@@ -202,9 +399,8 @@ pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error
         Stored::Full(values) => return Ok(values),
         Stored::Packed(p) => p,
     };
-    let text = &packed.lower_f64le_base64;
     let what = "the packed matrix's values";
-    let count = decoded_count(text, what).map_err(D::Error::custom)?;
+    let count = packed.count(what).map_err(D::Error::custom)?;
     // count = n(n+1)/2  <=>  n = (sqrt(8 count + 1) - 1) / 2.
     let n = ((((8 * count + 1) as f64).sqrt() - 1.0) / 2.0).round() as usize;
     if n * (n + 1) / 2 != count {
@@ -215,15 +411,16 @@ pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error
     // The lower triangle straight into the matrix, row by row, then mirrored.
     let mut m = vec![0.0; n * n];
     let (mut i, mut j) = (0, 0);
-    decode_each(text, what, |v| {
-        m[i * n + j] = v;
-        if j == i {
-            (i, j) = (i + 1, 0);
-        } else {
-            j += 1;
-        }
-    })
-    .map_err(D::Error::custom)?;
+    packed
+        .each(what, |v| {
+            m[i * n + j] = v;
+            if j == i {
+                (i, j) = (i + 1, 0);
+            } else {
+                j += 1;
+            }
+        })
+        .map_err(D::Error::custom)?;
     crate::linalg::mirror_rows(&mut m, n);
     Ok(m)
 }
@@ -333,34 +530,15 @@ pub mod optional {
 /// packed whole: `{"f64le_base64": "..."}`, every value as a little-endian IEEE 754 double
 /// in standard base64. Lossless; the caller checks the length.
 pub mod dense {
-    use serde::de::Error as _;
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-
-    #[derive(Deserialize)]
-    #[serde(deny_unknown_fields)]
-    struct Dense<'a> {
-        /// Borrowed from the text being read where it can be.
-        #[serde(borrow)]
-        f64le_base64: std::borrow::Cow<'a, str>,
-    }
-
-    /// [`Dense`] as it is written: the base64 encoded as it is serialised.
-    #[derive(Serialize)]
-    struct DenseOut<I> {
-        f64le_base64: I,
-    }
+    use serde::de::{Error as _, MapAccess, Visitor};
+    use serde::{Deserializer, Serializer};
 
     /// Writes `values` packed.
     ///
     /// # Errors
     /// Only the serializer's own.
     pub fn serialize<S: Serializer>(values: &[f64], s: S) -> Result<S::Ok, S::Error> {
-        DenseOut {
-            f64le_base64: super::Base64Doubles {
-                runs: std::iter::once(values),
-            },
-        }
-        .serialize(s)
+        super::serialize_runs(std::iter::once(values), values.len(), super::DENSE_KEYS, s)
     }
 
     /// Reads packed values back; a value that is not finite is an error.
@@ -369,8 +547,18 @@ pub mod dense {
     /// Text that is not base64, not a whole number of doubles, or a value that is not
     /// finite.
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
-        let packed = Dense::deserialize(d)?;
-        super::decode(&packed.f64le_base64, "the packed values").map_err(D::Error::custom)
+        struct DenseVisitor;
+        impl<'de> Visitor<'de> for DenseVisitor {
+            type Value = super::Encoded<'de>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(r#"{"f64le_base64": "..."} or {"f64le": bytes}"#)
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<Self::Value, A::Error> {
+                super::read_encoded(map, super::DENSE_KEYS)
+            }
+        }
+        let packed = d.deserialize_map(DenseVisitor)?;
+        packed.values("the packed values").map_err(D::Error::custom)
     }
 
     #[cfg(test)]

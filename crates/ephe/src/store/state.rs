@@ -80,6 +80,35 @@ fn upgrade_cmaes(optimizer: &mut Value) {
     }
 }
 
+/// How a state file is encoded. The file's name chooses it when a state is written
+/// ([`Encoding::for_path`]); its first bytes tell it when one is read
+/// ([`State::from_bytes`]), so a file reads whatever its name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Encoding {
+    /// Compact JSON and a newline, the matrices as base64 text: readable, the default.
+    Json,
+    /// CBOR (RFC 8949), the same keys and values, the matrices as raw byte strings: for
+    /// the n x n states (CMA-ES, ephe_full) of many parameters, a quarter smaller and read
+    /// and written without text to scan or base64 to code. It begins with CBOR's
+    /// self-described tag ([`CBOR_MAGIC`]); any CBOR reader opens it (`cbor2.loads` in
+    /// Python, the matrices then `numpy.frombuffer(b, "<f8")`), and `ephe status` prints it.
+    Cbor,
+}
+
+/// The three bytes every CBOR state file begins with: CBOR's self-described tag 55799
+/// (RFC 8949, section 3.4.6), which no JSON text can begin with.
+pub const CBOR_MAGIC: [u8; 3] = [0xd9, 0xd9, 0xf7];
+
+impl Encoding {
+    /// CBOR for a path whose extension is `cbor` (any case), JSON for any other.
+    pub fn for_path(path: &std::path::Path) -> Encoding {
+        match path.extension() {
+            Some(e) if e.eq_ignore_ascii_case("cbor") => Encoding::Cbor,
+            _ => Encoding::Json,
+        }
+    }
+}
+
 /// Everything `ask`, `tell` and `status` need between calls.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -151,6 +180,111 @@ impl State {
             return Ok(state);
         }
         Self::from_json_tree(text)
+    }
+
+    /// Parses and checks a state file's bytes, CBOR if they begin with [`CBOR_MAGIC`],
+    /// JSON otherwise (see [`State::from_cbor`] and [`State::from_json`]).
+    ///
+    /// # Errors
+    /// Those of [`State::from_cbor`] or [`State::from_json`]; [`Error::NotAStateFile`] for
+    /// bytes that are neither CBOR nor UTF-8.
+    pub fn from_bytes(bytes: &[u8]) -> Result<State> {
+        if bytes.starts_with(&CBOR_MAGIC) {
+            return Self::from_cbor(bytes);
+        }
+        let text = std::str::from_utf8(bytes).map_err(|e| {
+            Error::NotAStateFile(format!(
+                "it is neither JSON (not UTF-8: {e}) nor a CBOR state (which begins with the bytes d9 d9 f7)"
+            ))
+        })?;
+        Self::from_json(text)
+    }
+
+    /// Parses and checks a CBOR state file ([`Encoding::Cbor`]): exactly one state of
+    /// the current format after [`CBOR_MAGIC`], as strict as a JSON one (an unknown key,
+    /// a key given twice, a value that is not finite where a matrix is packed), then
+    /// [`State::validate`]d.
+    ///
+    /// # Errors
+    /// [`Error::NotAStateFile`] for bytes that are not that; those of [`State::validate`].
+    pub fn from_cbor(bytes: &[u8]) -> Result<State> {
+        let not_state = |what: String| Error::NotAStateFile(what);
+        let mut body = bytes.strip_prefix(&CBOR_MAGIC).ok_or_else(|| {
+            not_state("it does not begin with CBOR's self-described tag (d9 d9 f7)".into())
+        })?;
+        let state: State = ciborium::from_reader(&mut body).map_err(|e| {
+            use ciborium::de::Error as E;
+            // Offsets count from the byte after the tag; the file's are 3 more.
+            not_state(match e {
+                E::Io(_) => "as CBOR it ends early (a file cut short?)".into(),
+                E::Syntax(at) => format!("it is not CBOR at byte {}", at + 3),
+                E::Semantic(Some(at), m) => format!("as CBOR: {m} (at byte {})", at + 3),
+                E::Semantic(None, m) => format!("as CBOR: {m}"),
+                E::RecursionLimitExceeded => "as CBOR it is nested too deeply".into(),
+            })
+        })?;
+        if !body.is_empty() {
+            return Err(not_state(format!(
+                "{} bytes follow the state; a CBOR state file holds one",
+                body.len()
+            )));
+        }
+        state.validate()?;
+        Ok(state)
+    }
+
+    /// The state in `encoding`, written to `out` as it is serialised (see
+    /// [`State::write_json`] and [`State::write_cbor`]).
+    ///
+    /// # Errors
+    /// As those two.
+    pub fn write_encoded(&self, out: impl std::io::Write, encoding: Encoding) -> Result<()> {
+        match encoding {
+            Encoding::Json => self.write_json(out),
+            Encoding::Cbor => self.write_cbor(out),
+        }
+    }
+
+    /// The state file's bytes in `encoding`: [`State::to_json`]'s text or
+    /// [`State::to_cbor`]'s bytes.
+    ///
+    /// # Errors
+    /// As those two.
+    pub fn encode(&self, encoding: Encoding) -> Result<Vec<u8>> {
+        let mut bytes = Vec::new();
+        self.write_encoded(&mut bytes, encoding)?;
+        Ok(bytes)
+    }
+
+    /// The state as a CBOR file holds it ([`Encoding::Cbor`]).
+    ///
+    /// # Errors
+    /// As [`State::write_cbor`].
+    pub fn to_cbor(&self) -> Result<Vec<u8>> {
+        let mut bytes = Vec::new();
+        self.write_cbor(&mut bytes)?;
+        Ok(bytes)
+    }
+
+    /// Writes [`State::to_cbor`]'s bytes to `out` as they are serialised: [`CBOR_MAGIC`],
+    /// then the state, its packed matrices as byte strings.
+    ///
+    /// # Errors
+    /// [`Error::InvalidState`] for a value that cannot be written (one the JSON form
+    /// refuses too: a non-finite number in the objective's state); a write to `out` that
+    /// fails is [`Error::File`] with its kind.
+    pub fn write_cbor(&self, mut out: impl std::io::Write) -> Result<()> {
+        let written = |e: std::io::Error| Error::File {
+            message: format!("writing the state: {e}"),
+            kind: Some(e.kind()),
+        };
+        out.write_all(&CBOR_MAGIC).map_err(written)?;
+        crate::packed::raw_bytes(|| ciborium::into_writer(self, &mut out)).map_err(|e| match e {
+            ciborium::ser::Error::Io(e) => written(e),
+            ciborium::ser::Error::Value(e) => {
+                Error::InvalidState(format!("cannot serialise the state: {e}"))
+            }
+        })
     }
 
     /// [`State::from_json`] through a strictly read `Value` tree, upgraded from an older
@@ -527,6 +661,20 @@ pub fn parse_returns(text: &str, generation: u64, count: usize) -> Result<Vec<f6
     }
 }
 
+/// The format tag (`"ephe-state/2"`) of a state file's bytes, JSON or CBOR, of this
+/// version or an older one, valid or not; None for bytes that are neither or hold no tag.
+pub fn format_tag(bytes: &[u8]) -> Option<String> {
+    #[derive(Deserialize)]
+    struct Tagged {
+        format: String,
+    }
+    let tagged: Tagged = match bytes.strip_prefix(&CBOR_MAGIC) {
+        Some(mut body) => ciborium::from_reader(&mut body).ok()?,
+        None => serde_json::from_slice(bytes).ok()?,
+    };
+    Some(tagged.format)
+}
+
 /// The readable view of a state: what `ephe status` prints.
 pub fn status(state: &State) -> Value {
     serde_json::json!({
@@ -613,6 +761,14 @@ mod tests {
             assert_eq!(direct, State::from_json_tree(&text).unwrap(), "{name}");
             assert_eq!(direct, run, "{name}");
             assert_eq!(direct.to_json().unwrap(), text, "{name}");
+            // The CBOR form holds the same state, and transcodes to the same JSON bytes.
+            let cbor = run.to_cbor().unwrap();
+            let from_cbor = State::from_bytes(&cbor).unwrap();
+            assert_eq!(from_cbor, run, "{name}");
+            assert_eq!(from_cbor.to_json().unwrap(), text, "{name}");
+            assert_eq!(State::from_bytes(text.as_bytes()).unwrap(), run, "{name}");
+            let cbor_text = String::from_utf8_lossy(&cbor);
+            assert!(!cbor_text.contains("base64"), "{name}: raw bytes in CBOR");
             for twice in [
                 text.replacen(
                     "\"episode_seed\":5",
@@ -627,6 +783,71 @@ mod tests {
                 assert!(e.contains("given twice"), "{name}: {e}");
             }
         }
+    }
+
+    /// A CBOR state is refused, with what is wrong, when it is cut short, followed by more
+    /// bytes, holds a packed value that is not finite, or is not of the current format;
+    /// its matrices are raw byte strings, so a CMA-ES state is a quarter smaller.
+    #[test]
+    fn bad_cbor_states_are_refused() {
+        let mut run = State::new(
+            MethodConfig::Cmaes(crate::CmaesConfig::new(vec![0.5; 12], 0.3)),
+            5,
+        )
+        .unwrap();
+        for _ in 0..2 {
+            let n = run.ask().candidates.len();
+            run.tell(&(0..n).map(|i| i as f64).collect::<Vec<_>>())
+                .unwrap();
+        }
+        let cbor = run.to_cbor().unwrap();
+        let json = run.to_json().unwrap();
+        assert!(
+            cbor.len() * 10 < json.len() * 8,
+            "{} {}",
+            cbor.len(),
+            json.len()
+        );
+        let refused = |bytes: &[u8]| State::from_bytes(bytes).unwrap_err().to_string();
+        let e = refused(&cbor[..cbor.len() - 5]);
+        assert!(e.contains("ends early"), "{e}");
+        let e = refused(&[cbor.as_slice(), &[0xf6]].concat());
+        assert!(e.contains("1 bytes follow the state"), "{e}");
+        let e = refused(&[0xd9, 0xd9, 0xf7, 0x01]);
+        assert!(e.contains("CBOR"), "{e}");
+        let e = refused(&[0xff, 0xfe, b'{']);
+        assert!(e.contains("neither JSON"), "{e}");
+        // A NaN in the covariance's bytes (its last value, the matrix being followed by
+        // the next key) is refused where the bytes are read.
+        let mut value: ciborium::Value = ciborium::from_reader(&cbor[3..]).unwrap();
+        fn poison(v: &mut ciborium::Value) -> bool {
+            match v {
+                ciborium::Value::Map(entries) => entries.iter_mut().any(|(k, v)| {
+                    if k.as_text() == Some("lower_f64le")
+                        && let ciborium::Value::Bytes(b) = v
+                    {
+                        b[..8].copy_from_slice(&f64::NAN.to_le_bytes());
+                        return true;
+                    }
+                    poison(v)
+                }),
+                _ => false,
+            }
+        }
+        assert!(poison(&mut value));
+        let mut bad = CBOR_MAGIC.to_vec();
+        ciborium::into_writer(&value, &mut bad).unwrap();
+        let e = refused(&bad);
+        assert!(e.contains("hold NaN"), "{e}");
+        // Another format is refused as in JSON.
+        let mut value: ciborium::Value = ciborium::from_reader(&cbor[3..]).unwrap();
+        if let ciborium::Value::Map(entries) = &mut value {
+            entries[0].1 = ciborium::Value::Text("ephe-state/9".into());
+        }
+        let mut other = CBOR_MAGIC.to_vec();
+        ciborium::into_writer(&value, &mut other).unwrap();
+        let e = refused(&other);
+        assert!(e.contains("ephe-state/9"), "{e}");
     }
 
     #[test]
@@ -668,6 +889,31 @@ mod tests {
     }
 
     proptest! {
+        /// A CBOR state with one byte changed, or cut short, is read or refused: never a
+        /// panic nor a huge allocation from a length field that lies.
+        #[test]
+        fn a_changed_cbor_state_is_read_or_refused(at in 0usize..100_000, byte in any::<u8>(), cut in any::<bool>()) {
+            let mut run = State::new(
+                MethodConfig::EpheFull(crate::EpheConfig::new(vec![0.5; 4], 0.3)),
+                2,
+            )
+            .unwrap();
+            let n = run.ask().candidates.len();
+            run.tell(&(0..n).map(|i| i as f64).collect::<Vec<_>>()).unwrap();
+            run.ask();
+            let mut bytes = run.to_cbor().unwrap();
+            let at = at % bytes.len();
+            if cut {
+                bytes.truncate(at);
+            } else {
+                bytes[at] = byte;
+            }
+            if let Ok(state) = State::from_bytes(&bytes) {
+                // What is read is a state that writes and reads back.
+                prop_assert_eq!(State::from_bytes(&state.to_cbor().unwrap()).unwrap(), state);
+            }
+        }
+
         #[test]
         fn the_parser_never_panics_on_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..200)) {
             let text = String::from_utf8_lossy(&bytes);
