@@ -1,7 +1,7 @@
 //! The `ephe` command line: glue between the optimizers (`ephe`), the tasks (`ephe-envs`),
 //! files and plots.
 
-use ephe_cli::{experiment, io, methods, plot, policy, protocol_cli, simulate};
+use ephe_cli::{experiment, io, methods, policy, protocol_cli, simulate};
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -198,7 +198,8 @@ fn main() {
         );
         std::process::exit(1);
     }
-    plot::register_font();
+    // The font is registered by the first figure drawn (`plot::save`, `render_svg`), not
+    // here: parsing it cost every command, `ask` and `tell` included, about 0.1 ms.
     if let Err(e) = dispatch(Cli::parse()) {
         // A closed stderr must not turn the error into a panic.
         let _ = writeln!(std::io::stderr(), "error: {e:#}");

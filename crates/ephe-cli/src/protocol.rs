@@ -10,6 +10,7 @@
 
 use crate::io::MAX_STATE_BYTES;
 use anyhow::{Context, Result, bail};
+pub use ephe::asked::AskRecord;
 pub use ephe::state::{Encoding, State, parse_returns, status};
 use ephe::{Optimizer, Report};
 use serde_json::Value;
@@ -49,31 +50,16 @@ fn reuse_freed_blocks() {
     ONCE.call_once(|| drop(std::hint::black_box(Vec::<u8>::with_capacity(8 << 20))));
 }
 
-/// Writes the state atomically and durably (synced before the rename).
+/// Writes the state atomically and durably (synced before the rename), in the encoding its
+/// name chooses (see [`Encoding::for_path`] and [`State::write_encoded`]).
 ///
 /// # Errors
 /// A state that cannot be serialised (a non-finite number in the objective's state, see
 /// [`State::to_json`]); a file that cannot be written (see
 /// [`ephe::files::write_atomically_with`]), which is then unchanged.
 pub fn save(state: &State, path: &Path) -> Result<()> {
-    write_state(state, path, true)
-}
-
-/// Writes the state atomically without the sync, for a change that can be lost without
-/// harm: drawing the pending candidates, which a later ask draws again, bit for bit, from
-/// the previous state.
-///
-/// # Errors
-/// As [`save`].
-pub fn save_redrawable(state: &State, path: &Path) -> Result<()> {
-    write_state(state, path, false)
-}
-
-/// The state streamed into the file as it is serialised, in the encoding its name chooses
-/// (see [`Encoding::for_path`] and [`State::write_encoded`]).
-fn write_state(state: &State, path: &Path, durable: bool) -> Result<()> {
     let encoding = Encoding::for_path(path);
-    ephe::files::write_atomically_with(path, durable, |out| state.write_encoded(out, encoding))
+    ephe::files::write_atomically_with(path, true, |out| state.write_encoded(out, encoding))
         .with_context(|| format!("writing the state file {}", path.display()))
 }
 
@@ -207,7 +193,7 @@ pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
     let name = state.file_name().unwrap_or_default().to_string_lossy();
     let target = (1u32..)
         .map(|k| state.with_file_name(format!("{name}.replaced-{k}")))
-        .find(|p| !p.exists() && !journal_path(p).exists())
+        .find(|p| !p.exists() && !journal_path(p).exists() && !AskRecord::path(p).exists())
         .context("no free name to keep the old state under")?;
     if journal.exists() {
         std::fs::rename(&journal, journal_path(&target)).with_context(|| {
@@ -220,6 +206,17 @@ pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
     if state.exists() {
         std::fs::rename(state, &target)
             .with_context(|| format!("keeping the old state as {}", target.display()))?;
+    }
+    // An ask in progress goes with its state; left behind, it would only be refused (its
+    // candidates are not the new state's), so a failure to move it is not an error.
+    let record = AskRecord::path(state);
+    if std::fs::symlink_metadata(&record).is_ok_and(|m| m.is_file())
+        && let Err(e) = std::fs::rename(&record, AskRecord::path(&target))
+    {
+        eprintln!(
+            "warning: the old ask record {} stays: {e}",
+            record.display()
+        );
     }
     Ok(Some(target))
 }
@@ -240,11 +237,12 @@ pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
 pub fn tell_command(state_path: &Path, returns_text: &str) -> Result<Report> {
     let mut state = load(state_path)?;
     let generation = state.optimizer.generation();
+    let recorded = state.optimizer.pending().is_none();
+    if recorded {
+        redraw_asked(&mut state, state_path)?;
+    }
     let Some(pending) = state.optimizer.pending() else {
-        bail!(
-            "generation {generation} has not been asked for; run `ephe ask --state {}` first",
-            state_path.display()
-        );
+        bail!("generation {generation} has no candidates pending after they were drawn");
     };
     let returns = parse_returns(returns_text, generation, pending.len())?;
     // The candidates' records, written while they are still pending (no copy of them).
@@ -273,5 +271,40 @@ pub fn tell_command(state_path: &Path, returns_text: &str) -> Result<Report> {
                 state_path.display()
             )
         })?;
+    // The record is stale now (a later tell would refuse it anyway); a failure to remove
+    // it changes nothing that was told.
+    if let Err(e) = AskRecord::remove(state_path) {
+        eprintln!("warning: {e}");
+    }
     Ok(report)
+}
+
+/// Draws the candidates of the state's generation again (`ephe ask` left them in the
+/// state's record, not in the state: see [`ephe::asked`]), refusing unless the record says
+/// they were asked for and are the ones printed.
+///
+/// # Errors
+/// No record (the generation was not asked for, or was told already); a record that cannot
+/// be read; a record of another generation or of other candidates (the state was replaced
+/// since the ask).
+fn redraw_asked(state: &mut State, state_path: &Path) -> Result<()> {
+    let generation = state.optimizer.generation();
+    let ask_first = format!("run `ephe ask --state {}` first", state_path.display());
+    let Some(record) = AskRecord::read(state_path)? else {
+        bail!("generation {generation} has not been asked for; {ask_first}");
+    };
+    if record.generation != generation {
+        bail!(
+            "generation {generation} has not been asked for (the ask on record, {}, is of generation {}); {ask_first}",
+            AskRecord::path(state_path).display(),
+            record.generation
+        );
+    }
+    if !record.matches(&state.ask()) {
+        bail!(
+            "the candidates asked for generation {generation} (recorded in {}) are not those this state draws: the state was replaced since that ask; {ask_first} and evaluate the candidates it prints",
+            AskRecord::path(state_path).display()
+        );
+    }
+    Ok(())
 }

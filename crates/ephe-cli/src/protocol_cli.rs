@@ -2,7 +2,7 @@
 
 use crate::drive::{DriveOptions, drive};
 use crate::io::{MAX_INPUT_BYTES, print_line, read_bounded, read_file_bounded};
-use crate::protocol::{State, set_aside, status, tell_command};
+use crate::protocol::{AskRecord, State, set_aside, status, tell_command};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use ephe::MethodConfig;
@@ -262,14 +262,14 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
     crate::protocol::save(&s, &path)
 }
 
-/// `ephe ask`: prints the pending candidates (drawing them first if needed).
+/// `ephe ask`: prints the pending candidates (drawing them first if needed). The state file
+/// is not written: newly drawn candidates are recorded beside it ([`AskRecord`]).
 ///
 /// # Errors
 /// A state path that [`ephe::files::resolve`] refuses; a state that does not exist or is
 /// not a regular file ([`existing_state`]); the lock (see [`crate::lock::acquire`]: held by
 /// another process without `wait`); a state that [`load`](crate::protocol::load) refuses;
-/// a closed stdout; newly drawn candidates whose state cannot be written
-/// ([`save_redrawable`](crate::protocol::save_redrawable)).
+/// a closed stdout; a record of the ask that cannot be written ([`AskRecord::write`]).
 pub fn ask(flags: &StateFlags) -> Result<()> {
     let (path, _lock) = flags.lock_existing()?;
     let mut s = crate::protocol::load(&path)?;
@@ -277,7 +277,12 @@ pub fn ask(flags: &StateFlags) -> Result<()> {
     let out = s.ask();
     print_line(&serde_json::to_string_pretty(&out)?)?;
     if !had_pending {
-        crate::protocol::save_redrawable(&s, &path)?;
+        // The state stays as it is: the candidates are drawn again, bit for bit, by the
+        // tell, which checks them against this record (see `ephe::asked`).
+        let record = AskRecord::of(&out);
+        if AskRecord::read(&path).ok().flatten().as_ref() != Some(&record) {
+            record.write(&path)?;
+        }
     }
     Ok(())
 }
@@ -314,7 +319,8 @@ pub fn show_status(flags: &StateFlags) -> Result<()> {
     let path = flags.path()?;
     existing_state(&path)?;
     let _lock = crate::lock::acquire_for_reading(&path, flags.wait)?;
-    let s = crate::protocol::load(&path)?;
+    // An ask in progress shows as pending, whether the state or its record holds it.
+    let s = ephe::asked::restore(crate::protocol::load(&path)?, &path);
     print_line(&serde_json::to_string_pretty(&status(&s))?)
 }
 

@@ -249,6 +249,8 @@ fn read_state(path: &Path) -> Result<StateInfo, String> {
     let bytes = ephe::files::read_file_bytes_bounded(path, ephe::files::MAX_STATE_BYTES)
         .map_err(|e| e.to_string())?;
     let state = ephe::state::State::from_bytes(&bytes).map_err(|e| e.to_string())?;
+    // An ask in progress shows as asked, whether the state or its record holds it.
+    let state = ephe::asked::restore(state, path);
     use ephe::Optimizer;
     let mut info = StateInfo {
         method: state.config.name().to_string(),
@@ -311,7 +313,8 @@ fn sample_std(params: &[&[f64]]) -> Option<f64> {
 pub struct Watch {
     found: Found,
     version: u64,
-    state_stamp: Option<Option<Stamp>>,
+    /// The state file's stamp and its ask record's (an `ask` writes only the record).
+    state_stamp: Option<(Option<Stamp>, Option<Stamp>)>,
     state: Result<StateInfo, String>,
     journal: Option<Tail>,
     log: Option<Tail>,
@@ -413,7 +416,7 @@ impl Watch {
     fn poll_state(&mut self) -> bool {
         let path = self.found.path.clone();
         let mut changed = false;
-        let s = stamp(&path);
+        let s = (stamp(&path), stamp(&ephe::asked::AskRecord::path(&path)));
         if self.state_stamp != Some(s) {
             self.state_stamp = Some(s);
             self.state = read_state(&path);

@@ -1,6 +1,7 @@
 //! A state file's round trip at n = 256 (what every `ephe ask` and `ephe tell` pays on top
-//! of the update): `State::from_json` (parse, check) and `State::to_json` of a CMA-ES
-//! and an ephe_full state after 30 generations, and of a diagonal EPHE state for scale.
+//! of the update): `State::from_json` (parse, check) and `State::to_json`, and the same
+//! in CBOR (`from_bytes`, `to_cbor`), of a CMA-ES and an ephe_full state after 30
+//! generations, and of a diagonal EPHE state for scale.
 use criterion::{Criterion, criterion_group, criterion_main};
 use ephe::state::State;
 use ephe::{CmaesConfig, EpheConfig, MethodConfig};
@@ -34,6 +35,13 @@ fn state_file(c: &mut Criterion) {
         });
         group.bench_function(format!("{name}/to_json"), |b| {
             b.iter(|| black_box(state.to_json().unwrap()))
+        });
+        let bytes = state.to_cbor().unwrap();
+        group.bench_function(format!("{name}/from_cbor"), |b| {
+            b.iter(|| black_box(State::from_bytes(black_box(&bytes)).unwrap()))
+        });
+        group.bench_function(format!("{name}/to_cbor"), |b| {
+            b.iter(|| black_box(state.to_cbor().unwrap()))
         });
     }
     group.finish();

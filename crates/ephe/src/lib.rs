@@ -65,7 +65,7 @@ pub mod store;
 pub use crate::methods::{
     ars, baseline, cmaes, ephe, ephe_full, fd, method, pgpe, registry, restart,
 };
-pub use crate::store::{files, packed, state, strict_json};
+pub use crate::store::{asked, files, packed, state, strict_json};
 
 pub use crate::bounds::Bounds;
 pub use crate::cmaes::{Cmaes, CmaesConfig};

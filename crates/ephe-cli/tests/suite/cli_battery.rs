@@ -93,6 +93,12 @@ fn at_least_250_bad_inputs_fail_cleanly_and_change_nothing() {
             .status
             .success()
     );
+    // `ask` records its candidates beside the state; `drive` and Python's `save` keep them
+    // pending in the state itself, which the edits below reach into.
+    let mut held =
+        ephe::state::State::from_json(&std::fs::read_to_string(&state).unwrap()).unwrap();
+    held.ask();
+    std::fs::write(&state, held.to_json().unwrap()).unwrap();
 
     // 1. init: bad flags and values (the state file exists, so also --force variants).
     let fresh = b.s("fresh.json");

@@ -177,7 +177,13 @@ fn a_temporary_file_of_a_killed_write_is_cleaned_by_the_next_write() {
     for p in [&stale, &live, &other] {
         std::fs::write(p, "half a state").unwrap();
     }
+    // `ask` writes only its record beside the state; `tell` writes the state.
     let o = ephe(&["ask", "--state", s(&state)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = ephe_stdin(
+        &["tell", "--state", s(&state), "--returns", "-"],
+        "[1, 2, 3]",
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stale.exists(), "the dead writer's temporary file stays");
     assert!(live.exists(), "a live writer's temporary file was removed");

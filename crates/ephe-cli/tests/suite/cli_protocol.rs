@@ -132,6 +132,7 @@ fn bad_tells_leave_the_state_byte_identical() {
     assert!(ephe(&["ask", "--state", st]).status.success());
     let before = std::fs::read(&state).unwrap();
     let journal_before = std::fs::read(tmp.path().join("run.json.journal.jsonl")).unwrap();
+    let record_before = std::fs::read(tmp.path().join("run.json.asked.json")).unwrap();
     let cases = [
         ("[1, 2", "not valid JSON"),
         ("[1, 2]", "2 returns given for the 3 candidates"),
@@ -162,6 +163,10 @@ fn bad_tells_leave_the_state_byte_identical() {
     assert_eq!(
         std::fs::read(tmp.path().join("run.json.journal.jsonl")).unwrap(),
         journal_before
+    );
+    assert_eq!(
+        std::fs::read(tmp.path().join("run.json.asked.json")).unwrap(),
+        record_before
     );
     // A state file that is not one.
     std::fs::write(tmp.path().join("junk.json"), "{\"format\": 3}").unwrap();
@@ -563,4 +568,88 @@ fn a_cbor_state_runs_what_a_json_state_runs() {
         &[0xd9, 0xd9, 0xf7]
     );
     assert_eq!(std::fs::read(&swapped[1]).unwrap()[0], b'{');
+}
+
+/// `ask` leaves the state file byte for byte as it was and records its candidates beside
+/// it; `tell` draws them again, checks them against the record, tells, and removes it. A
+/// tell without an ask, a second tell, a record of another state, or one that is not a
+/// record is refused, with every file as it was.
+#[test]
+fn ask_writes_only_its_record_and_tell_checks_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let state = tmp.path().join("run.json");
+    let record = tmp.path().join("run.json.asked.json");
+    let st = s(&state);
+    json(&ephe(
+        &[&["init", "--state", st], EPHE_N3, &["--seed", "5"]].concat(),
+    ));
+    let fresh = std::fs::read(&state).unwrap();
+    let a1 = json(&ephe(&["ask", "--state", st]));
+    assert_eq!(std::fs::read(&state).unwrap(), fresh, "ask wrote the state");
+    let recorded = std::fs::read_to_string(&record).unwrap();
+    assert!(recorded.contains("\"generation\":0"), "{recorded}");
+    assert_eq!(json(&ephe(&["status", "--state", st]))["pending"], true);
+    assert_eq!(json(&ephe(&["ask", "--state", st])), a1);
+    assert_eq!(std::fs::read_to_string(&record).unwrap(), recorded);
+    let tell = |returns: &str| ephe_stdin(&["tell", "--state", st, "--returns", "-"], returns);
+    let refused = |returns: &str, expected: &str| {
+        let files = snapshot(tmp.path());
+        let o = tell(returns);
+        assert!(!o.status.success(), "{returns} was accepted");
+        assert!(stderr(&o).contains(expected), "{}", stderr(&o));
+        assert!(
+            changed(&files, &snapshot(tmp.path())).is_empty(),
+            "{expected}"
+        );
+    };
+    json(&tell("[1, 2, 3]"));
+    assert!(!record.exists(), "the told ask's record stays");
+    assert_ne!(std::fs::read(&state).unwrap(), fresh);
+    refused("[1, 2, 3]", "generation 1 has not been asked for");
+    // A record of another run (another initial mean) at the same generation.
+    let other = tmp.path().join("other.json");
+    let o = ephe(&[
+        "init",
+        "--state",
+        s(&other),
+        "--method",
+        "ephe",
+        "--initial-mean",
+        "[1, 1]",
+        "--initial-std",
+        "1",
+        "--population",
+        "3",
+        "--elite",
+        "2",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    json(&ephe(&["ask", "--state", s(&other)]));
+    json(&ephe(&["ask", "--state", st]));
+    let mine = std::fs::read(&record).unwrap();
+    let theirs = std::fs::read_to_string(tmp.path().join("other.json.asked.json")).unwrap();
+    std::fs::write(
+        &record,
+        theirs.replace("\"generation\":0", "\"generation\":1"),
+    )
+    .unwrap();
+    refused("[1, 2, 3]", "are not those this state draws");
+    std::fs::write(&record, "{\"format\": \"something else\"}").unwrap();
+    refused("[1, 2, 3]", "is not a record of an ask");
+    // `ask` rewrites a record that is not its own, and the tell goes through.
+    json(&ephe(&["ask", "--state", st]));
+    assert_eq!(std::fs::read(&record).unwrap(), mine);
+    json(&tell("[3, 2, 1]"));
+    // `init --force` keeps an ask in progress with the run it sets aside.
+    json(&ephe(&["ask", "--state", st]));
+    let o = ephe(&[&["init", "--state", st, "--force"], EPHE_N3].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!record.exists());
+    let kept = tmp.path().join("run.json.replaced-1");
+    assert!(tmp.path().join("run.json.replaced-1.asked.json").exists());
+    let o = ephe_stdin(
+        &["tell", "--state", s(&kept), "--returns", "-"],
+        "[1, 2, 3]",
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
 }
