@@ -297,16 +297,33 @@ impl Rule for EpheFull {
     fn sample(&mut self) -> Candidates {
         let (mean, l, core) = (&self.state.mean, &self.cholesky, &self.state.core);
         let (seed, generation, dim) = (core.config.seed, core.generation, mean.len());
-        let mut c = Candidates::zeros(core.config.population, dim);
-        let mut z = vec![0.0; dim];
-        for (n, row) in c.iter_mut().enumerate() {
-            let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, n as u64]);
-            for zi in z.iter_mut() {
-                *zi = StandardNormal.sample(&mut rng);
+        let population = core.config.population;
+        let mut c = Candidates::zeros(population, dim);
+        // theta = eta + L z for LANES candidates at a time: each (L z)_i is the sum over
+        // j = 0..=i in that order, as `Iterator::sum` adds (from -0.0), so every value is
+        // the one a candidate-by-candidate loop gives, bit for bit; the LANES sums are
+        // independent chains the core adds side by side, where one sum waits on each add.
+        const LANES: usize = 8;
+        let mut z = vec![0.0; LANES * dim];
+        for first in (0..population).step_by(LANES) {
+            let lanes = LANES.min(population - first);
+            for (k, zk) in z.chunks_exact_mut(dim).take(lanes).enumerate() {
+                let n = (first + k) as u64;
+                let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, n]);
+                for zi in zk.iter_mut() {
+                    *zi = StandardNormal.sample(&mut rng);
+                }
             }
-            for (i, t) in row.iter_mut().enumerate() {
-                let lz: f64 = (0..=i).map(|j| l[i * dim + j] * z[j]).sum();
-                *t = mean[i] + lz;
+            for i in 0..dim {
+                let mut lz = [-0.0f64; LANES];
+                for (j, &lij) in l[i * dim..=i * dim + i].iter().enumerate() {
+                    for (k, acc) in lz.iter_mut().enumerate() {
+                        *acc += lij * z[k * dim + j];
+                    }
+                }
+                for (k, &v) in lz.iter().take(lanes).enumerate() {
+                    c.get_mut(first + k)[i] = mean[i] + v;
+                }
             }
         }
         c
@@ -333,9 +350,12 @@ impl Rule for EpheFull {
             for ((di, &t), &m) in d.iter_mut().zip(candidates.get(n)).zip(centre) {
                 *di = t - m;
             }
-            for i in 0..dim {
-                for j in 0..=i {
-                    c[i * dim + j] += w * d[i] * d[j];
+            // w d_i d_j as (w d_i) d_j, the order the product is written in, row by row
+            // over slices (which vectorise) rather than by index.
+            for (i, row) in c.chunks_exact_mut(dim).enumerate() {
+                let wd = w * d[i];
+                for (cij, &dj) in row[..=i].iter_mut().zip(&d[..=i]) {
+                    *cij += wd * dj;
                 }
             }
         }
@@ -426,6 +446,41 @@ mod tests {
             rho *= 10.0;
         }
         None
+    }
+
+    /// The candidates drawn eight at a time are the serial formula's, theta = eta + L z
+    /// with each (L z)_i summed j = 0..=i, bit for bit: for populations below, at and
+    /// across the block of eight, with a covariance learnt from a few generations.
+    #[test]
+    fn candidates_drawn_in_blocks_are_the_serial_formulas() {
+        use crate::Optimizer;
+        for population in [3, 8, 13, 20] {
+            let config = crate::EpheConfig::new(vec![0.25; 11], 0.7)
+                .population(population)
+                .elite(population.min(5))
+                .seed(9);
+            let mut opt = config.build_full().unwrap();
+            for g in 0..3 {
+                let n = opt.ask().len();
+                let returns: Vec<f64> = (0..n).map(|i| 1.0 + ((i * 3 + g) % n) as f64).collect();
+                opt.tell(&returns).unwrap();
+            }
+            let (dim, generation) = (11, opt.generation());
+            let asked = opt.ask().clone();
+            for n in 0..population {
+                let mut rng = seed::rng(9, &[Stream::Sample as u64, generation, n as u64]);
+                let z: Vec<f64> = (0..dim).map(|_| StandardNormal.sample(&mut rng)).collect();
+                for i in 0..dim {
+                    let lz: f64 = (0..=i).map(|j| opt.cholesky[i * dim + j] * z[j]).sum();
+                    let serial = opt.state.mean[i] + lz;
+                    assert_eq!(
+                        asked.get(n)[i].to_bits(),
+                        serial.to_bits(),
+                        "{population} {n} {i}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
