@@ -53,11 +53,11 @@ fn writing_raw() -> bool {
     RAW.with(Cell::get)
 }
 
-/// A packed vector as it is read: base64 text (borrowed from a JSON text where it can be:
-/// no copy of a large string) or raw bytes.
+/// A packed vector as it is read: base64 text or raw bytes, each borrowed from the text or
+/// bytes being read where it can be (no copy of a large string).
 enum Encoded<'a> {
     Base64(Cow<'a, str>),
-    Raw(Vec<u8>),
+    Raw(Cow<'a, [u8]>),
 }
 
 /// A string, borrowed from the text being read where it can be (serde's own `Cow<str>`
@@ -86,25 +86,28 @@ impl<'de> Deserialize<'de> for Text<'de> {
     }
 }
 
-/// A byte string.
-struct Bytes(Vec<u8>);
+/// A byte string, borrowed from the bytes being read where it can be.
+struct Bytes<'a>(Cow<'a, [u8]>);
 
-impl<'de> Deserialize<'de> for Bytes {
+impl<'de> Deserialize<'de> for Bytes<'de> {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         struct BytesVisitor;
-        impl Visitor<'_> for BytesVisitor {
-            type Value = Bytes;
+        impl<'de> Visitor<'de> for BytesVisitor {
+            type Value = Bytes<'de>;
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
                 f.write_str("a byte string of little-endian doubles")
             }
-            fn visit_bytes<E>(self, v: &[u8]) -> Result<Bytes, E> {
-                Ok(Bytes(v.to_vec()))
+            fn visit_borrowed_bytes<E>(self, v: &'de [u8]) -> Result<Bytes<'de>, E> {
+                Ok(Bytes(Cow::Borrowed(v)))
             }
-            fn visit_byte_buf<E>(self, v: Vec<u8>) -> Result<Bytes, E> {
-                Ok(Bytes(v))
+            fn visit_bytes<E>(self, v: &[u8]) -> Result<Bytes<'de>, E> {
+                Ok(Bytes(Cow::Owned(v.to_vec())))
+            }
+            fn visit_byte_buf<E>(self, v: Vec<u8>) -> Result<Bytes<'de>, E> {
+                Ok(Bytes(Cow::Owned(v)))
             }
         }
-        d.deserialize_byte_buf(BytesVisitor)
+        d.deserialize_bytes(BytesVisitor)
     }
 }
 

@@ -209,24 +209,27 @@ impl State {
     /// [`Error::NotAStateFile`] for bytes that are not that; those of [`State::validate`].
     pub fn from_cbor(bytes: &[u8]) -> Result<State> {
         let not_state = |what: String| Error::NotAStateFile(what);
-        let mut body = bytes.strip_prefix(&CBOR_MAGIC).ok_or_else(|| {
+        let body = bytes.strip_prefix(&CBOR_MAGIC).ok_or_else(|| {
             not_state("it does not begin with CBOR's self-described tag (d9 d9 f7)".into())
         })?;
-        let state: State = ciborium::from_reader(&mut body).map_err(|e| {
-            use ciborium::de::Error as E;
-            // Offsets count from the byte after the tag; the file's are 3 more.
-            not_state(match e {
-                E::Io(_) => "as CBOR it ends early (a file cut short?)".into(),
-                E::Syntax(at) => format!("it is not CBOR at byte {}", at + 3),
-                E::Semantic(Some(at), m) => format!("as CBOR: {m} (at byte {})", at + 3),
-                E::Semantic(None, m) => format!("as CBOR: {m}"),
-                E::RecursionLimitExceeded => "as CBOR it is nested too deeply".into(),
-            })
+        // Straight from the bytes: the packed matrices are decoded where they lie in them.
+        let mut de = minicbor_serde::Deserializer::new(body);
+        let state = State::deserialize(&mut de).map_err(|e| {
+            // Cut short if the one item the file holds does not even end.
+            let short = minicbor::Decoder::new(body)
+                .skip()
+                .is_err_and(|e| e.is_end_of_input());
+            let hint = if short {
+                " (the file ends early: cut short?)"
+            } else {
+                ""
+            };
+            not_state(format!("as CBOR: {e}{hint}"))
         })?;
-        if !body.is_empty() {
+        let rest = body.len() - de.decoder().position();
+        if rest > 0 {
             return Err(not_state(format!(
-                "{} bytes follow the state; a CBOR state file holds one",
-                body.len()
+                "{rest} bytes follow the state; a CBOR state file holds one"
             )));
         }
         state.validate()?;
@@ -279,10 +282,12 @@ impl State {
             kind: Some(e.kind()),
         };
         out.write_all(&CBOR_MAGIC).map_err(written)?;
-        crate::packed::raw_bytes(|| ciborium::into_writer(self, &mut out)).map_err(|e| match e {
-            ciborium::ser::Error::Io(e) => written(e),
-            ciborium::ser::Error::Value(e) => {
-                Error::InvalidState(format!("cannot serialise the state: {e}"))
+        let mut serializer =
+            minicbor_serde::Serializer::new(minicbor::encode::write::Writer::new(&mut out));
+        crate::packed::raw_bytes(|| self.serialize(&mut serializer)).map_err(|e| {
+            match e.as_write().map(std::io::Error::kind) {
+                Some(kind) => written(std::io::Error::new(kind, e.to_string())),
+                None => Error::InvalidState(format!("cannot serialise the state: {e}")),
             }
         })
     }
@@ -669,7 +674,7 @@ pub fn format_tag(bytes: &[u8]) -> Option<String> {
         format: String,
     }
     let tagged: Tagged = match bytes.strip_prefix(&CBOR_MAGIC) {
-        Some(mut body) => ciborium::from_reader(&mut body).ok()?,
+        Some(body) => minicbor_serde::from_slice(body).ok()?,
         None => serde_json::from_slice(bytes).ok()?,
     };
     Some(tagged.format)
@@ -810,42 +815,28 @@ mod tests {
         );
         let refused = |bytes: &[u8]| State::from_bytes(bytes).unwrap_err().to_string();
         let e = refused(&cbor[..cbor.len() - 5]);
-        assert!(e.contains("ends early"), "{e}");
+        assert!(e.contains("as CBOR") && e.contains("ends early"), "{e}");
         let e = refused(&[cbor.as_slice(), &[0xf6]].concat());
         assert!(e.contains("1 bytes follow the state"), "{e}");
         let e = refused(&[0xd9, 0xd9, 0xf7, 0x01]);
         assert!(e.contains("CBOR"), "{e}");
         let e = refused(&[0xff, 0xfe, b'{']);
         assert!(e.contains("neither JSON"), "{e}");
-        // A NaN in the covariance's bytes (its last value, the matrix being followed by
-        // the next key) is refused where the bytes are read.
-        let mut value: ciborium::Value = ciborium::from_reader(&cbor[3..]).unwrap();
-        fn poison(v: &mut ciborium::Value) -> bool {
-            match v {
-                ciborium::Value::Map(entries) => entries.iter_mut().any(|(k, v)| {
-                    if k.as_text() == Some("lower_f64le")
-                        && let ciborium::Value::Bytes(b) = v
-                    {
-                        b[..8].copy_from_slice(&f64::NAN.to_le_bytes());
-                        return true;
-                    }
-                    poison(v)
-                }),
-                _ => false,
-            }
-        }
-        assert!(poison(&mut value));
-        let mut bad = CBOR_MAGIC.to_vec();
-        ciborium::into_writer(&value, &mut bad).unwrap();
+        // A NaN in the covariance's bytes (its first value: the byte string's data follow
+        // the key and a header of 1 + 2 bytes, 78 values being 624 bytes) is refused where
+        // the bytes are read.
+        let key = b"\x6blower_f64le";
+        let at = cbor.windows(key.len()).position(|w| w == key).unwrap() + key.len();
+        assert_eq!(cbor[at..at + 3], [0x59, 0x02, 0x70]);
+        let mut bad = cbor.clone();
+        bad[at + 3..at + 11].copy_from_slice(&f64::NAN.to_le_bytes());
         let e = refused(&bad);
         assert!(e.contains("hold NaN"), "{e}");
         // Another format is refused as in JSON.
-        let mut value: ciborium::Value = ciborium::from_reader(&cbor[3..]).unwrap();
-        if let ciborium::Value::Map(entries) = &mut value {
-            entries[0].1 = ciborium::Value::Text("ephe-state/9".into());
-        }
-        let mut other = CBOR_MAGIC.to_vec();
-        ciborium::into_writer(&value, &mut other).unwrap();
+        let tag = b"ephe-state/2";
+        let at = cbor.windows(tag.len()).position(|w| w == tag).unwrap();
+        let mut other = cbor.clone();
+        other[at + tag.len() - 1] = b'9';
         let e = refused(&other);
         assert!(e.contains("ephe-state/9"), "{e}");
     }
