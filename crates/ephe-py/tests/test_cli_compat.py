@@ -112,3 +112,42 @@ def test_a_state_saved_by_python_goes_on_under_the_cli_and_back(
     assert np.array(report["mean"]).tobytes() == back.mean.tobytes()
     assert back == twin
     assert back.to_json() == twin.to_json()
+
+
+@pytest.mark.parametrize("method", ["cmaes", "ephe_full", "ephe"])
+def test_a_cbor_state_file_holds_the_same_run(
+    method: str, cli: Callable[..., Any], tmp_path: Path
+) -> None:
+    """`save("run.cbor")` writes CBOR (the tag d9 d9 f7 first) that the CLI goes on from
+    and Python loads back equal; the same run in JSON gives the same candidates."""
+    _, build = CASES[method]
+    opt = build()
+    opt.tell(returns_of(opt.ask()))
+    binary, text = tmp_path / "run.cbor", tmp_path / "run.json"
+    opt.save(binary)
+    opt.save(text, overwrite=True)
+    assert binary.read_bytes()[:3] == b"\xd9\xd9\xf7"
+    assert ephe.load(binary) == ephe.load(text) == opt
+    assert cli("status", "--state", str(binary)) == opt.status()
+    asked = [cli_candidates(cli("ask", "--state", str(p)))[0] for p in (binary, text)]
+    assert asked[0].tobytes() == asked[1].tobytes() == opt.ask().tobytes()
+
+
+def test_python_goes_on_from_an_ask_of_the_cli(cli: Callable[..., Any], tmp_path: Path) -> None:
+    """`ephe ask` leaves the state as it was and records its candidates beside it; Python's
+    load picks the ask up (pending, the same candidates) and its tell is the CLI's."""
+    flags, build = CASES["cmaes"]
+    state = tmp_path / "run.json"
+    cli("init", "--state", str(state), *flags, *COMMON)
+    before = state.read_bytes()
+    params, _ = cli_candidates(cli("ask", "--state", str(state)))
+    assert state.read_bytes() == before
+    assert (tmp_path / "run.json.asked.json").exists()
+    loaded = ephe.load(state)
+    assert loaded.status()["pending"] is True
+    assert loaded.ask().tobytes() == params.tobytes()
+    twin = build()
+    twin.ask()
+    loaded.tell(returns_of(params))
+    twin.tell(returns_of(params))
+    assert loaded == twin

@@ -228,10 +228,17 @@ def test_open_holds_the_lock_for_the_with_block(
     asked = run_cli("ask", "--state", state)
     assert asked.returncode == 0, asked.stderr
     assert json.loads(asked.stdout)["generation"] == 2
-    # after the block, the optimizer saves like a loaded one (lock taken, file checked)
+    # after the block, the optimizer saves like a loaded one (lock taken, file checked):
+    # the CLI's ask left the state as it was (its candidates are recorded beside it) ...
     opt.release()  # nothing held: nothing happens
+    opt.save()
+    # ... and its tell changed it
+    params = np.array([c["params"] for c in json.loads(asked.stdout)["candidates"]])
+    (tmp_path / "r.json").write_text(json.dumps(returns_of(params).tolist()))
+    told = run_cli("tell", "--state", state, "--returns", tmp_path / "r.json")
+    assert told.returncode == 0, told.stderr
     with pytest.raises(ephe.EpheError, match="changed since"):
-        opt.save()  # the CLI's ask wrote the drawn candidates
+        opt.save()
 
 
 def test_the_lock_is_released_when_the_block_raises(
@@ -304,8 +311,14 @@ def test_optimize_holds_the_checkpoint_lock_for_the_whole_run(
     assert asked.returncode == 0, asked.stderr
     params = np.array([c["params"] for c in json.loads(asked.stdout)["candidates"]])
     assert params.tobytes() == opt.ask().tobytes()  # the last checkpoint is the final state
-    # The optimizer's reference is the last checkpoint (the CLI's ask changed the file
-    # since: drawn candidates).
+    # The optimizer's reference is the last checkpoint, which the CLI's ask left as it
+    # was (its candidates are recorded beside it): the optimizer saves over it, its
+    # candidates pending, and the CLI's tell of them goes on from there ...
+    opt.save()
+    (tmp_path / "r.json").write_text(json.dumps(returns_of(params).tolist()))
+    told = run_cli("tell", "--state", state, "--returns", tmp_path / "r.json")
+    assert told.returncode == 0, told.stderr
+    # ... after which the file changed since the optimizer saved it.
     with pytest.raises(ephe.EpheError, match="changed since"):
         opt.save()
 
