@@ -56,22 +56,36 @@ fn chunk_loop(
 ) {
     let total = c.cart_mass + c.pole_mass;
     while book.any_alive() {
+        // The policy, the force limit and the reward each in a loop of its own over the
+        // lanes, with no branch or panic path inside, so that each is vectorised across
+        // the lanes (one loop of all three stayed scalar: `perf annotate`).
         let mut u = [0.0; LANES];
-        let mut cost = [0.0; LANES];
         for l in 0..LANES {
             // LinearPolicy: sum of k_i x_i (f64's Sum starts from -0.0).
             let a = -0.0 + k[0][l] * s[0][l] + k[1][l] * s[1][l] + k[2][l] * s[2][l];
             u[l] = a + k[3][l] * s[3][l];
-            if let Some(m) = c.max_force {
-                u[l] = u[l].clamp(-m, m);
+        }
+        if let Some(m) = c.max_force {
+            // f64::clamp(-m, m) (m >= 0, checked with the config) without its assertion:
+            // the same comparisons in the same order, so NaN passes through as it does.
+            for ul in &mut u {
+                if *ul < -m {
+                    *ul = -m;
+                }
+                if *ul > m {
+                    *ul = m;
+                }
             }
-            let q = &c.q;
-            cost[l] = -0.0
+        }
+        let q = &c.q;
+        let mut cost = [0.0; LANES];
+        for l in 0..LANES {
+            let x = -0.0
                 + q[0] * s[0][l] * s[0][l]
                 + q[1] * s[1][l] * s[1][l]
                 + q[2] * s[2][l] * s[2][l]
                 + q[3] * s[3][l] * s[3][l];
-            cost[l] = -cost[l] - c.r * u[l] * u[l];
+            cost[l] = -x - c.r * u[l] * u[l];
         }
         let reward = exp(&cost);
         // CartPole::euler_step, Gymnasium's order.
