@@ -304,21 +304,23 @@ impl Rule for EpheFull {
         // the one a candidate-by-candidate loop gives, bit for bit; the LANES sums are
         // independent chains the core adds side by side, where one sum waits on each add.
         const LANES: usize = 8;
-        let mut z = vec![0.0; LANES * dim];
+        // z[j][k]: coordinate j of the block's candidate k, the LANES side by side, so that
+        // the sums below read them as one vector.
+        let mut z = vec![[0.0f64; LANES]; dim];
         for first in (0..population).step_by(LANES) {
             let lanes = LANES.min(population - first);
-            for (k, zk) in z.chunks_exact_mut(dim).take(lanes).enumerate() {
+            for k in 0..lanes {
                 let n = (first + k) as u64;
                 let mut rng = seed::rng(seed, &[Stream::Sample as u64, generation, n]);
-                for zi in zk.iter_mut() {
-                    *zi = StandardNormal.sample(&mut rng);
+                for zj in z.iter_mut() {
+                    zj[k] = StandardNormal.sample(&mut rng);
                 }
             }
             for i in 0..dim {
                 let mut lz = [-0.0f64; LANES];
-                for (j, &lij) in l[i * dim..=i * dim + i].iter().enumerate() {
-                    for (k, acc) in lz.iter_mut().enumerate() {
-                        *acc += lij * z[k * dim + j];
+                for (&lij, zj) in l[i * dim..=i * dim + i].iter().zip(&z) {
+                    for (acc, &zjk) in lz.iter_mut().zip(zj) {
+                        *acc += lij * zjk;
                     }
                 }
                 for (k, &v) in lz.iter().take(lanes).enumerate() {
@@ -344,28 +346,37 @@ impl Rule for EpheFull {
         let estimate = self.state.core.config.sigma_estimate;
         let centre = estimate.centre(&self.state.mean, &mean);
         let correction = estimate.correction(&weights, weight_sum);
+        // The elites' deviations d^k from the centre, then C's lower triangle row by row:
+        // each C_ij sums w_k d^k_i d^k_j, as (w_k d^k_i) d^k_j, over k in elite order from
+        // 0.0, as one pass per elite over the whole matrix did, so the same bits; a row
+        // stays in the cache across the elites where the passes went through memory.
+        let deviations: Vec<Vec<f64>> = elite
+            .iter()
+            .map(|&n| {
+                candidates
+                    .get(n)
+                    .iter()
+                    .zip(centre)
+                    .map(|(&t, &m)| t - m)
+                    .collect()
+            })
+            .collect();
         let mut c = vec![0.0; dim * dim];
-        let mut d = vec![0.0; dim];
-        for (&n, &w) in elite.iter().zip(&weights) {
-            for ((di, &t), &m) in d.iter_mut().zip(candidates.get(n)).zip(centre) {
-                *di = t - m;
-            }
-            // w d_i d_j as (w d_i) d_j, the order the product is written in, row by row
-            // over slices (which vectorise) rather than by index.
-            for (i, row) in c.chunks_exact_mut(dim).enumerate() {
+        for (i, row) in c.chunks_exact_mut(dim).enumerate() {
+            for (d, &w) in deviations.iter().zip(&weights) {
                 let wd = w * d[i];
                 for (cij, &dj) in row[..=i].iter_mut().zip(&d[..=i]) {
                     *cij += wd * dj;
                 }
             }
         }
-        for i in 0..dim {
-            for j in 0..=i {
-                let v = c[i * dim + j] / weight_sum / correction;
-                c[i * dim + j] = v;
-                c[j * dim + i] = v;
+        // The lower triangle divided row by row (the divisions vectorise), then mirrored.
+        for (i, row) in c.chunks_exact_mut(dim).enumerate() {
+            for v in &mut row[..=i] {
+                *v = *v / weight_sum / correction;
             }
         }
+        crate::linalg::mirror_rows(&mut c, dim);
         if let Some(index) = mean.iter().chain(&c).position(|v| !v.is_finite()) {
             return Err(Error::Diverged {
                 method: "ephe_full",
