@@ -24,10 +24,20 @@ use std::path::{Path, PathBuf};
 /// [`State::from_bytes`] refuses (not a state file of this version, or a state whose parts
 /// do not fit together).
 pub fn load(path: &Path) -> Result<State> {
+    load_with_bytes(path).map(|(state, _)| state)
+}
+
+/// [`load`], with the file's bytes (what an ask record is checked against).
+///
+/// # Errors
+/// As [`load`].
+pub fn load_with_bytes(path: &Path) -> Result<(State, Vec<u8>)> {
     reuse_freed_blocks();
     let bytes = ephe::files::read_file_bytes_bounded(path, MAX_STATE_BYTES)
         .with_context(|| format!("reading the state file {}", path.display()))?;
-    State::from_bytes(&bytes).with_context(|| format!("in the state file {}", path.display()))
+    let state = State::from_bytes(&bytes)
+        .with_context(|| format!("in the state file {}", path.display()))?;
+    Ok((state, bytes))
 }
 
 /// Has the allocator keep and reuse the large blocks of a state once freed, for the rest of
@@ -58,8 +68,24 @@ fn reuse_freed_blocks() {
 /// [`State::to_json`]); a file that cannot be written (see
 /// [`ephe::files::write_atomically_with`]), which is then unchanged.
 pub fn save(state: &State, path: &Path) -> Result<()> {
+    write_state(state, path, true)
+}
+
+/// Writes the state atomically without the sync, for a change that can be lost without
+/// harm: drawing the pending candidates of an optimizer that does not take them back from
+/// an ask record (restarts), which a later ask draws again, bit for bit, from the previous
+/// state on the same machine.
+///
+/// # Errors
+/// As [`save`].
+pub fn save_redrawable(state: &State, path: &Path) -> Result<()> {
+    write_state(state, path, false)
+}
+
+/// The state streamed into the file as it is serialised, in the encoding its name chooses.
+fn write_state(state: &State, path: &Path, durable: bool) -> Result<()> {
     let encoding = Encoding::for_path(path);
-    ephe::files::write_atomically_with(path, true, |out| state.write_encoded(out, encoding))
+    ephe::files::write_atomically_with(path, durable, |out| state.write_encoded(out, encoding))
         .with_context(|| format!("writing the state file {}", path.display()))
 }
 
@@ -235,12 +261,12 @@ pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
 /// a journal that cannot be opened or appended to (the message says the generation was
 /// told and saved).
 pub fn tell_command(state_path: &Path, returns_text: &str) -> Result<Report> {
-    let mut state = load(state_path)?;
+    let (mut state, bytes) = load_with_bytes(state_path)?;
     let generation = state.optimizer.generation();
-    let recorded = state.optimizer.pending().is_none();
-    if recorded {
-        redraw_asked(&mut state, state_path)?;
+    if state.optimizer.pending().is_none() {
+        take_back_asked(&mut state, &bytes, state_path)?;
     }
+    drop(bytes);
     let Some(pending) = state.optimizer.pending() else {
         bail!("generation {generation} has no candidates pending after they were drawn");
     };
@@ -279,32 +305,38 @@ pub fn tell_command(state_path: &Path, returns_text: &str) -> Result<Report> {
     Ok(report)
 }
 
-/// Draws the candidates of the state's generation again (`ephe ask` left them in the
-/// state's record, not in the state: see [`ephe::asked`]), refusing unless the record says
-/// they were asked for and are the ones printed.
+/// Makes the candidates of the state's generation pending again from the record `ephe
+/// ask` left beside it (see [`ephe::asked`]), refusing unless the record says they were
+/// asked for, of this generation of these very bytes.
 ///
 /// # Errors
 /// No record (the generation was not asked for, or was told already); a record that cannot
-/// be read; a record of another generation or of other candidates (the state was replaced
-/// since the ask).
-fn redraw_asked(state: &mut State, state_path: &Path) -> Result<()> {
+/// be read; a record of another generation or of other bytes (the state was replaced or
+/// told since that ask); recorded candidates that do not fit the state.
+fn take_back_asked(state: &mut State, bytes: &[u8], state_path: &Path) -> Result<()> {
     let generation = state.optimizer.generation();
     let ask_first = format!("run `ephe ask --state {}` first", state_path.display());
+    let record_path = AskRecord::path(state_path);
     let Some(record) = AskRecord::read(state_path)? else {
         bail!("generation {generation} has not been asked for; {ask_first}");
     };
     if record.generation != generation {
         bail!(
             "generation {generation} has not been asked for (the ask on record, {}, is of generation {}); {ask_first}",
-            AskRecord::path(state_path).display(),
+            record_path.display(),
             record.generation
         );
     }
-    if !record.matches(&state.ask()) {
+    if !record.is_of(bytes, generation) {
         bail!(
-            "the candidates asked for generation {generation} (recorded in {}) are not those this state draws: the state was replaced since that ask; {ask_first} and evaluate the candidates it prints",
-            AskRecord::path(state_path).display()
+            "the ask recorded in {} was of another state file (this one was replaced since); {ask_first} and evaluate the candidates it prints",
+            record_path.display()
         );
     }
-    Ok(())
+    record.put_back(state).with_context(|| {
+        format!(
+            "the candidates recorded in {} do not fit the state; {ask_first}",
+            record_path.display()
+        )
+    })
 }

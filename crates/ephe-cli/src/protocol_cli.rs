@@ -271,20 +271,38 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
 /// another process without `wait`); a state that [`load`](crate::protocol::load) refuses;
 /// a closed stdout; a record of the ask that cannot be written ([`AskRecord::write`]).
 pub fn ask(flags: &StateFlags) -> Result<()> {
+    use ephe::Optimizer;
     let (path, _lock) = flags.lock_existing()?;
-    let mut s = crate::protocol::load(&path)?;
-    let had_pending = ephe::Optimizer::pending(&s.optimizer).is_some();
-    let out = s.ask();
-    print_line(&serde_json::to_string_pretty(&out)?)?;
-    if !had_pending {
-        // The state stays as it is: the candidates are drawn again, bit for bit, by the
-        // tell, which checks them against this record (see `ephe::asked`).
-        let record = AskRecord::of(&out);
-        if AskRecord::read(&path).ok().flatten().as_ref() != Some(&record) {
-            record.write(&path)?;
-        }
+    let (mut s, bytes) = crate::protocol::load_with_bytes(&path)?;
+    let generation = s.optimizer.generation();
+    // A record that is not one is rewritten below (what it held can be asked again).
+    let recorded = AskRecord::read(&path)
+        .ok()
+        .flatten()
+        .filter(|r| r.is_of(&bytes, generation));
+    if s.optimizer.pending().is_none()
+        && let Some(record) = &recorded
+    {
+        // Asked before: the same candidates, from the record (a draw on another kind of
+        // CPU could differ in its last bits).
+        record.put_back(&mut s)?;
     }
-    Ok(())
+    let had_pending = s.optimizer.pending().is_some();
+    let out = s.ask();
+    if had_pending || !s.optimizer.takes_pending_back() {
+        print_line(&serde_json::to_string_pretty(&out)?)?;
+        if !had_pending {
+            // Restarts: the candidates go into the state, unsynced (an ask again draws
+            // them again from the state before, bit for bit on this machine).
+            crate::protocol::save_redrawable(&s, &path)?;
+        }
+        return Ok(());
+    }
+    // The state stays as it is: the candidates are recorded beside it first (a record
+    // without the output only means asking again), then printed.
+    let pending = s.optimizer.pending().expect("just asked");
+    AskRecord::of(&bytes, generation, pending).write(&path)?;
+    print_line(&serde_json::to_string_pretty(&out)?)
 }
 
 /// `ephe tell`: reads returns from a file or `-` (stdin).
@@ -320,7 +338,8 @@ pub fn show_status(flags: &StateFlags) -> Result<()> {
     existing_state(&path)?;
     let _lock = crate::lock::acquire_for_reading(&path, flags.wait)?;
     // An ask in progress shows as pending, whether the state or its record holds it.
-    let s = ephe::asked::restore(crate::protocol::load(&path)?, &path);
+    let (s, bytes) = crate::protocol::load_with_bytes(&path)?;
+    let s = ephe::asked::restore(s, &bytes, &path);
     print_line(&serde_json::to_string_pretty(&status(&s))?)
 }
 

@@ -264,7 +264,7 @@ impl PyState {
         let resolved = resolved(&path)?;
         let text = py.detach(|| read_state(&resolved))?;
         let mut state = State::from_bytes(&text)
-            .map(|s| PyState::fresh(ephe::asked::restore(s, &resolved)))
+            .map(|s| PyState::fresh(ephe::asked::restore(s, &text, &resolved)))
             .map_err(|e| in_state_file(&e, &path))?;
         state.saved(resolved, &text);
         Ok(state)
@@ -304,7 +304,7 @@ impl PyState {
             Ok((held, read_state(&resolved)?))
         })?;
         let mut state = State::from_bytes(&text)
-            .map(|s| PyState::fresh(ephe::asked::restore(s, &resolved)))
+            .map(|s| PyState::fresh(ephe::asked::restore(s, &text, &resolved)))
             .map_err(|e| in_state_file(&e, &path))?;
         state.saved(resolved.clone(), &text);
         state.lock = Some(Arc::new(HeldLock {

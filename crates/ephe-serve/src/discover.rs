@@ -77,7 +77,7 @@ pub fn within(roots: &[PathBuf], path: &Path) -> bool {
     roots.iter().any(|r| path.starts_with(r))
 }
 
-/// True for a file whose first 512 bytes hold a state file's format tag.
+/// True for a file whose first 512 bytes hold a state file's format tag (JSON or CBOR).
 pub fn looks_like_state(path: &Path) -> bool {
     use std::io::Read;
     let Ok(file) = std::fs::File::open(path) else {
@@ -86,6 +86,10 @@ pub fn looks_like_state(path: &Path) -> bool {
     let mut head = Vec::with_capacity(512);
     if file.take(512).read_to_end(&mut head).is_err() {
         return false;
+    }
+    // A CBOR state (ephe::state::Encoding::Cbor): the self-described tag, then the format.
+    if head.starts_with(&ephe::state::CBOR_MAGIC) {
+        return head.windows(11).any(|w| w == b"ephe-state/");
     }
     let head = String::from_utf8_lossy(&head);
     head.trim_start().starts_with('{')
@@ -183,7 +187,7 @@ fn walk(
             if !name.starts_with('.') && name != "target" && name != "node_modules" {
                 subdirs.push(path);
             }
-        } else if name.ends_with(".json") && !name.starts_with('.') {
+        } else if (name.ends_with(".json") || name.ends_with(".cbor")) && !name.starts_with('.') {
             // A link is followed only to a file under a root.
             let Ok(real) = std::fs::canonicalize(&path) else {
                 continue;

@@ -250,7 +250,7 @@ fn read_state(path: &Path) -> Result<StateInfo, String> {
         .map_err(|e| e.to_string())?;
     let state = ephe::state::State::from_bytes(&bytes).map_err(|e| e.to_string())?;
     // An ask in progress shows as asked, whether the state or its record holds it.
-    let state = ephe::asked::restore(state, path);
+    let state = ephe::asked::restore(state, &bytes, path);
     use ephe::Optimizer;
     let mut info = StateInfo {
         method: state.config.name().to_string(),

@@ -26,6 +26,26 @@ pub trait Optimizer {
     fn ask(&mut self) -> &Candidates;
     /// The candidates handed out by `ask` and not yet told, if any.
     fn pending(&self) -> Option<&Candidates>;
+    /// True if [`Optimizer::put_pending_back`] can take back candidates an `ask` of this
+    /// state handed out (false by default, and for restarts, whose pending batch is a
+    /// slice of its current run's generation).
+    fn takes_pending_back(&self) -> bool {
+        false
+    }
+    /// Makes `candidates`, which an `ask` of this very state handed out, pending again, as
+    /// if that ask had been kept (the CLI's ask record: `ephe::asked`). They are checked as
+    /// a loaded state's pending candidates are.
+    ///
+    /// # Errors
+    /// [`Error::InvalidState`] when candidates are pending already, when this optimizer
+    /// does not take them back, or for candidates that are not `population` finite vectors
+    /// of its dimension inside its bounds; the optimizer is then unchanged.
+    fn put_pending_back(&mut self, candidates: Candidates) -> Result<()> {
+        drop(candidates);
+        Err(Error::InvalidState(
+            "this optimizer does not take candidates back; ask it again".into(),
+        ))
+    }
     /// Takes one return per candidate, in the order of `ask`, and updates the distribution.
     ///
     /// # Errors

@@ -606,23 +606,9 @@ fn ask_writes_only_its_record_and_tell_checks_it() {
     assert!(!record.exists(), "the told ask's record stays");
     assert_ne!(std::fs::read(&state).unwrap(), fresh);
     refused("[1, 2, 3]", "generation 1 has not been asked for");
-    // A record of another run (another initial mean) at the same generation.
+    // A record of another run (another seed) at the same generation.
     let other = tmp.path().join("other.json");
-    let o = ephe(&[
-        "init",
-        "--state",
-        s(&other),
-        "--method",
-        "ephe",
-        "--initial-mean",
-        "[1, 1]",
-        "--initial-std",
-        "1",
-        "--population",
-        "3",
-        "--elite",
-        "2",
-    ]);
+    let o = ephe(&[&["init", "--state", s(&other)], EPHE_N3, &["--seed", "6"]].concat());
     assert!(o.status.success(), "{}", stderr(&o));
     json(&ephe(&["ask", "--state", s(&other)]));
     json(&ephe(&["ask", "--state", st]));
@@ -633,7 +619,7 @@ fn ask_writes_only_its_record_and_tell_checks_it() {
         theirs.replace("\"generation\":0", "\"generation\":1"),
     )
     .unwrap();
-    refused("[1, 2, 3]", "are not those this state draws");
+    refused("[1, 2, 3]", "was of another state file");
     std::fs::write(&record, "{\"format\": \"something else\"}").unwrap();
     refused("[1, 2, 3]", "is not a record of an ask");
     // `ask` rewrites a record that is not its own, and the tell goes through.

@@ -263,7 +263,8 @@ class Optimizer:
     # --- state that travels ---------------------------------------------------------------
 
     def to_json(self) -> str:
-        """The state file's text, exactly as ``ephe init``/``ask``/``tell`` write it."""
+        """The state file's text, exactly as ``ephe init``/``tell`` write a ``.json`` state
+        (``ephe ask`` records its candidates beside the state instead)."""
         return self._state.to_json()
 
     @classmethod

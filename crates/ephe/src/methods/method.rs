@@ -290,6 +290,12 @@ impl Optimizer for AnyOptimizer {
     fn pending(&self) -> Option<&Candidates> {
         self.inner().pending()
     }
+    fn takes_pending_back(&self) -> bool {
+        self.inner().takes_pending_back()
+    }
+    fn put_pending_back(&mut self, candidates: Candidates) -> Result<()> {
+        self.inner_mut().put_pending_back(candidates)
+    }
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
         self.inner_mut().tell(returns)
     }

@@ -107,8 +107,12 @@ pub trait Rule: Method {
     /// The number of candidates per generation ([`Optimizer::population`]).
     fn candidate_count(&self) -> usize;
     /// Draws this generation's candidates (the shell clips them to the bounds); it may
-    /// refresh derived data first (CMA-ES's lazy decomposition).
+    /// refresh derived data first (CMA-ES's lazy decomposition, see [`Rule::refresh`]).
     fn sample(&mut self) -> Candidates;
+    /// Brings up to date the derived data that sampling and the update of this
+    /// generation's candidates use (CMA-ES's lazy decomposition); called when candidates
+    /// are put back without sampling ([`Optimizer::put_pending_back`]). Nothing by default.
+    fn refresh(&mut self) {}
     /// The update from the generation's candidates and their returns (oriented for
     /// maximisation, as many as the candidates and finite).
     ///
@@ -168,6 +172,29 @@ impl<R: Rule> Optimizer for R {
 
     fn pending(&self) -> Option<&Candidates> {
         self.core().pending.as_ref()
+    }
+
+    fn takes_pending_back(&self) -> bool {
+        true
+    }
+
+    fn put_pending_back(&mut self, candidates: Candidates) -> Result<()> {
+        if self.core().pending.is_some() {
+            return Err(crate::Error::InvalidState(
+                "candidates are pending already".into(),
+            ));
+        }
+        // The loaded state's check, with them pending; taken out again if it fails.
+        self.core_mut().pending = Some(candidates);
+        let checked = self
+            .core()
+            .check(self.candidate_count(), self.centre(), self.spread());
+        if checked.is_err() {
+            self.core_mut().pending = None;
+        } else {
+            self.refresh();
+        }
+        checked
     }
 
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {

@@ -1,69 +1,97 @@
 //! The record of an `ask` beside a state file (`<state>.asked.json`), so that asking writes
 //! nothing to the state itself.
 //!
-//! A state's candidates are a function of the state: drawing them again gives the same
-//! ones, bit for bit. So `ephe ask` leaves the state file as it is and records only which
-//! generation it asked for and a digest of the candidates it printed; `ephe tell` draws
-//! them again from the state, checks them against the record, and tells. The record keeps
-//! the guard that the candidates pending in the state used to give: returns are taken only
-//! for candidates that were asked for (a `tell` twice, or one without an `ask`, is refused),
-//! and only if they are the candidates this state draws (a state replaced since the ask is
-//! refused). A record is a few hundred bytes, written atomically without a sync: one lost
-//! in a crash costs an `ask` again, which prints the same candidates.
+//! `ephe ask` leaves the state file as it is and records the candidates it hands out, with
+//! the generation and a digest of the state file's bytes they were drawn from; `ephe tell`
+//! takes them back from the record when the state file is still those bytes, and tells.
+//! The record keeps the guard that the candidates pending in the state used to give:
+//! returns are taken only for candidates that were asked for (a `tell` twice, or one
+//! without an `ask`, is refused), and only for the state they were drawn from (a state
+//! replaced or told since the ask is refused). The candidates are stored, not drawn again,
+//! because a draw is the same bits only on the same kind of CPU (CMA-ES's and ephe_full's
+//! linear algebra choose their vector instructions at run time), and a state file may be
+//! asked on one machine and told on another. A record is written atomically without a
+//! sync: one lost in a crash costs an `ask` again, which prints the same candidates.
 //!
 //! A state that holds its candidates pending (written by `drive`, by Python's `save` after
-//! an `ask`, or by an ephe before this record) needs no record and is told as it always was.
+//! an `ask`, or by an ephe before this record) needs no record and is told as it always
+//! was; so is an optimizer that cannot take candidates back (restarts), whose `ask` writes
+//! them into the state.
 
 use crate::error::{Error, Result};
-use crate::state::{AskOutput, State};
+use crate::param::Candidates;
+use crate::state::State;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
 /// The record's format tag.
 pub const FORMAT: &str = "ephe-asked/1";
 
-/// What an `ask` printed, as far as a `tell` must know it.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+/// The largest record read (at 2^20 candidate values, about 11 MB of base64).
+const MAX_RECORD_BYTES: u64 = 64 << 20;
+
+/// What an `ask` handed out, and of which state file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AskRecord {
     /// Always [`FORMAT`].
     pub format: String,
     /// The generation asked for.
     pub generation: u64,
+    /// XXH3-128 of the state file's bytes when it was asked, 32 hex digits.
+    pub state_xxh3: String,
     /// The number of candidates.
-    pub candidates: usize,
-    /// SHA-256, in hex, of the candidates' parameters in id order, each value as a
-    /// little-endian IEEE 754 double: in Python, `hashlib.sha256(numpy.asarray(params,
-    /// "<f8").tobytes()).hexdigest()` of the `params` rows stacked.
-    pub sha256: String,
+    pub population: usize,
+    /// The candidates, row by row (population x dim values), packed as little-endian
+    /// doubles ([`crate::packed::dense`]).
+    #[serde(with = "crate::packed::dense")]
+    pub candidates: Vec<f64>,
+}
+
+/// The digest of a state file's bytes, as a record holds it.
+fn digest(state_bytes: &[u8]) -> String {
+    format!("{:032x}", xxhash_rust::xxh3::xxh3_128(state_bytes))
 }
 
 impl AskRecord {
-    /// The record of the candidates `asked`.
-    pub fn of(asked: &AskOutput) -> AskRecord {
-        let mut digest = Sha256::new();
-        for c in &asked.candidates {
-            for v in &c.params {
-                digest.update(v.to_le_bytes());
-            }
-        }
-        let sha256 = digest
-            .finalize()
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect();
+    /// The record of `candidates`, asked for `generation` of the state file `state_bytes`.
+    pub fn of(state_bytes: &[u8], generation: u64, candidates: &Candidates) -> AskRecord {
         AskRecord {
             format: FORMAT.into(),
-            generation: asked.generation,
-            candidates: asked.candidates.len(),
-            sha256,
+            generation,
+            state_xxh3: digest(state_bytes),
+            population: candidates.len(),
+            candidates: candidates.as_slice().to_vec(),
         }
     }
 
-    /// True if `asked` are the candidates this record is of.
-    pub fn matches(&self, asked: &AskOutput) -> bool {
-        *self == AskRecord::of(asked)
+    /// True if this is the record of an ask of generation `generation` of the state file
+    /// whose bytes are `state_bytes`.
+    pub fn is_of(&self, state_bytes: &[u8], generation: u64) -> bool {
+        self.generation == generation && self.state_xxh3 == digest(state_bytes)
+    }
+
+    /// Makes the recorded candidates pending in `state` again
+    /// ([`crate::Optimizer::put_pending_back`]).
+    ///
+    /// # Errors
+    /// Candidates that do not fit the state (another shape, not finite, outside its
+    /// bounds), or an optimizer that does not take them back; the state is then unchanged.
+    pub fn put_back(&self, state: &mut State) -> Result<()> {
+        use crate::Optimizer;
+        let dim = state.optimizer.dim();
+        if self.population == 0 || self.candidates.len() != self.population * dim {
+            return Err(Error::InvalidState(format!(
+                "the ask record holds {} values for {} candidates of {dim} parameters",
+                self.candidates.len(),
+                self.population
+            )));
+        }
+        let mut candidates = Candidates::zeros(self.population, dim);
+        for (row, recorded) in candidates.iter_mut().zip(self.candidates.chunks_exact(dim)) {
+            row.copy_from_slice(recorded);
+        }
+        state.optimizer.put_pending_back(candidates)
     }
 
     /// The record's path beside the state file `state`: `<state>.asked.json`.
@@ -76,18 +104,25 @@ impl AskRecord {
     /// Reads the record beside `state`; None when there is none.
     ///
     /// # Errors
-    /// [`Error::File`] for a record that cannot be read (not a regular file, no
-    /// permission) or is not one (another format, a key missing or unknown).
+    /// [`Error::File`] for a record path that is not a regular file (a directory, a device
+    /// or a pipe, which is not opened), one that cannot be read, or one that is not a
+    /// record (another format, a key missing or unknown).
     pub fn read(state: &Path) -> Result<Option<AskRecord>> {
         let path = Self::path(state);
-        let text = match crate::files::read_file_bounded(&path, 1 << 16) {
-            Ok(text) => text,
-            Err(Error::File {
-                kind: Some(std::io::ErrorKind::NotFound),
-                ..
-            }) => return Ok(None),
-            Err(e) => return Err(e),
-        };
+        match std::fs::metadata(&path) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Ok(m) if !m.is_file() => {
+                return Err(Error::File {
+                    message: format!(
+                        "{} is not an ask record (a directory, a device or a pipe); remove it",
+                        path.display()
+                    ),
+                    kind: None,
+                });
+            }
+            _ => {}
+        }
+        let text = crate::files::read_file_bounded(&path, MAX_RECORD_BYTES)?;
         let record: AskRecord = serde_json::from_str(&text)
             .ok()
             .filter(|r: &AskRecord| r.format == FORMAT)
@@ -105,122 +140,138 @@ impl AskRecord {
     /// an `ask` again).
     ///
     /// # Errors
-    /// Those of [`crate::files::write_atomically`].
+    /// A record path that is not a regular file; those of
+    /// [`crate::files::write_atomically`].
     pub fn write(&self, state: &Path) -> Result<()> {
+        let path = Self::path(state);
+        if std::fs::symlink_metadata(&path).is_ok_and(|m| !m.is_file()) {
+            return Err(Error::File {
+                message: format!(
+                    "{} is not an ask record (a directory, a device, a pipe or a link); remove it",
+                    path.display()
+                ),
+                kind: None,
+            });
+        }
         let mut text = serde_json::to_string(self).map_err(|e| Error::File {
             message: format!("cannot serialise the ask record: {e}"),
             kind: None,
         })?;
         text.push('\n');
-        crate::files::write_atomically(&Self::path(state), text.as_bytes(), false)
+        crate::files::write_atomically(&path, text.as_bytes(), false)
     }
 
-    /// Removes the record beside `state` (none there is no error).
+    /// Removes the record beside `state` (none there, or something else in its place, is
+    /// no error: only a regular file is removed).
     ///
     /// # Errors
     /// [`Error::File`] when it exists and cannot be removed.
     pub fn remove(state: &Path) -> Result<()> {
         let path = Self::path(state);
-        match std::fs::remove_file(&path) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::File {
-                message: format!("removing {}: {e}", path.display()),
-                kind: Some(e.kind()),
-            }),
-            _ => Ok(()),
+        if !std::fs::symlink_metadata(&path).is_ok_and(|m| m.is_file()) {
+            return Ok(());
         }
+        std::fs::remove_file(&path).map_err(|e| Error::File {
+            message: format!("removing {}: {e}", path.display()),
+            kind: Some(e.kind()),
+        })
     }
 }
 
-/// `state` with the candidates of a recorded ask pending again, as if the `ask` had
-/// written them: when it holds none, and the record beside `path` is of its generation
-/// and of the candidates it draws. Otherwise (no record, an unreadable one, a stale one)
+/// `state` (read from `state_bytes`) with the candidates of a recorded ask pending again,
+/// as if the `ask` had written them: when it holds none, and the record beside `path` is of
+/// its generation and of these bytes. Otherwise (no record, an unreadable or stale one)
 /// `state` as it was. For the readers of a state (`ephe status`, the live page, Python's
 /// `load`), which show or continue an ask in progress.
-pub fn restore(state: State, path: &Path) -> State {
+pub fn restore(mut state: State, state_bytes: &[u8], path: &Path) -> State {
     use crate::Optimizer;
-    if state.optimizer.pending().is_some() {
-        return state;
+    if state.optimizer.pending().is_none()
+        && let Ok(Some(record)) = AskRecord::read(path)
+        && record.is_of(state_bytes, state.optimizer.generation())
+    {
+        // A record that does not fit leaves the state as it was.
+        let _ = record.put_back(&mut state);
     }
-    let generation = state.optimizer.generation();
-    match AskRecord::read(path) {
-        Ok(Some(record)) if record.generation == generation => {
-            let mut drawn = state.clone();
-            let asked = drawn.ask();
-            if record.matches(&asked) { drawn } else { state }
-        }
-        _ => state,
-    }
+    state
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{EpheConfig, MethodConfig};
+    use crate::{EpheConfig, MethodConfig, Optimizer};
 
-    /// The digest is SHA-256 of the little-endian bytes, as the doc says: checked against
-    /// the digest of bytes written out by hand (1.0 is 00 .. f0 3f, -2.0 is 00 .. 00 c0).
-    #[test]
-    fn the_digest_is_sha256_of_the_little_endian_doubles() {
-        let asked = AskOutput {
-            generation: 4,
-            candidates: vec![
-                crate::state::CandidateOut {
-                    id: 0,
-                    seed: 9,
-                    params: vec![1.0],
-                },
-                crate::state::CandidateOut {
-                    id: 1,
-                    seed: 8,
-                    params: vec![-2.0],
-                },
-            ],
-        };
-        let bytes = [0, 0, 0, 0, 0, 0, 0xf0, 0x3f, 0, 0, 0, 0, 0, 0, 0, 0xc0u8];
-        let expected: String = Sha256::digest(bytes)
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect();
-        let record = AskRecord::of(&asked);
-        assert_eq!(record.sha256, expected);
-        assert_eq!((record.generation, record.candidates), (4, 2));
-        assert!(record.matches(&asked));
-        let mut other = asked.clone();
-        other.candidates[1].params[0] = -2.0000000000000004;
-        assert!(!record.matches(&other));
+    fn fresh() -> (State, Vec<u8>) {
+        let config = MethodConfig::Ephe(EpheConfig::new(vec![0.0; 3], 1.0));
+        let state = State::new(config, 1).unwrap();
+        let bytes = state.to_json().unwrap().into_bytes();
+        (state, bytes)
     }
 
-    /// `restore` puts back the candidates of a recorded ask of this generation, and
-    /// nothing for a stale, foreign or unreadable record.
+    /// The digest is XXH3-128 of the file's bytes (a value of the reference
+    /// implementation, `xxhsum -H2` of an empty file), and the record tells states apart.
     #[test]
-    fn restore_takes_only_a_record_of_this_state() {
+    fn the_digest_is_xxh3_128_of_the_bytes() {
+        assert_eq!(digest(b""), "99aa06d3014798d86001c324468d497f");
+        let (mut state, bytes) = fresh();
+        let asked = state.optimizer.ask().clone();
+        let record = AskRecord::of(&bytes, 0, &asked);
+        assert!(record.is_of(&bytes, 0));
+        assert!(!record.is_of(&bytes, 1));
+        let mut other = bytes.clone();
+        other[5] ^= 1;
+        assert!(!record.is_of(&other, 0));
+    }
+
+    /// `put_back` makes the recorded candidates pending, exactly; candidates of another
+    /// shape or not finite are refused with the state unchanged; restore takes only a
+    /// record of these bytes, and a record path that is a directory is named, not read.
+    #[test]
+    fn recorded_candidates_come_back_exactly_or_not_at_all() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("run.json");
-        let config = || MethodConfig::Ephe(EpheConfig::new(vec![0.0; 3], 1.0));
-        let fresh = State::new(config(), 1).unwrap();
-        let mut asked_state = fresh.clone();
-        let asked = asked_state.ask();
-        AskRecord::of(&asked).write(&path).unwrap();
-        assert_eq!(restore(fresh.clone(), &path), asked_state);
-        // Another state at the same generation, which draws other candidates.
-        let other = State::new(MethodConfig::Ephe(EpheConfig::new(vec![0.5; 3], 1.0)), 1).unwrap();
-        assert_eq!(restore(other.clone(), &path), other);
-        // A later generation.
+        let (state, bytes) = fresh();
+        let mut asked_state = state.clone();
+        let asked = asked_state.optimizer.ask().clone();
+        let record = AskRecord::of(&bytes, 0, &asked);
+        record.write(&path).unwrap();
+        assert_eq!(AskRecord::read(&path).unwrap().as_ref(), Some(&record));
+        assert_eq!(restore(state.clone(), &bytes, &path), asked_state);
+        // A later generation's state, or other bytes: as they were.
         let mut later = asked_state.clone();
         let n = later.ask().candidates.len();
         later.tell(&vec![1.0; n]).unwrap();
-        assert_eq!(restore(later.clone(), &path), later);
-        // An unreadable record.
+        assert_eq!(restore(later.clone(), &bytes, &path), later);
+        assert_eq!(restore(state.clone(), b"{}", &path), state);
+        for bad in [
+            AskRecord {
+                candidates: record.candidates[1..].to_vec(),
+                ..record.clone()
+            },
+            AskRecord {
+                candidates: vec![f64::NAN; record.candidates.len()],
+                ..record.clone()
+            },
+        ] {
+            let mut s = state.clone();
+            assert!(bad.put_back(&mut s).is_err());
+            assert_eq!(s, state);
+        }
         std::fs::write(AskRecord::path(&path), "{}").unwrap();
-        assert_eq!(restore(fresh.clone(), &path), fresh);
         assert!(
             AskRecord::read(&path)
                 .unwrap_err()
                 .to_string()
                 .contains("ephe ask")
         );
+        assert_eq!(restore(state.clone(), &bytes, &path), state);
         AskRecord::remove(&path).unwrap();
         AskRecord::remove(&path).unwrap();
         assert_eq!(AskRecord::read(&path).unwrap(), None);
+        std::fs::create_dir(AskRecord::path(&path)).unwrap();
+        let e = AskRecord::read(&path).unwrap_err().to_string();
+        assert!(e.contains("not an ask record"), "{e}");
+        assert!(record.write(&path).is_err());
+        AskRecord::remove(&path).unwrap();
+        assert!(AskRecord::path(&path).is_dir());
     }
 }

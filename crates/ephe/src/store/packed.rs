@@ -375,6 +375,9 @@ fn decode(text: &str, what: &str) -> Result<Vec<f64>, String> {
     Encoded::Base64(Cow::Borrowed(text)).values(what)
 }
 
+/// The most values of a packed symmetric matrix read back (a state's limit on parameters^2).
+const MAX_MATRIX_VALUES: usize = 1 << 27;
+
 /// The side n of a square matrix of `len` values, if `len` is a square.
 fn side(len: usize) -> Option<usize> {
     let n = (len as f64).sqrt().round() as usize;
@@ -409,6 +412,14 @@ pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error
     if n * (n + 1) / 2 != count {
         return Err(D::Error::custom(format!(
             "the packed matrix holds {count} values, not a triangle n(n+1)/2"
+        )));
+    }
+    // The states' own limit (parameters^2 at most 2^27 values), before n x n is allocated.
+    if n.checked_mul(n)
+        .is_none_or(|values| values > MAX_MATRIX_VALUES)
+    {
+        return Err(D::Error::custom(format!(
+            "the packed matrix is {n} x {n}, above the {MAX_MATRIX_VALUES} values a state holds"
         )));
     }
     // The lower triangle straight into the matrix, row by row, then mirrored.

@@ -212,6 +212,7 @@ impl State {
         let body = bytes.strip_prefix(&CBOR_MAGIC).ok_or_else(|| {
             not_state("it does not begin with CBOR's self-described tag (d9 d9 f7)".into())
         })?;
+        check_cbor_depth(body).map_err(not_state)?;
         // Straight from the bytes: the packed matrices are decoded where they lie in them.
         let mut de = minicbor_serde::Deserializer::new(body);
         let state = State::deserialize(&mut de).map_err(|e| {
@@ -273,9 +274,8 @@ impl State {
     /// then the state, its packed matrices as byte strings.
     ///
     /// # Errors
-    /// [`Error::InvalidState`] for a value that cannot be written (one the JSON form
-    /// refuses too: a non-finite number in the objective's state); a write to `out` that
-    /// fails is [`Error::File`] with its kind.
+    /// [`Error::InvalidState`] for a value the serializer refuses (none that a valid state
+    /// holds); a write to `out` that fails is [`Error::File`] with its kind.
     pub fn write_cbor(&self, mut out: impl std::io::Write) -> Result<()> {
         let written = |e: std::io::Error| Error::File {
             message: format!("writing the state: {e}"),
@@ -346,6 +346,17 @@ impl State {
                     p.generations
                 ));
             }
+        }
+        // Finite, as a JSON file can only hold them (a CBOR one could hold NaN or infinity).
+        if let Some(b) = &self.best
+            && (!b.ret.is_finite() || b.params.iter().any(|v| !v.is_finite()))
+        {
+            return bad("the best episode's return and parameters must be finite".into());
+        }
+        if let Some(r) = &self.last_report
+            && let Err(e) = r.clone().check_finite(self.optimizer.name())
+        {
+            return bad(format!("the last report is not finite: {e}"));
         }
         if let Some(b) = &self.best
             && (b.generation >= generation
@@ -666,6 +677,81 @@ pub fn parse_returns(text: &str, generation: u64, count: usize) -> Result<Vec<f6
     }
 }
 
+/// Nesting allowed in a CBOR state, as serde_json allows in a JSON one: a state nests a
+/// dozen levels, and the readers below recurse once per level (a file of nested arrays
+/// would otherwise overflow the stack).
+const MAX_CBOR_DEPTH: usize = 128;
+
+/// Refuses CBOR nested deeper than [`MAX_CBOR_DEPTH`], walking its one item with a stack of
+/// its own (no recursion), before anything recursive reads it.
+fn check_cbor_depth(body: &[u8]) -> std::result::Result<(), String> {
+    use minicbor::data::Type;
+    let mut d = minicbor::Decoder::new(body);
+    let bad = |e: minicbor::decode::Error| {
+        let hint = if e.is_end_of_input() {
+            " (the file ends early: cut short?)"
+        } else {
+            ""
+        };
+        format!("as CBOR: {e}{hint}")
+    };
+    // Items left to read in each open array or map (a map's keys and values), None for
+    // one of indefinite length, which ends at a break.
+    let mut open: Vec<Option<u64>> = Vec::new();
+    loop {
+        // An item has ended: count it, closing each container it completes.
+        let ended = |open: &mut Vec<Option<u64>>| {
+            if let Some(Some(left)) = open.last_mut() {
+                *left -= 1;
+            }
+        };
+        match open.last() {
+            Some(Some(0)) => {
+                open.pop();
+                if open.is_empty() {
+                    return Ok(());
+                }
+                ended(&mut open);
+                continue;
+            }
+            Some(None) if d.datatype().map_err(bad)? == Type::Break => {
+                d.set_position(d.position() + 1);
+                open.pop();
+                if open.is_empty() {
+                    return Ok(());
+                }
+                ended(&mut open);
+                continue;
+            }
+            _ => {}
+        }
+        match d.datatype().map_err(bad)? {
+            Type::Array | Type::ArrayIndef => open.push(d.array().map_err(bad)?),
+            Type::Map | Type::MapIndef => {
+                let pairs = d.map().map_err(bad)?;
+                open.push(pairs.map(|n| n.saturating_mul(2)));
+            }
+            Type::Tag => {
+                // A tag belongs to the item after it.
+                d.tag().map_err(bad)?;
+                continue;
+            }
+            _ => {
+                d.skip().map_err(bad)?;
+                if open.is_empty() {
+                    return Ok(());
+                }
+                ended(&mut open);
+            }
+        }
+        if open.len() > MAX_CBOR_DEPTH {
+            return Err(format!(
+                "it is nested deeper than {MAX_CBOR_DEPTH} levels; a state nests a dozen"
+            ));
+        }
+    }
+}
+
 /// The format tag (`"ephe-state/2"`) of a state file's bytes, JSON or CBOR, of this
 /// version or an older one, valid or not; None for bytes that are neither or hold no tag.
 pub fn format_tag(bytes: &[u8]) -> Option<String> {
@@ -674,7 +760,10 @@ pub fn format_tag(bytes: &[u8]) -> Option<String> {
         format: String,
     }
     let tagged: Tagged = match bytes.strip_prefix(&CBOR_MAGIC) {
-        Some(body) => minicbor_serde::from_slice(body).ok()?,
+        Some(body) => {
+            check_cbor_depth(body).ok()?;
+            minicbor_serde::from_slice(body).ok()?
+        }
         None => serde_json::from_slice(bytes).ok()?,
     };
     Some(tagged.format)
@@ -832,6 +921,20 @@ mod tests {
         bad[at + 3..at + 11].copy_from_slice(&f64::NAN.to_le_bytes());
         let e = refused(&bad);
         assert!(e.contains("hold NaN"), "{e}");
+        // Nesting that would overflow a recursive reader's stack is refused first.
+        let deep = [CBOR_MAGIC.to_vec(), vec![0x81; 200_000], vec![0x00]].concat();
+        let e = refused(&deep);
+        assert!(e.contains("nested deeper than 128"), "{e}");
+        assert_eq!(format_tag(&deep), None);
+        let mut deep_map = CBOR_MAGIC.to_vec();
+        for _ in 0..1000 {
+            deep_map.extend([0xbf, 0x61, b'k']); // {_ "k": ... (indefinite maps)
+        }
+        assert!(
+            refused(&deep_map).contains("nested deeper"),
+            "{}",
+            refused(&deep_map)
+        );
         // Another format is refused as in JSON.
         let tag = b"ephe-state/2";
         let at = cbor.windows(tag.len()).position(|w| w == tag).unwrap();

@@ -1021,11 +1021,15 @@ impl Rule for Cmaes {
     /// (the tutorial's Eqs. 38-40), with the B and D of the last decomposition, which runs
     /// first when the lazy schedule finds it due; sep-CMA-ES: x_k = m + sigma D z_k with
     /// D = sqrt(diag C) (Ros and Hansen 2008).
-    fn sample(&mut self) -> Candidates {
-        let diagonal = self.state.core.config.diagonal;
-        if !diagonal && self.decomposition_due() {
+    fn refresh(&mut self) {
+        if !self.state.core.config.diagonal && self.decomposition_due() {
             self.decompose();
         }
+    }
+
+    fn sample(&mut self) -> Candidates {
+        let diagonal = self.state.core.config.diagonal;
+        self.refresh();
         let (n, lambda) = (self.state.mean.len(), self.state.core.config.lambda());
         let (seed, generation) = (self.state.core.config.seed, self.state.core.generation);
         let (d, b): (Vec<f64>, Option<&[f64]>) = if diagonal {
