@@ -284,8 +284,9 @@ pub fn ask(flags: &StateFlags) -> Result<()> {
         && let Some(record) = &recorded
     {
         // Asked before: the same candidates, from the record (a draw on another kind of
-        // CPU could differ in its last bits).
-        record.put_back(&mut s)?;
+        // CPU could differ in its last bits). Recorded candidates that do not fit the state
+        // (an edited record) leave it as it was: they are drawn again and recorded anew.
+        let _ = record.put_back(&mut s);
     }
     let had_pending = s.optimizer.pending().is_some();
     let out = s.ask();
