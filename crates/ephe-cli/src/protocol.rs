@@ -268,7 +268,7 @@ pub fn tell_command(state_path: &Path, returns_text: &str) -> Result<Report> {
     }
     drop(bytes);
     let Some(pending) = state.optimizer.pending() else {
-        bail!("generation {generation} has no candidates pending after they were drawn");
+        bail!("generation {generation} has no candidates pending after its ask was taken back");
     };
     let returns = parse_returns(returns_text, generation, pending.len())?;
     // The candidates' records, written while they are still pending (no copy of them).

@@ -273,21 +273,12 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
 pub fn ask(flags: &StateFlags) -> Result<()> {
     use ephe::Optimizer;
     let (path, _lock) = flags.lock_existing()?;
-    let (mut s, bytes) = crate::protocol::load_with_bytes(&path)?;
+    let (s, bytes) = crate::protocol::load_with_bytes(&path)?;
     let generation = s.optimizer.generation();
-    // A record that is not one is rewritten below (what it held can be asked again).
-    let recorded = AskRecord::read(&path)
-        .ok()
-        .flatten()
-        .filter(|r| r.is_of(&bytes, generation));
-    if s.optimizer.pending().is_none()
-        && let Some(record) = &recorded
-    {
-        // Asked before: the same candidates, from the record (a draw on another kind of
-        // CPU could differ in its last bits). Recorded candidates that do not fit the state
-        // (an edited record) leave it as it was: they are drawn again and recorded anew.
-        let _ = record.put_back(&mut s);
-    }
+    // Asked before: the same candidates, from the record (a draw on another kind of CPU
+    // could differ in its last bits). A record that is not one, or whose candidates do not
+    // fit (edited), leaves the state as it was: they are drawn again and recorded anew.
+    let mut s = ephe::asked::restore(s, &bytes, &path);
     let had_pending = s.optimizer.pending().is_some();
     let out = s.ask();
     if had_pending || !s.optimizer.takes_pending_back() {

@@ -215,18 +215,8 @@ impl State {
         check_cbor_depth(body).map_err(not_state)?;
         // Straight from the bytes: the packed matrices are decoded where they lie in them.
         let mut de = minicbor_serde::Deserializer::new(body);
-        let state = State::deserialize(&mut de).map_err(|e| {
-            // Cut short if the one item the file holds does not even end.
-            let short = minicbor::Decoder::new(body)
-                .skip()
-                .is_err_and(|e| e.is_end_of_input());
-            let hint = if short {
-                " (the file ends early: cut short?)"
-            } else {
-                ""
-            };
-            not_state(format!("as CBOR: {e}{hint}"))
-        })?;
+        // (A file cut short was named by the depth walk, which reads the item to its end.)
+        let state = State::deserialize(&mut de).map_err(|e| not_state(format!("as CBOR: {e}")))?;
         let rest = body.len() - de.decoder().position();
         if rest > 0 {
             return Err(not_state(format!(
