@@ -28,6 +28,7 @@
 
 mod error;
 
+use crate::lock::StateLock;
 use crate::protocol::{Journal, State, told_record};
 use anyhow::{Context, Result, bail};
 use ephe::Report;
@@ -427,11 +428,16 @@ pub fn parse_reply(line: &str, id: usize) -> Result<Reply> {
 /// one of its attempts (`max_invalid`); returns the optimizer refuses and the other errors
 /// of [`Runner::run`]; a SIGINT, SIGTERM or SIGHUP; a closed stdout or a state that cannot
 /// be saved after a generation. The state file then keeps the last generation completed.
-pub fn drive(state_path: &Path, new_run: Option<State>, options: &DriveOptions) -> Result<()> {
+pub fn drive(
+    state_path: &Path,
+    lock: &StateLock,
+    new_run: Option<State>,
+    options: &DriveOptions,
+) -> Result<()> {
     let journal = crate::protocol::journal_path(state_path);
     let new_files = new_run.is_some() && !journal.exists();
     let committed = std::cell::Cell::new(0u64);
-    let result = drive_generations(state_path, new_run, options, &committed);
+    let result = drive_generations(state_path, lock, new_run, options, &committed);
     if result.is_err() && new_files && committed.get() == 0 {
         let _ = std::fs::remove_file(&journal);
     }
@@ -440,6 +446,7 @@ pub fn drive(state_path: &Path, new_run: Option<State>, options: &DriveOptions) 
 
 fn drive_generations(
     state_path: &Path,
+    lock: &StateLock,
     new_run: Option<State>,
     options: &DriveOptions,
     committed: &std::cell::Cell<u64>,
@@ -499,7 +506,7 @@ fn drive_generations(
         .resume(resumed)
         .observe(|report: &Report, state: &State, progress: &Progress| {
             let state = state.with_progress(progress);
-            commit(state_path, report, &state, &mut told, committed)
+            commit(state_path, lock, report, &state, &mut told, committed)
                 .map(|()| Control::Continue)
                 .map_err(|e| {
                     let text = format!("{e:#}");
@@ -523,7 +530,7 @@ fn drive_generations(
     })?;
     // A new run that ran no generation (--generations 0) is still created, as asked.
     if is_new && committed.get() == 0 {
-        crate::protocol::save(&state, state_path)?;
+        crate::protocol::save(&state, state_path, lock)?;
     }
     if outcome.stop == StopReason::TargetReached
         && let Some(r) = outcome.reports.last()
@@ -541,6 +548,7 @@ fn drive_generations(
 /// journal the told record.
 fn commit(
     state_path: &Path,
+    lock: &StateLock,
     report: &Report,
     state: &State,
     told: &mut Journal,
@@ -556,7 +564,7 @@ fn commit(
         })
         .to_string(),
     )?;
-    crate::protocol::save(state, state_path)?;
+    crate::protocol::save(state, state_path, lock)?;
     committed.set(committed.get() + 1);
     told.append(&told_record(report)).with_context(|| {
         format!(

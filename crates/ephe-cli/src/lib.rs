@@ -7,6 +7,7 @@
 pub mod drive;
 pub mod experiment;
 pub mod fuzzing;
+pub mod heap;
 pub mod io;
 pub mod lock;
 pub mod methods;

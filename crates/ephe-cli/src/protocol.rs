@@ -9,6 +9,7 @@
 //! `docs/protocol.md`.
 
 use crate::io::MAX_STATE_BYTES;
+use crate::lock::StateLock;
 use anyhow::{Context, Result, bail};
 pub use ephe::asked::AskRecord;
 pub use ephe::state::{Encoding, State, parse_returns, status};
@@ -32,7 +33,9 @@ pub fn load(path: &Path) -> Result<State> {
 /// # Errors
 /// As [`load`].
 pub fn load_with_bytes(path: &Path) -> Result<(State, Vec<u8>)> {
-    reuse_freed_blocks();
+    // The size as the file is now (a file that changes before it is read only makes the
+    // preparation fit less well).
+    crate::heap::prepare_for_state(std::fs::metadata(path).map_or(0, |m| m.len()));
     let bytes = ephe::files::read_file_bytes_bounded(path, MAX_STATE_BYTES)
         .with_context(|| format!("reading the state file {}", path.display()))?;
     let state = State::from_bytes(&bytes)
@@ -40,35 +43,16 @@ pub fn load_with_bytes(path: &Path) -> Result<(State, Vec<u8>)> {
     Ok((state, bytes))
 }
 
-/// Has the allocator keep and reuse the large blocks of a state once freed, for the rest of
-/// the process (the first call does it; later calls do nothing).
-///
-/// A state of n^2 values (CMA-ES or ephe_full at 256 parameters: a file of 0.4 to 1.2 MB,
-/// matrices of 512 kB, the factorisations' copies and scratch) is a dozen blocks above
-/// glibc's initial mmap threshold of 128 kB, each then a fresh mapping: every page of it a
-/// page fault when first touched, and unmapped again when freed, so that the next block
-/// faults in its pages anew. glibc raises that threshold to the size of a freed mapped block
-/// (its dynamic threshold, mallopt(3); the heap's trim threshold to twice that): one
-/// untouched 8 MB block, mapped and freed here, has every later block below 8 MB served
-/// from the heap, where freed memory is reused. Measured on a CMA-ES `ephe ask` + `ephe
-/// tell` at 256 parameters: about 1.2 ms of 23 (ephe_full's the same of 18), paired runs,
-/// docs/PERFORMANCE.md. Only where memory is placed changes, never a result; with another
-/// allocator this is one allocation and its free.
-fn reuse_freed_blocks() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    // black_box: an allocation freed unused may otherwise be removed by the optimiser.
-    ONCE.call_once(|| drop(std::hint::black_box(Vec::<u8>::with_capacity(8 << 20))));
-}
-
-/// Writes the state atomically and durably (synced before the rename), in the encoding its
-/// name chooses (see [`Encoding::for_path`] and [`State::write_encoded`]).
+/// Writes the state atomically and durably (synced before it replaces the file), in the
+/// encoding its name chooses (see [`Encoding::for_path`] and [`State::write_encoded`]),
+/// over the state's spare (see [`ephe::files::replace_state_with`]; `lock` is the state's).
 ///
 /// # Errors
 /// A state that cannot be serialised (a non-finite number in the objective's state, see
 /// [`State::to_json`]); a file that cannot be written (see
-/// [`ephe::files::write_atomically_with`]), which is then unchanged.
-pub fn save(state: &State, path: &Path) -> Result<()> {
-    write_state(state, path, true)
+/// [`ephe::files::replace_state_with`]), which is then unchanged.
+pub fn save(state: &State, path: &Path, lock: &StateLock) -> Result<()> {
+    write_state(state, path, lock, true)
 }
 
 /// Writes the state atomically without the sync, for a change that can be lost without
@@ -78,15 +62,17 @@ pub fn save(state: &State, path: &Path) -> Result<()> {
 ///
 /// # Errors
 /// As [`save`].
-pub fn save_redrawable(state: &State, path: &Path) -> Result<()> {
-    write_state(state, path, false)
+pub fn save_redrawable(state: &State, path: &Path, lock: &StateLock) -> Result<()> {
+    write_state(state, path, lock, false)
 }
 
 /// The state streamed into the file as it is serialised, in the encoding its name chooses.
-fn write_state(state: &State, path: &Path, durable: bool) -> Result<()> {
+fn write_state(state: &State, path: &Path, lock: &StateLock, durable: bool) -> Result<()> {
     let encoding = Encoding::for_path(path);
-    ephe::files::write_atomically_with(path, durable, |out| state.write_encoded(out, encoding))
-        .with_context(|| format!("writing the state file {}", path.display()))
+    ephe::files::replace_state_with(path, lock, durable, |out| {
+        state.write_encoded(out, encoding)
+    })
+    .with_context(|| format!("writing the state file {}", path.display()))
 }
 
 /// The journal beside a state file.
@@ -260,7 +246,7 @@ pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
 /// cannot be saved (see [`save`]). Until then the state file is unchanged. After the save,
 /// a journal that cannot be opened or appended to (the message says the generation was
 /// told and saved).
-pub fn tell_command(state_path: &Path, returns_text: &str) -> Result<Report> {
+pub fn tell_command(state_path: &Path, lock: &StateLock, returns_text: &str) -> Result<Report> {
     let (mut state, bytes) = load_with_bytes(state_path)?;
     let generation = state.optimizer.generation();
     if state.optimizer.pending().is_none() {
@@ -288,7 +274,7 @@ pub fn tell_command(state_path: &Path, returns_text: &str) -> Result<Report> {
     lines.push_str(&serde_json::to_string(&told_record(&report))?);
     lines.push('\n');
     crate::io::print_line(&serde_json::to_string_pretty(&report)?)?;
-    save(&state, state_path)?;
+    save(&state, state_path, lock)?;
     Journal::open(state_path)
         .and_then(|mut j| j.append_lines(&lines))
         .with_context(|| {

@@ -232,7 +232,7 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
     // Everything that does not need the state is checked before its lock is taken.
     let config = method.config()?;
     let path = flags.path()?;
-    let _lock = crate::lock::acquire(&path, flags.wait)?;
+    let lock = crate::lock::acquire(&path, flags.wait)?;
     if std::fs::symlink_metadata(&path).is_ok() {
         if !force {
             bail!(
@@ -259,7 +259,7 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
             old.display()
         );
     }
-    crate::protocol::save(&s, &path)
+    crate::protocol::save(&s, &path, &lock)
 }
 
 /// `ephe ask`: prints the pending candidates (drawing them first if needed). The state file
@@ -272,7 +272,7 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
 /// a closed stdout; a record of the ask that cannot be written ([`AskRecord::write`]).
 pub fn ask(flags: &StateFlags) -> Result<()> {
     use ephe::Optimizer;
-    let (path, _lock) = flags.lock_existing()?;
+    let (path, lock) = flags.lock_existing()?;
     let (s, bytes) = crate::protocol::load_with_bytes(&path)?;
     let generation = s.optimizer.generation();
     // Asked before: the same candidates, from the record (a draw on another kind of CPU
@@ -286,7 +286,7 @@ pub fn ask(flags: &StateFlags) -> Result<()> {
         if !had_pending {
             // Restarts: the candidates go into the state, unsynced (an ask again draws
             // them again from the state before, bit for bit on this machine).
-            crate::protocol::save_redrawable(&s, &path)?;
+            crate::protocol::save_redrawable(&s, &path, &lock)?;
         }
         return Ok(());
     }
@@ -314,8 +314,8 @@ pub fn tell(flags: &StateFlags, returns: &Path) -> Result<()> {
         read_file_bounded(returns, MAX_INPUT_BYTES)
             .with_context(|| format!("reading the returns from {}", returns.display()))?
     };
-    let (path, _lock) = flags.lock_existing()?;
-    tell_command(&path, &text).map(drop)
+    let (path, lock) = flags.lock_existing()?;
+    tell_command(&path, &lock, &text).map(drop)
 }
 
 /// `ephe status`.
@@ -430,7 +430,7 @@ pub fn drive_command(flags: &DriveFlags) -> Result<()> {
     if exists {
         existing_state(&path)?;
     }
-    let _lock = crate::lock::acquire(&path, flags.wait)?;
+    let lock = crate::lock::acquire(&path, flags.wait)?;
     // Checked again under the lock: with --wait, another drive may have created it.
     if !exists && std::fs::symlink_metadata(&path).is_ok() {
         bail!(
@@ -456,5 +456,5 @@ pub fn drive_command(flags: &DriveFlags) -> Result<()> {
     } else {
         None
     };
-    drive(&path, state, &options)
+    drive(&path, &lock, state, &options)
 }

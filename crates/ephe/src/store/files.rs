@@ -71,6 +71,18 @@ pub fn write_atomically_with(
     durable: bool,
     fill: impl FnOnce(&mut dyn Write) -> Result<()>,
 ) -> Result<()> {
+    write_atomically_keeping(path, durable, fill, false)
+}
+
+/// [`write_atomically_with`]; with `keep_spare`, the file replaced is kept as the spare of
+/// [`replace_state_with`] (a hard link made before the rename, where the file has one link
+/// and no spare exists; removed again if the rename fails).
+fn write_atomically_keeping(
+    path: &Path,
+    durable: bool,
+    fill: impl FnOnce(&mut dyn Write) -> Result<()>,
+    keep_spare: bool,
+) -> Result<()> {
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -116,13 +128,152 @@ pub fn write_atomically_with(
         })
         .map_err(|e| io_error(format!("writing {}", path.display()), e))?;
     drop(out);
+    let spare = keep_spare.then(|| keep_as_spare(path)).flatten();
     tmp.persist(path).map_err(|e| {
+        if let Some(spare) = &spare {
+            let _ = std::fs::remove_file(spare);
+        }
         io_error(
             format!("renaming the temporary file to {}", path.display()),
             e.error,
         )
     })?;
     Ok(())
+}
+
+/// Links the state file `path` as its spare, when it is a plain file of one link and the
+/// spare's name is free: the spare's path then, else None (nothing was made).
+fn keep_as_spare(path: &Path) -> Option<PathBuf> {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        use std::os::unix::fs::MetadataExt;
+        let meta = std::fs::symlink_metadata(path).ok()?;
+        if !meta.is_file() || meta.nlink() != 1 {
+            return None;
+        }
+        let spare = spare_path(path);
+        std::fs::hard_link(path, &spare).ok()?;
+        Some(spare)
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    {
+        let _ = path;
+        None
+    }
+}
+
+/// The marker of a state file's spare: `.<name>.ephe-spare` beside `<name>`.
+const SPARE_MARKER: &str = ".ephe-spare";
+
+/// The spare of the state file `path` (see [`replace_state_with`]).
+pub fn spare_path(path: &Path) -> PathBuf {
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    path.with_file_name(format!(".{name}{SPARE_MARKER}"))
+}
+
+/// Replaces the state file `path`, whose lock the caller holds, as atomically as
+/// [`write_atomically_with`], by writing over its spare and exchanging the two.
+///
+/// The spare, `.<name>.ephe-spare` beside the state, is the state's previous file: the
+/// next state is written over it in place (its blocks already allocated), synced when
+/// `durable`, given the state's mode, and swapped with the state in one atomic step
+/// (Linux's `renameat2(RENAME_EXCHANGE)`), so that the file replaced becomes the spare.
+/// Nothing is allocated, freed or discarded on the disk: on ext4 mounted with `discard` a
+/// megabyte's replacement costs 1.4 ms instead of 3.4 (the rename over a file alone 0.9:
+/// it frees and discards the old file's blocks; docs/PERFORMANCE.md). The first write of
+/// a state (no spare yet) is [`write_atomically_with`]'s, which keeps the replaced file as
+/// the spare (a hard link made before the rename).
+///
+/// Where this cannot be done it falls back to [`write_atomically_with`]: another system
+/// than Linux with glibc, a file system without the exchange, a lock of another path, a
+/// spare that is not a plain file of one link (a link, a directory, a file hard-linked
+/// elsewhere: never written), a state hard-linked elsewhere (never made a spare).
+///
+/// A reader that opened the state before a save reads a whole file as before as long as
+/// it finishes before the save after next (which writes over that file);
+/// [`read_file_bytes_bounded`] checks that the file did not change while it read it.
+///
+/// # Errors
+/// As [`write_atomically_with`]; `path` is then unchanged (the spare may hold part of the
+/// state that was being written).
+pub fn replace_state_with(
+    path: &Path,
+    lock: &StateLock,
+    durable: bool,
+    fill: impl FnOnce(&mut dyn Write) -> Result<()>,
+) -> Result<()> {
+    if lock.state != path {
+        return write_atomically_with(path, durable, fill);
+    }
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    if let Some(spare) = open_spare(path) {
+        return write_over_spare(path, spare, durable, fill);
+    }
+    write_atomically_keeping(path, durable, fill, true)
+}
+
+/// The spare of `path` opened for writing, when it is a plain file of one link owned by
+/// this user (`O_NOFOLLOW`: a symbolic link in its place is not followed).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn open_spare(path: &Path) -> Option<File> {
+    use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
+    let file = OpenOptions::new()
+        .write(true)
+        .custom_flags(nix::libc::O_NOFOLLOW | nix::libc::O_NONBLOCK)
+        .open(spare_path(path))
+        .ok()?;
+    let meta = file.metadata().ok()?;
+    let own = std::fs::metadata(path).ok()?;
+    (meta.is_file() && meta.nlink() == 1 && meta.uid() == own.uid()).then_some(file)
+}
+
+/// [`replace_state_with`] with the spare opened: written over, cut to length, synced,
+/// given the state's mode, then exchanged with the state (or renamed over it where the
+/// exchange is refused).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn write_over_spare(
+    path: &Path,
+    spare: File,
+    durable: bool,
+    fill: impl FnOnce(&mut dyn Write) -> Result<()>,
+) -> Result<()> {
+    use nix::fcntl::{AT_FDCWD, RenameFlags, renameat2};
+    use std::os::unix::fs::PermissionsExt;
+    let writing = |e| io_error(format!("writing {}", path.display()), e);
+    let spare_name = spare_path(path);
+    let mut out = std::io::BufWriter::with_capacity(1 << 16, &spare);
+    fill(&mut out)?;
+    let len = out.stream_position().map_err(writing)?;
+    out.flush().map_err(writing)?;
+    drop(out);
+    spare.set_len(len).map_err(writing)?;
+    if let Ok(meta) = std::fs::metadata(path) {
+        let mode = meta.permissions().mode() & 0o7777;
+        spare
+            .set_permissions(std::fs::Permissions::from_mode(mode))
+            .map_err(|e| io_error(format!("setting permissions of {}", path.display()), e))?;
+    }
+    if durable {
+        spare.sync_all().map_err(writing)?;
+    }
+    drop(spare);
+    match renameat2(
+        AT_FDCWD,
+        &spare_name,
+        AT_FDCWD,
+        path,
+        RenameFlags::RENAME_EXCHANGE,
+    ) {
+        Ok(()) => Ok(()),
+        // No state to exchange with (moved away), or a file system without the exchange:
+        // the spare replaces the state as a temporary file would.
+        Err(_) => std::fs::rename(&spare_name, path).map_err(|e| {
+            io_error(
+                format!("renaming {} to {}", spare_name.display(), path.display()),
+                e,
+            )
+        }),
+    }
 }
 
 /// Removes the temporary files of earlier writes of `name` in `dir` whose writing process
@@ -246,13 +397,42 @@ pub fn read_file_bounded(path: &Path, limit: u64) -> Result<String> {
 /// Reads a file of at most `limit` bytes, text or not (a state file, JSON or CBOR: see
 /// [`crate::state::State::from_bytes`]).
 ///
+/// A regular file is read again when it changed while it was read (its length, its
+/// modification or its status change time differ after the read): a state's spare is
+/// written over in place (see [`replace_state_with`]), so a reader that holds no lock and
+/// lags two saves behind would otherwise read parts of two states.
+///
 /// # Errors
-/// As [`read_file_bounded`], but for the UTF-8 check.
+/// As [`read_file_bounded`], but for the UTF-8 check; a file that changed during each of
+/// three reads.
 pub fn read_file_bytes_bounded(path: &Path, limit: u64) -> Result<Vec<u8>> {
     let what = path.display().to_string();
-    let file = File::open(path).map_err(|e| io_error(format!("opening {what}"), e))?;
-    let expected = file.metadata().map(|m| m.len()).unwrap_or(0);
-    read_bytes_sized(file, limit, &what, expected)
+    for _ in 0..3 {
+        let file = File::open(path).map_err(|e| io_error(format!("opening {what}"), e))?;
+        let before = file.metadata().ok();
+        let expected = before.as_ref().map_or(0, std::fs::Metadata::len);
+        let bytes = read_bytes_sized(&file, limit, &what, expected)?;
+        match (before, file.metadata()) {
+            (Some(before), Ok(after)) if before.is_file() && !same_version(&before, &after) => {}
+            _ => return Ok(bytes),
+        }
+    }
+    Err(file_error(format!(
+        "{what} changed while it was read, three times over; is another program writing it in place?"
+    )))
+}
+
+/// Whether two looks at one open file saw the same contents: the same length, modification
+/// time and (on Unix) status change time.
+fn same_version(a: &std::fs::Metadata, b: &std::fs::Metadata) -> bool {
+    #[cfg(unix)]
+    let same_ctime = {
+        use std::os::unix::fs::MetadataExt;
+        (a.ctime(), a.ctime_nsec()) == (b.ctime(), b.ctime_nsec())
+    };
+    #[cfg(not(unix))]
+    let same_ctime = true;
+    a.len() == b.len() && a.modified().ok() == b.modified().ok() && same_ctime
 }
 
 /// The lock file beside a state file.
@@ -266,6 +446,8 @@ pub fn lock_path(state: &Path) -> PathBuf {
 #[derive(Debug)]
 pub struct StateLock {
     file: File,
+    /// The state file it locks (as given to [`StateLock::acquire`]).
+    state: PathBuf,
 }
 
 impl StateLock {
@@ -311,7 +493,10 @@ impl StateLock {
             .and_then(|()| file.rewind())
             .and_then(|()| write!(file, "{}", std::process::id()))
             .and_then(|()| file.flush());
-        Ok(StateLock { file })
+        Ok(StateLock {
+            file,
+            state: state.to_path_buf(),
+        })
     }
 
     /// Like [`acquire`](StateLock::acquire) for a process that only reads: where the lock

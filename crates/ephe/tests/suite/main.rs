@@ -24,5 +24,6 @@ mod robustness;
 mod runner;
 mod send_sync;
 mod shell;
+mod state_spare;
 mod step_size;
 mod update_rules;
