@@ -31,6 +31,14 @@ const RESERVE_PER_STATE_BYTE: u64 = 4;
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 const MAX_HEAP_BLOCK: usize = 32 << 20;
 
+/// [`prepare_for_state`] for the state file at `path` as it is now (a file that changes
+/// before it is read only makes the preparation fit less well). For the short commands
+/// (`ask`, `tell`, `status`) only: a long one (`drive`) keeps the allocator's defaults,
+/// which return freed memory to the system.
+pub fn prepare_for_state_file(path: &std::path::Path) {
+    prepare_for_state(std::fs::metadata(path).map_or(0, |m| m.len()));
+}
+
 /// Prepares the heap for reading a state file of `bytes` bytes (once per process; later
 /// calls do nothing).
 ///
@@ -43,25 +51,28 @@ const MAX_HEAP_BLOCK: usize = 32 << 20;
 pub fn prepare_for_state(bytes: u64) {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
-        if bytes < LARGE_STATE_BYTES || !huge_pages_for_heap(bytes * RESERVE_PER_STATE_BYTE) {
+        let reserve = bytes.saturating_mul(RESERVE_PER_STATE_BYTE);
+        if bytes < LARGE_STATE_BYTES || !huge_pages_for_heap(reserve) {
             // black_box: an allocation freed unused may otherwise be removed.
             drop(std::hint::black_box(Vec::<u8>::with_capacity(8 << 20)));
         }
     });
 }
 
-/// Reserves `reserve` bytes (at most 32 MB) at the top of glibc's heap and advises the huge
-/// pages within them; false where this cannot be done (then nothing was changed).
+/// Reserves `reserve` bytes (at most 28 MB) at the top of glibc's heap and advises the huge
+/// pages within them; false where glibc refuses the thresholds (then the ones it took
+/// stay: both only keep large blocks in the heap).
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 #[allow(unsafe_code)]
 fn huge_pages_for_heap(reserve: u64) -> bool {
+    // The block below is the reserve and two huge pages (the stretch up to the first
+    // boundary, and the padding after it): within the heap's largest block.
     let reserve = usize::try_from(reserve)
         .unwrap_or(MAX_HEAP_BLOCK)
-        .clamp(2 * HUGE_PAGE, MAX_HEAP_BLOCK);
-    // SAFETY: mallopt sets the allocator's parameters and touches no memory; this runs on
-    // the main thread before any other allocating thread exists (a short command's state
-    // is read first). Each call returns 0 when glibc refuses the value, which is then left
-    // as it was.
+        .clamp(2 * HUGE_PAGE, MAX_HEAP_BLOCK - 2 * HUGE_PAGE);
+    // SAFETY: mallopt sets the allocator's parameters and touches no memory; glibc takes
+    // its own lock for it, so another thread's allocations (a test harness's) are safe.
+    // Each call returns 0 when glibc refuses the value, which is then left as it was.
     let set = unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, MAX_HEAP_BLOCK as libc::c_int) == 1
             && libc::mallopt(libc::M_TRIM_THRESHOLD, (2 * MAX_HEAP_BLOCK) as libc::c_int) == 1
@@ -72,19 +83,21 @@ fn huge_pages_for_heap(reserve: u64) -> bool {
     // A block of `reserve` bytes and a huge page more, freed untouched: it stays at the top
     // of the heap (below the trim threshold), where the command's next blocks are carved
     // from.
-    let block = std::hint::black_box(Vec::<u8>::with_capacity(reserve + HUGE_PAGE));
+    let block = std::hint::black_box(Vec::<u8>::with_capacity(reserve + 2 * HUGE_PAGE));
     let start = block.as_ptr() as usize;
     drop(block);
-    let first = start.next_multiple_of(HUGE_PAGE);
-    let end = (start + reserve + HUGE_PAGE) / HUGE_PAGE * HUGE_PAGE;
-    // The stretch below the first huge page boundary is taken by a block that is never
-    // touched nor freed (address space only, less than 2 MB), so that the blocks that
-    // follow start at the boundary (a huge page cannot straddle it).
-    if first - start > 64 {
-        std::mem::forget(std::hint::black_box(Vec::<u8>::with_capacity(
-            first - start - 32,
-        )));
+    // The stretch below a huge page boundary is taken by a block that is never touched
+    // nor freed (address space only, at most 2 MB), so that the blocks that follow start at
+    // the boundary (a huge page cannot straddle it), and always at the same offset from it
+    // whatever the heap's randomised start: a block's alignment never depends on it.
+    let mut first = start.next_multiple_of(HUGE_PAGE);
+    if first - start < 4096 {
+        first += HUGE_PAGE;
     }
+    std::mem::forget(std::hint::black_box(Vec::<u8>::with_capacity(
+        first - start - 32,
+    )));
+    let end = (start + reserve + 2 * HUGE_PAGE) / HUGE_PAGE * HUGE_PAGE;
     if end > first {
         // SAFETY: MADV_HUGEPAGE is advice on how the range's pages are backed; it never
         // changes memory's contents or mappings, and the range lies within the heap block

@@ -222,7 +222,8 @@ extern "C" fn record_closed_stdout() {
     STDOUT_CLOSED_AT_START.store(closed, std::sync::atomic::Ordering::Relaxed);
 }
 
-/// The one unsafe item of the workspace: a constructor in `.init_array`, which the C
+/// One of the two audited unsafe items of the workspace (the other is `heap.rs`'s
+/// allocator advice): a constructor in `.init_array`, which the C
 /// runtime calls before `main` (and so before Rust's runtime replaces a closed fd 1).
 #[cfg(target_os = "linux")]
 #[allow(unsafe_code)]

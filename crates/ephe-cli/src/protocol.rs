@@ -33,9 +33,6 @@ pub fn load(path: &Path) -> Result<State> {
 /// # Errors
 /// As [`load`].
 pub fn load_with_bytes(path: &Path) -> Result<(State, Vec<u8>)> {
-    // The size as the file is now (a file that changes before it is read only makes the
-    // preparation fit less well).
-    crate::heap::prepare_for_state(std::fs::metadata(path).map_or(0, |m| m.len()));
     let bytes = ephe::files::read_file_bytes_bounded(path, MAX_STATE_BYTES)
         .with_context(|| format!("reading the state file {}", path.display()))?;
     let state = State::from_bytes(&bytes)
@@ -219,6 +216,12 @@ pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
         std::fs::rename(state, &target)
             .with_context(|| format!("keeping the old state as {}", target.display()))?;
     }
+    // The spare is scratch (ephe::files::replace_state_with): removed with the run it
+    // belonged to, so that the new run's first save makes its own.
+    let spare = ephe::files::spare_path(state);
+    if std::fs::symlink_metadata(&spare).is_ok_and(|m| m.is_file()) {
+        let _ = std::fs::remove_file(&spare);
+    }
     // An ask in progress goes with its state; left behind, it would only be refused (its
     // candidates are not the new state's), so a failure to move it is not an error.
     let record = AskRecord::path(state);
@@ -247,6 +250,7 @@ pub fn set_aside(state: &Path) -> Result<Option<PathBuf>> {
 /// a journal that cannot be opened or appended to (the message says the generation was
 /// told and saved).
 pub fn tell_command(state_path: &Path, lock: &StateLock, returns_text: &str) -> Result<Report> {
+    crate::heap::prepare_for_state_file(state_path);
     let (mut state, bytes) = load_with_bytes(state_path)?;
     let generation = state.optimizer.generation();
     if state.optimizer.pending().is_none() {

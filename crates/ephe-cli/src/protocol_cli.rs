@@ -273,6 +273,7 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
 pub fn ask(flags: &StateFlags) -> Result<()> {
     use ephe::Optimizer;
     let (path, lock) = flags.lock_existing()?;
+    crate::heap::prepare_for_state_file(&path);
     let (s, bytes) = crate::protocol::load_with_bytes(&path)?;
     let generation = s.optimizer.generation();
     // Asked before: the same candidates, from the record (a draw on another kind of CPU
@@ -330,6 +331,7 @@ pub fn show_status(flags: &StateFlags) -> Result<()> {
     existing_state(&path)?;
     let _lock = crate::lock::acquire_for_reading(&path, flags.wait)?;
     // An ask in progress shows as pending, whether the state or its record holds it.
+    crate::heap::prepare_for_state_file(&path);
     let (s, bytes) = crate::protocol::load_with_bytes(&path)?;
     let s = ephe::asked::restore(s, &bytes, &path);
     print_line(&serde_json::to_string_pretty(&status(&s))?)

@@ -181,16 +181,82 @@ pub(crate) fn to_python<'py, T: serde::Serialize>(
 /// with `best` the dict of a `Best`'s fields (`value`, `params`, `generation`, `candidate`):
 /// `Report._from_dict` adopts both as the objects' attribute dicts, without copying a key.
 pub(crate) fn report_dict<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'py, PyDict>> {
-    use pyo3::intern;
     let best = PyDict::new(py);
+    fill_best(&best, r)?;
+    let d = PyDict::new(py);
+    fill_report(&d, r, best.into_any())?;
+    Ok(d)
+}
+
+/// The Python `ephe.Report` of a tell (its `best` an `ephe.Best`), made here: each object
+/// made by `object.__new__` and its fields set in its attribute dict, as `Report._from_dict`
+/// does, without the Python frames that cost 1.4 us of every tell (a frozen dataclass's
+/// `__init__` costs more: it sets each field through `object.__setattr__`).
+pub(crate) fn report_object<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'py, PyAny>> {
+    let classes = report_classes(py)?;
+    let best = instance_of(py, classes, &classes.best, |d| fill_best(d, r))?;
+    instance_of(py, classes, &classes.report, |d| fill_report(d, r, best))
+}
+
+/// `object.__new__` and the classes of a report, looked up once.
+struct ReportClasses {
+    object_new: Py<PyAny>,
+    report: Py<PyAny>,
+    best: Py<PyAny>,
+}
+
+static REPORT_CLASSES: pyo3::sync::PyOnceLock<ReportClasses> = pyo3::sync::PyOnceLock::new();
+
+fn report_classes(py: Python<'_>) -> PyResult<&ReportClasses> {
+    REPORT_CLASSES.get_or_try_init(py, || {
+        let optimizers = py.import("ephe._optimizers")?;
+        Ok(ReportClasses {
+            object_new: py
+                .import("builtins")?
+                .getattr("object")?
+                .getattr("__new__")?
+                .unbind(),
+            report: optimizers.getattr("Report")?.unbind(),
+            best: optimizers.getattr("Best")?.unbind(),
+        })
+    })
+}
+
+/// A new instance of `class` (`object.__new__`, no `__init__`) whose attribute dict `fill`
+/// fills.
+fn instance_of<'py>(
+    py: Python<'py>,
+    classes: &ReportClasses,
+    class: &Py<PyAny>,
+    fill: impl FnOnce(&Bound<'py, PyDict>) -> PyResult<()>,
+) -> PyResult<Bound<'py, PyAny>> {
+    use pyo3::intern;
+    let object = classes.object_new.bind(py).call1((class.bind(py),))?;
+    let fields = object
+        .getattr(intern!(py, "__dict__"))?
+        .cast_into::<PyDict>()
+        .map_err(PyErr::from)?;
+    fill(&fields)?;
+    Ok(object)
+}
+
+/// The fields of the `Best` of a report.
+fn fill_best(best: &Bound<'_, PyDict>, r: &Report) -> PyResult<()> {
+    use pyo3::intern;
+    let py = best.py();
     best.set_item(intern!(py, "value"), r.returns.max)?;
     best.set_item(
         intern!(py, "params"),
         PyArray1::from_slice(py, &r.best_candidate),
     )?;
     best.set_item(intern!(py, "generation"), r.generation)?;
-    best.set_item(intern!(py, "candidate"), r.returns.best)?;
-    let d = PyDict::new(py);
+    best.set_item(intern!(py, "candidate"), r.returns.best)
+}
+
+/// The fields of a `Report`, `best` its `Best` (a dict or the object).
+fn fill_report<'py>(d: &Bound<'py, PyDict>, r: &Report, best: Bound<'py, PyAny>) -> PyResult<()> {
+    use pyo3::intern;
+    let py = d.py();
     d.set_item(intern!(py, "generation"), r.generation)?;
     d.set_item(intern!(py, "mean_return"), r.returns.mean)?;
     d.set_item(intern!(py, "max_return"), r.returns.max)?;
@@ -201,8 +267,7 @@ pub(crate) fn report_dict<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'p
         Some(s) => d.set_item(intern!(py, "std"), PyArray1::from_slice(py, s))?,
         None => d.set_item(intern!(py, "std"), py.None())?,
     }
-    d.set_item(intern!(py, "details"), to_python(py, &r.details)?)?;
-    Ok(d)
+    d.set_item(intern!(py, "details"), to_python(py, &r.details)?)
 }
 
 /// Whether an ask or a tell of `optimizer` is long enough to be run without the GIL (so that
@@ -400,12 +465,12 @@ impl PyState {
     }
 
     /// Tells the returns (a contiguous float64 array, one per candidate in the order of
-    /// `ask`) and returns the report as a dict. A rejected tell changes nothing.
+    /// `ask`) and returns the `ephe.Report`. A rejected tell changes nothing.
     fn tell<'py>(
         &mut self,
         py: Python<'py>,
         returns: &Bound<'py, PyArray1<f64>>,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    ) -> PyResult<Bound<'py, PyAny>> {
         // A copy (of a strided array too), so the update can run without the GIL while
         // Python code may run, and without a borrow of the array to register and release.
         let returns = returns
@@ -418,7 +483,7 @@ impl PyState {
             inner.tell_recorded(&returns)
         }
         .map_err(error)?;
-        report_dict(py, report)
+        report_object(py, report)
     }
 
     /// The episode seed of candidate `id` of `generation` at attempt `attempt` (0 first; an

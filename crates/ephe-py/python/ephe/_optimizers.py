@@ -160,7 +160,7 @@ class Optimizer:
                 string or other non-number, or a return the method cannot use (EPHE with
                 raw weights needs positive returns). The optimizer is then unchanged.
         """
-        return Report._from_dict(self._state.tell(float_vector(returns, "the returns")))
+        return self._state.tell(float_vector(returns, "the returns"))
 
     def episode_seed(
         self, candidate: int, *, attempt: int = 0, generation: int | None = None

@@ -175,70 +175,110 @@ pub fn spare_path(path: &Path) -> PathBuf {
 /// [`write_atomically_with`], by writing over its spare and exchanging the two.
 ///
 /// The spare, `.<name>.ephe-spare` beside the state, is the state's previous file: the
-/// next state is written over it in place (its blocks already allocated), synced when
-/// `durable`, given the state's mode, and swapped with the state in one atomic step
-/// (Linux's `renameat2(RENAME_EXCHANGE)`), so that the file replaced becomes the spare.
-/// Nothing is allocated, freed or discarded on the disk: on ext4 mounted with `discard` a
-/// megabyte's replacement costs 1.4 ms instead of 3.4 (the rename over a file alone 0.9:
-/// it frees and discards the old file's blocks; docs/PERFORMANCE.md). The first write of
-/// a state (no spare yet) is [`write_atomically_with`]'s, which keeps the replaced file as
-/// the spare (a hard link made before the rename).
+/// next state is written over it in place (its blocks already allocated), synced, and
+/// swapped with the state in one atomic step (Linux's `renameat2(RENAME_EXCHANGE)`), so
+/// that the file replaced becomes the spare. No new file is made and none is deleted: on
+/// ext4 mounted with `discard` a megabyte's replacement costs 1.4 ms instead of 3.4 (a
+/// rename over a file frees and discards the old file's blocks; docs/PERFORMANCE.md). The
+/// first write of a state (no spare yet) is [`write_atomically_with`]'s, which keeps the
+/// replaced file as the spare (a hard link made before the rename). The spare is scratch:
+/// it holds an older state, or part of one after a save that failed, and is never read.
 ///
-/// Where this cannot be done it falls back to [`write_atomically_with`]: another system
-/// than Linux with glibc, a file system without the exchange, a lock of another path, a
-/// spare that is not a plain file of one link (a link, a directory, a file hard-linked
-/// elsewhere: never written), a state hard-linked elsewhere (never made a spare).
+/// [`write_atomically_with`] is used instead (and no spare kept) without `durable` (data
+/// written over old blocks is not ordered before the exchange by the file system, as a new
+/// file's is before a rename), on systems other than Linux with glibc, on a file system
+/// without the exchange, for a lock of another path, and when the spare is not a plain file
+/// of one link with the state's owner, group and mode (a link, a directory, a file
+/// hard-linked elsewhere: never written; a spare of a mode the state no longer has, after
+/// a `chmod`, is removed, and the file replaced then is not kept, so that no file that was
+/// ever readable under the old mode receives a later state). A state hard-linked elsewhere
+/// is never made a spare.
 ///
-/// A reader that opened the state before a save reads a whole file as before as long as
-/// it finishes before the save after next (which writes over that file);
-/// [`read_file_bytes_bounded`] checks that the file did not change while it read it.
+/// The spare is written under an exclusive `flock` of its own, and a reader of
+/// [`read_file_bytes_bounded`] holds a shared one on the file it reads: a spare being read
+/// (a reader that opened the state before the last save and is still reading) is not
+/// written; the save then takes the temporary file's way.
 ///
 /// # Errors
-/// As [`write_atomically_with`]; `path` is then unchanged (the spare may hold part of the
-/// state that was being written).
+/// As [`write_atomically_with`]; `path` is then unchanged.
 pub fn replace_state_with(
     path: &Path,
     lock: &StateLock,
     durable: bool,
     fill: impl FnOnce(&mut dyn Write) -> Result<()>,
 ) -> Result<()> {
-    if lock.state != path {
+    if lock.state != path || !durable {
         return write_atomically_with(path, durable, fill);
     }
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    if let Some(spare) = open_spare(path) {
-        return write_over_spare(path, spare, durable, fill);
+    match open_spare(path) {
+        Spare::Usable(spare) => return write_over_spare(path, spare, fill),
+        Spare::Busy => return write_atomically_keeping(path, durable, fill, false),
+        Spare::Stale => {
+            let _ = std::fs::remove_file(spare_path(path));
+            return write_atomically_keeping(path, durable, fill, false);
+        }
+        Spare::Missing => {}
     }
     write_atomically_keeping(path, durable, fill, true)
 }
 
-/// The spare of `path` opened for writing, when it is a plain file of one link owned by
-/// this user (`O_NOFOLLOW`: a symbolic link in its place is not followed).
+/// What stands in a state's spare's place.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
-fn open_spare(path: &Path) -> Option<File> {
-    use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
-    let file = OpenOptions::new()
-        .write(true)
-        .custom_flags(nix::libc::O_NOFOLLOW | nix::libc::O_NONBLOCK)
-        .open(spare_path(path))
-        .ok()?;
-    let meta = file.metadata().ok()?;
-    let own = std::fs::metadata(path).ok()?;
-    (meta.is_file() && meta.nlink() == 1 && meta.uid() == own.uid()).then_some(file)
+enum Spare {
+    /// Nothing (or nothing ephe would ever write or remove): a spare may be kept.
+    Missing,
+    /// The spare, opened for writing and locked exclusively.
+    Usable(File),
+    /// The spare, locked by a reader: written neither over nor away this time.
+    Busy,
+    /// A spare of another mode, owner or group than the state's: to be removed.
+    Stale,
 }
 
-/// [`replace_state_with`] with the spare opened: written over, cut to length, synced,
-/// given the state's mode, then exchanged with the state (or renamed over it where the
-/// exchange is refused).
+/// The spare of `path` when it is a plain file of one link with the state's owner, group
+/// and mode, opened for writing (`O_NOFOLLOW`, and only after its type was read without
+/// following a link; the file opened must be the one looked at) and locked exclusively.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn open_spare(path: &Path) -> Spare {
+    use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
+    let name = spare_path(path);
+    let (Ok(seen), Ok(state)) = (std::fs::symlink_metadata(&name), std::fs::metadata(path)) else {
+        return Spare::Missing;
+    };
+    if !seen.is_file() || seen.nlink() != 1 {
+        return Spare::Missing;
+    }
+    if (seen.uid(), seen.gid(), seen.mode()) != (state.uid(), state.gid(), state.mode()) {
+        return Spare::Stale;
+    }
+    let Ok(file) = OpenOptions::new()
+        .write(true)
+        .custom_flags(nix::libc::O_NOFOLLOW | nix::libc::O_NONBLOCK)
+        .open(&name)
+    else {
+        return Spare::Missing;
+    };
+    match file.metadata() {
+        Ok(m) if (m.dev(), m.ino(), m.nlink()) == (seen.dev(), seen.ino(), 1) => {}
+        _ => return Spare::Missing,
+    }
+    match file.try_lock() {
+        Ok(()) => Spare::Usable(file),
+        Err(_) => Spare::Busy,
+    }
+}
+
+/// [`replace_state_with`] with the spare opened and locked: written over, cut to length,
+/// synced, then exchanged with the state (or renamed over it where the exchange is
+/// refused: no state to exchange with, a file system without the exchange).
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 fn write_over_spare(
     path: &Path,
     spare: File,
-    durable: bool,
     fill: impl FnOnce(&mut dyn Write) -> Result<()>,
 ) -> Result<()> {
     use nix::fcntl::{AT_FDCWD, RenameFlags, renameat2};
-    use std::os::unix::fs::PermissionsExt;
     let writing = |e| io_error(format!("writing {}", path.display()), e);
     let spare_name = spare_path(path);
     let mut out = std::io::BufWriter::with_capacity(1 << 16, &spare);
@@ -247,33 +287,27 @@ fn write_over_spare(
     out.flush().map_err(writing)?;
     drop(out);
     spare.set_len(len).map_err(writing)?;
-    if let Ok(meta) = std::fs::metadata(path) {
-        let mode = meta.permissions().mode() & 0o7777;
-        spare
-            .set_permissions(std::fs::Permissions::from_mode(mode))
-            .map_err(|e| io_error(format!("setting permissions of {}", path.display()), e))?;
-    }
-    if durable {
-        spare.sync_all().map_err(writing)?;
-    }
-    drop(spare);
-    match renameat2(
+    spare.sync_all().map_err(writing)?;
+    // The exclusive lock is held through the exchange: a reader that opened the spare's
+    // name meanwhile waits, then finds its file is the state.
+    let swapped = renameat2(
         AT_FDCWD,
         &spare_name,
         AT_FDCWD,
         path,
         RenameFlags::RENAME_EXCHANGE,
-    ) {
+    );
+    let result = match swapped {
         Ok(()) => Ok(()),
-        // No state to exchange with (moved away), or a file system without the exchange:
-        // the spare replaces the state as a temporary file would.
         Err(_) => std::fs::rename(&spare_name, path).map_err(|e| {
             io_error(
                 format!("renaming {} to {}", spare_name.display(), path.display()),
                 e,
             )
         }),
-    }
+    };
+    drop(spare);
+    result
 }
 
 /// Removes the temporary files of earlier writes of `name` in `dir` whose writing process
@@ -397,42 +431,51 @@ pub fn read_file_bounded(path: &Path, limit: u64) -> Result<String> {
 /// Reads a file of at most `limit` bytes, text or not (a state file, JSON or CBOR: see
 /// [`crate::state::State::from_bytes`]).
 ///
-/// A regular file is read again when it changed while it was read (its length, its
-/// modification or its status change time differ after the read): a state's spare is
-/// written over in place (see [`replace_state_with`]), so a reader that holds no lock and
-/// lags two saves behind would otherwise read parts of two states.
+/// On Linux the file is read under a shared `flock` of its own, taken after it is opened
+/// and held to the end of the read, and a file that is no longer the one at `path` once
+/// locked is opened again: a state's spare is written over in place under an exclusive
+/// one (see [`replace_state_with`]), so the file read is a whole state, whatever the saves
+/// meanwhile. Where the lock cannot be taken (a file system without `flock`) the file is
+/// read as it is.
 ///
 /// # Errors
-/// As [`read_file_bounded`], but for the UTF-8 check; a file that changed during each of
-/// three reads.
+/// As [`read_file_bounded`], but for the UTF-8 check; a file replaced each time it was
+/// opened, eight times over.
 pub fn read_file_bytes_bounded(path: &Path, limit: u64) -> Result<Vec<u8>> {
     let what = path.display().to_string();
-    for _ in 0..3 {
+    for _ in 0..8 {
         let file = File::open(path).map_err(|e| io_error(format!("opening {what}"), e))?;
-        let before = file.metadata().ok();
-        let expected = before.as_ref().map_or(0, std::fs::Metadata::len);
-        let bytes = read_bytes_sized(&file, limit, &what, expected)?;
-        match (before, file.metadata()) {
-            (Some(before), Ok(after)) if before.is_file() && !same_version(&before, &after) => {}
-            _ => return Ok(bytes),
+        if !locked_as_named(&file, path) {
+            continue;
         }
+        let expected = file.metadata().map_or(0, |m| m.len());
+        return read_bytes_sized(&file, limit, &what, expected);
     }
     Err(file_error(format!(
-        "{what} changed while it was read, three times over; is another program writing it in place?"
+        "{what} was replaced each time it was opened, eight times over; is another program replacing it in a loop?"
     )))
 }
 
-/// Whether two looks at one open file saw the same contents: the same length, modification
-/// time and (on Unix) status change time.
-fn same_version(a: &std::fs::Metadata, b: &std::fs::Metadata) -> bool {
-    #[cfg(unix)]
-    let same_ctime = {
+/// Takes a shared lock on `file`, opened from `path`, and says whether it is still the file
+/// at `path` (true where the lock or the check cannot be made: a reader then reads what it
+/// opened, as before spares existed).
+fn locked_as_named(file: &File, path: &Path) -> bool {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
         use std::os::unix::fs::MetadataExt;
-        (a.ctime(), a.ctime_nsec()) == (b.ctime(), b.ctime_nsec())
-    };
-    #[cfg(not(unix))]
-    let same_ctime = true;
-    a.len() == b.len() && a.modified().ok() == b.modified().ok() && same_ctime
+        let Ok(meta) = file.metadata() else {
+            return true;
+        };
+        if !meta.is_file() || file.lock_shared().is_err() {
+            return true;
+        }
+        std::fs::metadata(path).is_ok_and(|now| (now.dev(), now.ino()) == (meta.dev(), meta.ino()))
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    {
+        let _ = (file, path);
+        true
+    }
 }
 
 /// The lock file beside a state file.

@@ -136,3 +136,112 @@ fn a_lock_of_another_state_makes_no_spare() {
     }
     assert!(!spare_path(&path).exists());
 }
+
+#[test]
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn after_a_chmod_no_file_of_the_old_mode_receives_a_later_state() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.json");
+    let spare = spare_path(&path);
+    let lock = StateLock::acquire(&path, false).unwrap();
+    for contents in [&b"one"[..], b"two", b"three"] {
+        save(&path, &lock, contents).unwrap();
+    }
+    // Files opened while the state was 0644 (by anyone who could then).
+    let mut opened: Vec<std::fs::File> = [&path, &spare]
+        .iter()
+        .map(|p| std::fs::File::open(p).unwrap())
+        .collect();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
+    for contents in [&b"four"[..], b"five", b"six", b"seven"] {
+        save(&path, &lock, contents).unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), contents);
+        for file in &mut opened {
+            use std::io::{Read, Seek};
+            let mut seen = Vec::new();
+            file.rewind().unwrap();
+            file.read_to_end(&mut seen).unwrap();
+            assert!(
+                seen == b"two" || seen == b"three",
+                "an old file received {seen:?}"
+            );
+        }
+        if spare.exists() {
+            let mode = std::fs::metadata(&spare).unwrap().permissions().mode() & 0o7777;
+            assert_eq!(mode, 0o600);
+        }
+    }
+    assert!(spare.exists(), "a spare of the new mode is kept again");
+}
+
+#[test]
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn a_spare_that_a_reader_holds_is_not_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.json");
+    let spare = spare_path(&path);
+    let lock = StateLock::acquire(&path, false).unwrap();
+    for contents in [&b"one"[..], b"two"] {
+        save(&path, &lock, contents).unwrap();
+    }
+    // A reader that opened the state before the last save, still reading: its shared lock.
+    let reader = std::fs::File::open(&spare).unwrap();
+    reader.lock_shared().unwrap();
+    for contents in [&b"three"[..], b"four"] {
+        save(&path, &lock, contents).unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), contents);
+        assert_eq!(std::fs::read(&spare).unwrap(), b"one");
+    }
+    drop(reader);
+    save(&path, &lock, b"five").unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), b"five");
+    assert_eq!(std::fs::read(&spare).unwrap(), b"four");
+}
+
+#[test]
+fn a_save_that_need_not_be_durable_never_writes_the_spare() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.json");
+    let lock = StateLock::acquire(&path, false).unwrap();
+    for contents in [&b"one"[..], b"two", b"three"] {
+        save(&path, &lock, contents).unwrap();
+    }
+    let spare = std::fs::read(spare_path(&path)).ok();
+    replace_state_with(&path, &lock, false, |out| {
+        out.write_all(b"redrawable")
+            .map_err(|e| Error::InvalidState(e.to_string()))
+    })
+    .unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), b"redrawable");
+    assert_eq!(std::fs::read(spare_path(&path)).ok(), spare);
+}
+
+#[test]
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn a_reader_waits_out_a_write_and_reads_the_state_that_replaced_its_file() {
+    use std::io::{Seek, Write as _};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.json");
+    let lock = StateLock::acquire(&path, false).unwrap();
+    for contents in [&b"one"[..], b"two"] {
+        save(&path, &lock, contents).unwrap();
+    }
+    // A writer with the state's file locked, as a save holds the spare it writes over.
+    let mut writer = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+    writer.try_lock().unwrap();
+    std::thread::scope(|scope| {
+        let reader = scope.spawn(|| ephe::files::read_file_bytes_bounded(&path, 1 << 20));
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        assert!(
+            !reader.is_finished(),
+            "the reader waits for the writer's lock"
+        );
+        // Meanwhile the state moved to the other file, and the locked one is written over.
+        save(&path, &lock, b"three").unwrap();
+        writer.rewind().unwrap();
+        writer.write_all(b"torn").unwrap();
+        writer.unlock().unwrap();
+        assert_eq!(reader.join().unwrap().unwrap(), b"three");
+    });
+}
