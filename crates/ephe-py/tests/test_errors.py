@@ -173,7 +173,7 @@ def test_any_real_1d_array_like_is_accepted_alike() -> None:
     # The native state copies a strided float64 vector itself.
     raw = fresh()._state
     raw.ask()
-    assert raw.tell(long[::2])["mean"].tobytes() == expected.mean.tobytes()
+    assert raw.tell(long[::2]).mean.tobytes() == expected.mean.tobytes()
 
 
 def test_state_text_errors() -> None:
