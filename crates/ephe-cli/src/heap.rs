@@ -4,14 +4,14 @@
 //! at 256 parameters: a file of 0.4 to 1.1 MB, matrices of 512 kB, their copies and the
 //! linear algebra's scratch) touches 3 to 4 MB of fresh memory, about 900 pages of 4 kB.
 //! On the machines this project is measured on (small virtual machines) each such page
-//! costs 2.5 to 3.5 us to fault in, most of what the command costs beside its two process
-//! starts; a 2 MB huge page costs about 0.25 ms, 0.12 us per 4 kB of it (measured,
+//! costs 2.5 to 3.5 us to fault in, most of what the command costs beside its process
+//! start; a 2 MB huge page costs 0.13 to 0.25 ms, 0.25 to 0.5 us per 4 kB of it (measured,
 //! docs/PERFORMANCE.md). So before such a state is read, the heap is made to hold the
 //! command's large blocks and asked to be backed by huge pages (`madvise(MADV_HUGEPAGE)`,
 //! which the kernel's default `madvise` mode of transparent huge pages honours).
 //!
 //! Only where memory lies and how it is backed change, never a value: every result is the
-//! same bit for bit. Small states keep the allocator's defaults (a huge page would cost
+//! same bit for bit. Smaller states keep the one 8 MB block of before (a huge page would cost
 //! them more than the few pages they touch).
 
 /// The state size from which the heap is prepared: below it a command touches fewer pages
@@ -24,7 +24,9 @@ const HUGE_PAGE: usize = 2 << 20;
 
 /// The heap reserved per byte of state: the file's bytes, the matrices decoded from it and
 /// the copies and scratch of a load, an update and a save.
-const RESERVE_PER_STATE_BYTE: u64 = 4;
+/// (ephe_full's tell holds C, its factor, the new C and the factor's trial and kept
+/// buffers at once: about 16 times its CBOR state; address space only until touched).
+const RESERVE_PER_STATE_BYTE: u64 = 16;
 
 /// glibc's largest mmap threshold on 64-bit systems (`DEFAULT_MMAP_THRESHOLD_MAX`): blocks
 /// up to this size are taken from the heap.
@@ -44,10 +46,10 @@ pub fn prepare_for_state_file(path: &std::path::Path) {
 ///
 /// With glibc on Linux and a state of at least 256 kB: blocks up to 32 MB come from the
 /// heap and freed memory stays there for reuse (`mallopt`), and a stretch of the heap of
-/// four times the state is reserved and advised for huge pages. Elsewhere, and for smaller
-/// states: one untouched 8 MB block is allocated and freed, which raises glibc's dynamic
-/// mmap threshold so that freed blocks of a state are reused instead of unmapped (with
-/// another allocator, one allocation and its free).
+/// sixteen times the state (at least 8 MB) is reserved and advised for huge pages.
+/// Elsewhere, and for smaller states: one untouched 8 MB block is allocated and freed,
+/// which raises glibc's dynamic mmap threshold so that freed blocks of a state are reused
+/// instead of unmapped (with another allocator, one allocation and its free).
 pub fn prepare_for_state(bytes: u64) {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
@@ -59,7 +61,7 @@ pub fn prepare_for_state(bytes: u64) {
     });
 }
 
-/// Reserves `reserve` bytes (at most 28 MB) at the top of glibc's heap and advises the huge
+/// Reserves `reserve` bytes (8 to 28 MB) at the top of glibc's heap and advises the huge
 /// pages within them; false where glibc refuses the thresholds (then the ones it took
 /// stay: both only keep large blocks in the heap).
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
@@ -69,7 +71,7 @@ fn huge_pages_for_heap(reserve: u64) -> bool {
     // boundary, and the padding after it): within the heap's largest block.
     let reserve = usize::try_from(reserve)
         .unwrap_or(MAX_HEAP_BLOCK)
-        .clamp(2 * HUGE_PAGE, MAX_HEAP_BLOCK - 2 * HUGE_PAGE);
+        .clamp(4 * HUGE_PAGE, MAX_HEAP_BLOCK - 2 * HUGE_PAGE);
     // SAFETY: mallopt sets the allocator's parameters and touches no memory; glibc takes
     // its own lock for it, so another thread's allocations (a test harness's) are safe.
     // Each call returns 0 when glibc refuses the value, which is then left as it was.
