@@ -435,8 +435,8 @@ pub fn read_file_bounded(path: &Path, limit: u64) -> Result<String> {
 /// and held to the end of the read, and a file that is no longer the one at `path` once
 /// locked is opened again: a state's spare is written over in place under an exclusive
 /// one (see [`replace_state_with`]), so the file read is a whole state, whatever the saves
-/// meanwhile. Where the lock cannot be taken (a file system without `flock`) the file is
-/// read as it is.
+/// meanwhile. Where the lock cannot be taken (a file system without `flock`, or another
+/// program holding an exclusive one for more than 5 s) the file is read as it is.
 ///
 /// # Errors
 /// As [`read_file_bounded`], but for the UTF-8 check; a file replaced each time it was
@@ -456,6 +456,23 @@ pub fn read_file_bytes_bounded(path: &Path, limit: u64) -> Result<Vec<u8>> {
     )))
 }
 
+/// Takes a shared lock on `file`, waiting at most `patience` for an exclusive one to go
+/// (a save holds it for the milliseconds of a write; another program's lock on a state, which
+/// ephe never takes for longer, must not hang a reader): false when it could not be taken.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn lock_shared_within(file: &File, patience: std::time::Duration) -> bool {
+    let start = std::time::Instant::now();
+    loop {
+        match file.try_lock_shared() {
+            Ok(()) => return true,
+            Err(TryLockError::WouldBlock) if start.elapsed() < patience => {
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+            Err(_) => return false,
+        }
+    }
+}
+
 /// Takes a shared lock on `file`, opened from `path`, and says whether it is still the file
 /// at `path` (true where the lock or the check cannot be made: a reader then reads what it
 /// opened, as before spares existed).
@@ -466,7 +483,7 @@ fn locked_as_named(file: &File, path: &Path) -> bool {
         let Ok(meta) = file.metadata() else {
             return true;
         };
-        if !meta.is_file() || file.lock_shared().is_err() {
+        if !meta.is_file() || !lock_shared_within(file, std::time::Duration::from_secs(5)) {
             return true;
         }
         std::fs::metadata(path).is_ok_and(|now| (now.dev(), now.ino()) == (meta.dev(), meta.ino()))

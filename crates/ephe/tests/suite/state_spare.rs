@@ -245,3 +245,22 @@ fn a_reader_waits_out_a_write_and_reads_the_state_that_replaced_its_file() {
         assert_eq!(reader.join().unwrap().unwrap(), b"three");
     });
 }
+
+#[test]
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn another_programs_lock_on_a_state_delays_a_reader_by_5_s_at_most() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.json");
+    std::fs::write(&path, b"the state").unwrap();
+    // Held for longer than a reader waits.
+    let other = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+    other.try_lock().unwrap();
+    let start = std::time::Instant::now();
+    let bytes = ephe::files::read_file_bytes_bounded(&path, 1 << 20).unwrap();
+    let waited = start.elapsed();
+    assert_eq!(bytes, b"the state");
+    assert!(
+        waited >= std::time::Duration::from_secs(5) && waited < std::time::Duration::from_secs(30),
+        "waited {waited:?}"
+    );
+}
