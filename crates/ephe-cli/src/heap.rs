@@ -61,17 +61,18 @@ pub fn prepare_for_state(bytes: u64) {
     });
 }
 
-/// Reserves `reserve` bytes (8 to 28 MB) at the top of glibc's heap and advises the huge
+/// Reserves `reserve` bytes (8 to 26 MB) at the top of glibc's heap and advises the huge
 /// pages within them; false where glibc refuses the thresholds (then the ones it took
 /// stay: both only keep large blocks in the heap).
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
 #[allow(unsafe_code)]
 fn huge_pages_for_heap(reserve: u64) -> bool {
     // The block below is the reserve and two huge pages (the stretch up to the first
-    // boundary, and the padding after it): within the heap's largest block.
+    // boundary, and the padding after it): below the heap's largest block (a block of the
+    // threshold's size itself is mapped apart, where no advice on the heap reaches it).
     let reserve = usize::try_from(reserve)
         .unwrap_or(MAX_HEAP_BLOCK)
-        .clamp(4 * HUGE_PAGE, MAX_HEAP_BLOCK - 2 * HUGE_PAGE);
+        .clamp(4 * HUGE_PAGE, MAX_HEAP_BLOCK - 3 * HUGE_PAGE);
     // SAFETY: mallopt sets the allocator's parameters and touches no memory; glibc takes
     // its own lock for it, so another thread's allocations (a test harness's) are safe.
     // Each call returns 0 when glibc refuses the value, which is then left as it was.
@@ -82,7 +83,7 @@ fn huge_pages_for_heap(reserve: u64) -> bool {
     if !set {
         return false;
     }
-    // A block of `reserve` bytes and a huge page more, freed untouched: it stays at the top
+    // A block of `reserve` bytes and two huge pages more, freed untouched: it stays at the top
     // of the heap (below the trim threshold), where the command's next blocks are carved
     // from.
     let block = std::hint::black_box(Vec::<u8>::with_capacity(reserve + 2 * HUGE_PAGE));
