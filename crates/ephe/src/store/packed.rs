@@ -13,6 +13,7 @@
 
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
+use base64_simd::Out;
 use serde::de::{Error as _, MapAccess, Visitor};
 use serde::ser::SerializeMap;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -226,44 +227,46 @@ fn serialize_runs<'a, S: Serializer>(
     }
 }
 
-/// Bytes encoded or decoded at a time: a multiple of 3 (so that the base64 of the blocks,
-/// one after the other, is the base64 of the whole: no padding between) and of 8 (whole
-/// doubles). Working block by block, no byte buffer of a whole matrix is made: at 256
-/// parameters that was a megabyte of fresh memory for every save and load of a CMA-ES
-/// state, and fresh pages are most of what a short `ephe ask` or `tell` costs.
-const BLOCK_BYTES: usize = 3 * 8 * 128;
+/// Bytes encoded at a time: a multiple of 3 (so that the base64 of the blocks, one after
+/// the other, is the base64 of the whole: no padding between) and of 8 (whole doubles).
+/// Encoding block by block, no string of a whole matrix is made (at 256 parameters
+/// CMA-ES's B alone is 700 kB of base64, fresh pages that cost more than encoding them).
+const BLOCK_BYTES: usize = 3 * 8 * 1024;
 
 /// The base64 characters of one block.
 const BLOCK_CHARS: usize = BLOCK_BYTES / 3 * 4;
 
 /// The values of `runs` (slices, in order) as little-endian doubles in standard base64,
-/// written where they are serialised: serde_json streams a `collect_str` into its output,
-/// so no string of the whole matrix is made (at 256 parameters CMA-ES's B alone is 700 kB
-/// of base64, fresh pages that cost more than encoding them).
+/// written where they are serialised: serde_json streams a `collect_str` into its output.
+/// The base64 is `base64_simd`'s (AVX2 where the processor has it: about five times the
+/// `base64` crate's speed here, the same text; the tests compare the two).
 struct Base64Doubles<I> {
     runs: I,
 }
 
 impl<'a, I: Iterator<Item = &'a [f64]> + Clone> std::fmt::Display for Base64Doubles<I> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let mut block = [0u8; BLOCK_BYTES];
-        let mut chars = [0u8; BLOCK_CHARS];
+        let mut block = vec![0u8; BLOCK_BYTES];
+        let mut chars = vec![0u8; BLOCK_CHARS];
         let mut flush = |block: &[u8], f: &mut std::fmt::Formatter<'_>| {
-            // `chars` holds the base64 of a whole block, and base64 is ASCII: neither can
-            // fail (serde_json's collect_str would panic on a formatting error that is not
-            // its writer's).
-            let n = STANDARD
-                .encode_slice(block, &mut chars)
-                .expect("a block's base64 fits its buffer");
-            f.write_str(std::str::from_utf8(&chars[..n]).expect("base64 is ASCII"))
+            // `chars` holds the base64 of a whole block (`encode_as_str` would panic on a
+            // shorter buffer).
+            f.write_str(base64_simd::STANDARD.encode_as_str(block, Out::from_slice(&mut chars)))
         };
         let mut filled = 0;
-        for v in self.runs.clone().flatten() {
-            block[filled..filled + 8].copy_from_slice(&v.to_le_bytes());
-            filled += 8;
-            if filled == BLOCK_BYTES {
-                flush(&block, f)?;
-                filled = 0;
+        for mut run in self.runs.clone() {
+            while !run.is_empty() {
+                let room = (BLOCK_BYTES - filled) / 8;
+                let (now, rest) = run.split_at(room.min(run.len()));
+                for (to, v) in block[filled..].chunks_exact_mut(8).zip(now) {
+                    to.copy_from_slice(&v.to_le_bytes());
+                }
+                filled += now.len() * 8;
+                run = rest;
+                if filled == BLOCK_BYTES {
+                    flush(&block, f)?;
+                    filled = 0;
+                }
             }
         }
         flush(&block[..filled], f)
@@ -300,43 +303,33 @@ fn decoded_count(text: &str, what: &str) -> Result<usize, String> {
     }
 }
 
-/// Decodes `text` (little-endian doubles, standard base64) block by block, handing each
-/// value to `each` in order: exactly as strict as decoding it whole (padding only at the
-/// end; the same message for a bad symbol), and refusing a value that is not finite.
-fn decode_each(text: &str, what: &str, mut each: impl FnMut(f64)) -> Result<(), String> {
-    let not_base64 = |e: base64::DecodeError| format!("{what} are not base64: {e}");
-    decoded_count(text, what)?;
-    let mut block = [0u8; BLOCK_BYTES];
-    let chunks = text.as_bytes().chunks(BLOCK_CHARS);
-    let last = chunks.len().saturating_sub(1);
-    for (k, chunk) in chunks.enumerate() {
-        let decoded = match STANDARD.decode_slice(chunk, &mut block) {
-            // Padding inside the text would end a block early.
-            Ok(n) if k == last || n == BLOCK_BYTES => n,
-            // Decoding it whole words the error with its offset in the whole text.
-            _ => {
-                return Err(STANDARD
-                    .decode(text)
-                    .err()
-                    .map_or_else(|| format!("{what} are not base64"), not_base64));
-            }
-        };
-        finite_each(&block[..decoded], what, &mut each)?;
+/// Decodes `text` (little-endian doubles in standard base64, padded) into `out`, which
+/// holds exactly as many values as [`decoded_count`] gives, straight into its memory. As
+/// strict as the `base64` crate's `STANDARD` (padding only at the end, no stray bits), whose
+/// words, with the offset, a refusal gives.
+fn decode_into(text: &str, what: &str, out: &mut [f64]) -> Result<(), String> {
+    let bytes: &mut [u8] = bytemuck::cast_slice_mut(out);
+    let expected = bytes.len();
+    let decoded = base64_simd::STANDARD.decode(text.as_bytes(), Out::from_slice(bytes));
+    if !decoded.is_ok_and(|d| d.len() == expected) {
+        return Err(STANDARD.decode(text).err().map_or_else(
+            || format!("{what} are not base64"),
+            |e| format!("{what} are not base64: {e}"),
+        ));
+    }
+    for v in out.iter_mut() {
+        // The bytes are little-endian: a no-op where the machine is too.
+        *v = f64::from_le_bytes(v.to_ne_bytes());
     }
     Ok(())
 }
 
-/// Hands the little-endian doubles of `bytes` (a whole number of them) to `each` in order,
-/// refusing a value that is not finite.
-fn finite_each(bytes: &[u8], what: &str, each: &mut impl FnMut(f64)) -> Result<(), String> {
-    for c in bytes.chunks_exact(8) {
-        let v = f64::from_le_bytes(c.try_into().expect("chunks of 8"));
-        if !v.is_finite() {
-            return Err(format!("{what} hold {v}"));
-        }
-        each(v);
+/// Refuses `values` unless every one is finite; `what` names them in the message.
+fn all_finite(values: &[f64], what: &str) -> Result<(), String> {
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(v) => Err(format!("{what} hold {v}")),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 impl Encoded<'_> {
@@ -349,22 +342,25 @@ impl Encoded<'_> {
         }
     }
 
-    /// Hands each value to `each` in order (see [`decode_each`] and [`finite_each`]).
-    fn each(&self, what: &str, mut each: impl FnMut(f64)) -> Result<(), String> {
+    /// Fills `out` (exactly [`count`](Encoded::count) values) with the finite doubles
+    /// held; `what` names them in the message of what is refused (not base64, not
+    /// finite).
+    fn fill(&self, what: &str, out: &mut [f64]) -> Result<(), String> {
         match self {
-            Encoded::Base64(text) => decode_each(text, what, each),
+            Encoded::Base64(text) => decode_into(text, what, out)?,
             Encoded::Raw(bytes) => {
-                self.count(what)?;
-                finite_each(bytes, what, &mut each)
+                for (v, b) in out.iter_mut().zip(bytes.chunks_exact(8)) {
+                    *v = f64::from_le_bytes(b.try_into().expect("chunks of 8"));
+                }
             }
         }
+        all_finite(out, what)
     }
 
-    /// The finite doubles held; `what` names them in the message of what is refused (not
-    /// base64, not a whole number of doubles, not finite).
+    /// The finite doubles held (see [`fill`](Encoded::fill)).
     fn values(&self, what: &str) -> Result<Vec<f64>, String> {
-        let mut values = Vec::with_capacity(self.count(what)?);
-        self.each(what, |v| values.push(v))?;
+        let mut values = vec![0.0; self.count(what)?];
+        self.fill(what, &mut values)?;
         Ok(values)
     }
 }
@@ -422,19 +418,20 @@ pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error
             "the packed matrix is {n} x {n}, above the {MAX_MATRIX_VALUES} values a state holds"
         )));
     }
-    // The lower triangle straight into the matrix, row by row, then mirrored.
+    // The lower triangle, row by row, decoded into the matrix's last n(n+1)/2 places, then
+    // each row moved to its own place in turn. Row i moves from n^2 - n(n+1)/2 + i(i+1)/2 to
+    // i n, which is (n-i)(n-i-1)/2 >= 0 places earlier, and ends no later than row i+1
+    // begins: no row is overwritten before it is moved. The upper triangle, left as it
+    // was, is then mirrored from the lower.
     let mut m = vec![0.0; n * n];
-    let (mut i, mut j) = (0, 0);
+    let tail = n * n - count;
     packed
-        .each(what, |v| {
-            m[i * n + j] = v;
-            if j == i {
-                (i, j) = (i + 1, 0);
-            } else {
-                j += 1;
-            }
-        })
+        .fill(what, &mut m[tail..])
         .map_err(D::Error::custom)?;
+    for i in 0..n {
+        let from = tail + i * (i + 1) / 2;
+        m.copy_within(from..=from + i, i * n);
+    }
     crate::linalg::mirror_rows(&mut m, n);
     Ok(m)
 }
@@ -471,8 +468,8 @@ mod tests {
 
     #[test]
     fn blocks_join_into_the_whole_base64() {
-        // Lengths on both sides of a block (384 doubles), and several blocks.
-        for count in [0, 1, 3, 383, 384, 385, 768, 1000] {
+        // Lengths on both sides of a block (3,072 doubles), and several blocks.
+        for count in [0, 1, 3, 383, 3071, 3072, 3073, 6144, 7000] {
             let values: Vec<f64> = (0..count).map(|i| (i as f64).sin() * 1e3).collect();
             let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
             let whole = base64::Engine::encode(&super::STANDARD, &bytes);
@@ -490,12 +487,51 @@ mod tests {
         let rows = (0..44).map(|i| &values[i * (i + 1) / 2..(i + 1) * (i + 2) / 2]);
         let joined = super::encode(std::iter::once(&values[..990]));
         assert_eq!(super::encode(rows), joined);
-        // Padding where a block ends, inside the text, is refused as decoding whole does.
+        // Padding inside the text (here where a block of encoding would end) is refused
+        // as the base64 crate refuses it.
         let block = "A".repeat(super::BLOCK_CHARS - 4) + "AA==";
         let text = block + &"A".repeat(8);
         assert!(base64::Engine::decode(&super::STANDARD, &text).is_err());
         let e = super::decode(&text, "v").unwrap_err();
         assert!(e.contains("not base64"), "{e}");
+    }
+
+    proptest::proptest! {
+        /// The SIMD decoder accepts exactly what the `base64` crate's `STANDARD` accepts
+        /// (as a whole number of doubles), with the same values: texts of base64's
+        /// alphabet, padding and a few strays, valid ones among them (encoded bytes, one
+        /// character changed or not).
+        #[test]
+        fn decoding_is_as_strict_as_the_base64_crate(
+            bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..100),
+            change in proptest::option::of((0usize..200, proptest::sample::select(
+                b"AQgw+/=- \nz9".to_vec()))),
+        ) {
+            let mut text = base64::Engine::encode(&super::STANDARD, &bytes).into_bytes();
+            if let Some((at, to)) = change && !text.is_empty() {
+                let at = at % text.len();
+                text[at] = to;
+            }
+            let text = String::from_utf8(text).unwrap();
+            let reference = base64::Engine::decode(&super::STANDARD, &text)
+                .ok()
+                .filter(|b| b.len() % 8 == 0);
+            match (super::decode(&text, "v"), reference) {
+                (Ok(values), Some(b)) => {
+                    let back: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+                    let finite = b.chunks_exact(8)
+                        .all(|c| f64::from_le_bytes(c.try_into().unwrap()).is_finite());
+                    proptest::prop_assert!(finite);
+                    proptest::prop_assert_eq!(back, b);
+                }
+                (Err(e), Some(b)) => {
+                    // Only a value that is not finite is refused among valid texts.
+                    proptest::prop_assert!(e.contains(" hold "), "{e}: {b:?}");
+                }
+                (Ok(values), None) => proptest::prop_assert!(false, "accepted {text:?} as {values:?}"),
+                (Err(_), None) => {}
+            }
+        }
     }
 
     #[test]
