@@ -201,7 +201,9 @@ pub(crate) fn scaled_mean(values: impl Iterator<Item = f64> + Clone) -> f64 {
 
 /// For an optimizer that keeps a `state: $state` of what cannot be derived and derives the
 /// rest in `from_parts`: equality, serialisation and (checked) deserialisation through the
-/// state alone.
+/// state alone. The state is written with a fingerprint of the optimizer's positive
+/// definite covariance matrix (its `covariance_fingerprint()`), by which a load that finds
+/// the matrix unchanged skips factorising it to check it again.
 macro_rules! checkpointed_as {
     ($ty:ident, $state:ident) => {
         impl PartialEq for $ty {
@@ -219,12 +221,24 @@ macro_rules! checkpointed_as {
         }
 
         impl Serialize for $ty {
-            /// As its state.
+            /// As its state, with the fingerprint of its covariance matrix
+            /// (`covariance_definite_xxh3`, from [`Self::covariance_fingerprint`]).
             fn serialize<S: serde::Serializer>(
                 &self,
                 s: S,
             ) -> std::result::Result<S::Ok, S::Error> {
-                self.state.serialize(s)
+                #[derive(Serialize)]
+                struct Written<'a, T> {
+                    #[serde(flatten)]
+                    state: &'a T,
+                    #[serde(skip_serializing_if = "Option::is_none")]
+                    covariance_definite_xxh3: Option<String>,
+                }
+                Written {
+                    state: &self.state,
+                    covariance_definite_xxh3: self.covariance_fingerprint(),
+                }
+                .serialize(s)
             }
         }
     };

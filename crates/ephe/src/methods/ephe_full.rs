@@ -129,6 +129,11 @@ impl EpheFull {
         &self.state.core.config
     }
 
+    /// The fingerprint a state is written with: none yet (C is factorised on every load).
+    fn covariance_fingerprint(&self) -> Option<String> {
+        None
+    }
+
     /// The covariance C that the next candidates are drawn from, row-major.
     pub fn covariance(&self) -> &[f64] {
         &self.state.covariance

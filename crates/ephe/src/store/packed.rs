@@ -391,6 +391,22 @@ pub fn serialize<S: Serializer>(m: &[f64], s: S) -> Result<S::Ok, S::Error> {
     serialize_runs(runs, n * (n + 1) / 2, SYMMETRIC_KEYS, s)
 }
 
+/// The xxh3-128 of the n x n symmetric matrix `m`'s packed bytes (its lower triangle row by
+/// row as little-endian doubles: what [`serialize`] writes, base64 aside), as 32 hex
+/// digits: `xxh3_128(base64.b64decode(s))` of the file's text.
+pub(crate) fn lower_xxh3(m: &[f64], n: usize) -> String {
+    let mut hasher = xxhash_rust::xxh3::Xxh3::new();
+    let mut bytes = Vec::with_capacity(8 * n);
+    for i in 0..n {
+        bytes.clear();
+        for v in &m[i * n..=i * n + i] {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        hasher.update(&bytes);
+    }
+    format!("{:032x}", hasher.digest128())
+}
+
 /// Reads a packed matrix (or a full JSON array) back into n x n values.
 ///
 /// # Errors

@@ -147,6 +147,63 @@ fn a_covariance_that_is_not_positive_definite_is_refused() {
     assert!(e.to_string().contains("not positive definite"), "{e}");
 }
 
+/// A full C is written with its fingerprint, the xxh3-128 of its packed bytes (computed
+/// here from the file's base64 with the `base64` and `xxhash-rust` crates); a load that
+/// finds C unchanged skips the Cholesky check, one that finds it changed makes it. The
+/// fingerprint is a cache, not a seal: a C given a matching one is trusted, which is what
+/// shows the check skipped.
+#[test]
+fn the_covariance_fingerprint_skips_only_the_check_of_an_unchanged_c() {
+    use base64::Engine;
+    let opt = CmaesConfig::new(vec![0.0, 0.0, 0.0], 0.5).build().unwrap();
+    let v = serde_json::to_value(&opt).unwrap();
+    let fingerprint = |v: &serde_json::Value| {
+        let text = v["covariance"]["lower_f64le_base64"].as_str().unwrap();
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(text)
+            .unwrap();
+        format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes))
+    };
+    assert_eq!(v["covariance_definite_xxh3"], fingerprint(&v).as_str());
+    let back: ephe::Cmaes = serde_json::from_value(v.clone()).unwrap();
+    assert_eq!(back, opt);
+    assert_eq!(serde_json::to_value(&back).unwrap(), v);
+
+    // Not positive definite (the eigenvalues of [[1,2,2],[2,1,2],[2,2,1]] are 5, -1, -1):
+    // refused without a fingerprint and with the one of the old C, accepted with its own.
+    let bad_c: [f64; 9] = [1.0, 2.0, 2.0, 2.0, 1.0, 2.0, 2.0, 2.0, 1.0];
+    let mut changed = v.clone();
+    changed["covariance"] = serde_json::json!(bad_c);
+    let e = serde_json::from_value::<ephe::Cmaes>(changed.clone()).unwrap_err();
+    assert!(e.to_string().contains("not positive definite"), "{e}");
+    changed
+        .as_object_mut()
+        .unwrap()
+        .remove("covariance_definite_xxh3");
+    let e = serde_json::from_value::<ephe::Cmaes>(changed.clone()).unwrap_err();
+    assert!(e.to_string().contains("not positive definite"), "{e}");
+    let lower: Vec<u8> = [bad_c[0], bad_c[3], bad_c[4], bad_c[6], bad_c[7], bad_c[8]]
+        .iter()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    changed["covariance_definite_xxh3"] =
+        format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&lower)).into();
+    assert!(serde_json::from_value::<ephe::Cmaes>(changed).is_ok());
+
+    // A malformed fingerprint, or one for sep-CMA-ES, is refused.
+    let mut malformed = v.clone();
+    malformed["covariance_definite_xxh3"] = "ABC".into();
+    let e = serde_json::from_value::<ephe::Cmaes>(malformed).unwrap_err();
+    assert!(e.to_string().contains("32 lowercase hex digits"), "{e}");
+    let mut config = CmaesConfig::new(vec![0.0, 0.0, 0.0], 0.5);
+    config.diagonal = true;
+    let mut sep = serde_json::to_value(config.build().unwrap()).unwrap();
+    assert!(sep.get("covariance_definite_xxh3").is_none());
+    sep["covariance_definite_xxh3"] = fingerprint(&v).into();
+    let e = serde_json::from_value::<ephe::Cmaes>(sep).unwrap_err();
+    assert!(e.to_string().contains("sep-CMA-ES"), "{e}");
+}
+
 /// A NaN or infinite return is an invalid episode, retried with the next seed, in the
 /// library's loop (which `ephe.optimize`, Ray and `drive` all run on).
 #[test]

@@ -212,6 +212,7 @@ impl CmaesConfig {
                 decomposed_covariance: None,
                 path_sigma: vec![0.0; n],
                 path_c: vec![0.0; n],
+                covariance_definite_xxh3: None,
                 core: Core::new(self),
                 basis: Dropped,
                 scales: Dropped,
@@ -436,6 +437,14 @@ pub struct CmaesState {
     pub path_sigma: Vec<f64>,
     /// p_c.
     pub path_c: Vec<f64>,
+    /// The fingerprint written with a full C (`crate::packed::lower_xxh3`, the xxh3-128 of
+    /// its packed bytes): C is positive definite when a state is written (made so by the
+    /// update, or found so by a Cholesky factorisation on load), and a load that finds C
+    /// bit for bit unchanged skips that factorisation (O(n^3), about 0.5 ms at n = 256,
+    /// in every `ephe ask` and `tell`). A C without it, or changed since, is factorised.
+    /// Read and taken on load: `None` in memory.
+    #[serde(default, skip_serializing)]
+    pub covariance_definite_xxh3: Option<String>,
     /// Derived values older versions stored (B, D, the stds, the strategy parameters):
     /// read and dropped.
     #[serde(default, skip_serializing)]
@@ -515,18 +524,15 @@ impl Decomposition {
         {
             return bad(&format!("column {j} of B is not of unit length"));
         }
-        // |(B D z)_i| <= sum_j |B_ij| D_j |z|_max.
-        let spread = (0..n).map(|i| {
-            sigma
-                * self
-                    .basis
-                    .iter()
-                    .skip(i)
-                    .step_by(n)
-                    .zip(&self.scales)
-                    .map(|(b, d)| b.abs() * d)
-                    .sum::<f64>()
-        });
+        // |(B D z)_i| <= sum_j |B_ij| D_j |z|_max: summed column by column (B is
+        // column-major), so that B is read in order, each row's sum still over j in order.
+        let mut sums = vec![-0.0; n];
+        for (column, d) in self.basis.chunks_exact(n.max(1)).zip(&self.scales) {
+            for (sum, b) in sums.iter_mut().zip(column) {
+                *sum += b.abs() * d;
+            }
+        }
+        let spread = sums.into_iter().map(|s| sigma * s);
         if let Some(i) = crate::optimizer::unsampleable(mean, spread) {
             return bad(&format!(
                 "mean[{i}] would be sampled beyond the range of f64"
@@ -576,6 +582,14 @@ impl Cmaes {
     /// decompose); `None` before the first and for sep-CMA-ES.
     pub fn decomposition(&self) -> Option<&Decomposition> {
         self.state.decomposition.as_deref()
+    }
+
+    /// The fingerprint a state is written with (see
+    /// [`CmaesState::covariance_definite_xxh3`]): that of the full C; none for sep-CMA-ES.
+    fn covariance_fingerprint(&self) -> Option<String> {
+        let n = self.state.mean.len();
+        (!self.state.core.config.diagonal)
+            .then(|| crate::packed::lower_xxh3(&self.state.covariance, n))
     }
 
     /// C_ii.
@@ -629,7 +643,25 @@ impl Cmaes {
             })?;
         }
         let legacy = state.decomposed_covariance.take();
-        let mut opt = Cmaes::assemble(state, true)?;
+        let unchanged = match state.covariance_definite_xxh3.take() {
+            Some(_) if state.core.config.diagonal => {
+                return bad("sep-CMA-ES (diagonal) has no full C: no covariance_definite_xxh3");
+            }
+            Some(h)
+                if h.len() != 32
+                    || !h
+                        .bytes()
+                        .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) =>
+            {
+                return bad("covariance_definite_xxh3 must be 32 lowercase hex digits");
+            }
+            Some(h) => {
+                state.covariance.len() == n * n
+                    && h == crate::packed::lower_xxh3(&state.covariance, n)
+            }
+            None => false,
+        };
+        let mut opt = Cmaes::assemble(state, !unchanged)?;
         if let Some(at) = opt.state.decomposed_at.take() {
             // The first lazy version's schedule: decomposed here (from 64 dimensions on by
             // faer, where that version used nalgebra: the same B and D to rounding, not to
@@ -931,6 +963,7 @@ impl Cmaes {
             decomposed_covariance: None,
             path_sigma: update.path_sigma,
             path_c: update.path_c,
+            covariance_definite_xxh3: None,
             basis: Dropped,
             scales: Dropped,
             std: Dropped,
