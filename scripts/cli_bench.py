@@ -4,7 +4,7 @@ For every method: `ephe init` a state of DIM parameters, then ROUNDS generations
 `ephe ask` and `ephe tell` (returns 1 + (7 i mod N), so the distribution keeps moving),
 each timed around its own process; prints the median and the maximum of ask, tell and
 ask + tell per generation (the first generation left out: it warms the page cache), and
-the state file's size. With two binaries, both run in the same minutes, alternating.
+the state file's size. With several binaries, each generation runs with each in turn.
 
     python3 scripts/cli_bench.py [--dim 256] [--rounds 15] [--encodings json,cbor] BINARY ...
 
@@ -41,31 +41,39 @@ def timed(command: list[str]) -> tuple[float, bytes]:
 
 
 def run(
-    binary: str, method: str, dim: int, rounds: int, directory: Path, suffix: str
-) -> dict[str, float]:
-    """One method's figures with one binary and one state encoding (the file's suffix)."""
-    state = directory / f"{Path(binary).name}-{method}.{suffix}"
+    binaries: list[str], method: str, dim: int, rounds: int, directory: Path, suffix: str
+) -> list[dict[str, float]]:
+    """One method's figures with each binary and one state encoding (the file's suffix):
+    each binary has its own state, and every generation runs with each binary in turn, so
+    that a slow minute of the machine falls on all of them alike."""
+    states = [directory / f"{i}-{Path(b).name}-{method}.{suffix}" for i, b in enumerate(binaries)]
     mean = json.dumps([0.5] * dim)
-    subprocess.run([binary, "init", "--state", str(state), "--initial-mean", mean,
-                    *METHODS[method]], check=True, capture_output=True)  # fmt: skip
-    asks, tells = [], []
+    for binary, state in zip(binaries, states):
+        subprocess.run([binary, "init", "--state", str(state), "--initial-mean", mean,
+                        *METHODS[method]], check=True, capture_output=True)  # fmt: skip
+    asks: list[list[float]] = [[] for _ in binaries]
+    tells: list[list[float]] = [[] for _ in binaries]
     returns = directory / "returns.json"
     for _ in range(rounds + 1):
-        ask, out = timed([binary, "ask", "--state", str(state)])
-        k = len(json.loads(out)["candidates"])
-        returns.write_text(json.dumps([1.0 + (7 * i) % k for i in range(k)]))
-        tell, _ = timed([binary, "tell", "--state", str(state), "--returns", str(returns)])
-        asks.append(ask)
-        tells.append(tell)
-    asks, tells = asks[1:], tells[1:]
-    both = [a + t for a, t in zip(asks, tells)]
-    return {
-        "ask": statistics.median(asks),
-        "tell": statistics.median(tells),
-        "ask+tell": statistics.median(both),
-        "max ask+tell": max(both),
-        "state kB": state.stat().st_size / 1024,
-    }
+        for i, (binary, state) in enumerate(zip(binaries, states)):
+            ask, out = timed([binary, "ask", "--state", str(state)])
+            k = len(json.loads(out)["candidates"])
+            returns.write_text(json.dumps([1.0 + (7 * j) % k for j in range(k)]))
+            tell, _ = timed([binary, "tell", "--state", str(state), "--returns", str(returns)])
+            asks[i].append(ask)
+            tells[i].append(tell)
+    figures = []
+    for a, t, state in zip(asks, tells, states):
+        a, t = a[1:], t[1:]
+        both = [x + y for x, y in zip(a, t)]
+        figures.append({
+            "ask": statistics.median(a),
+            "tell": statistics.median(t),
+            "ask+tell": statistics.median(both),
+            "max ask+tell": max(both),
+            "state kB": state.stat().st_size / 1024,
+        })  # fmt: skip
+    return figures
 
 
 def main() -> None:
@@ -87,8 +95,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for method in args.methods.split(","):
             for suffix in args.encodings.split(","):
-                for binary in args.binaries:
-                    r = run(binary, method, args.dim, args.rounds, Path(tmp), suffix)
+                results = run(args.binaries, method, args.dim, args.rounds, Path(tmp), suffix)
+                for binary, r in zip(args.binaries, results):
                     figures = (
                         r["ask"], r["tell"], r["ask+tell"], r["max ask+tell"], r["state kB"]
                     )  # fmt: skip

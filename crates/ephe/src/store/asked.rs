@@ -153,10 +153,13 @@ impl AskRecord {
                 kind: None,
             });
         }
-        let mut text = serde_json::to_string(self).map_err(|e| Error::File {
-            message: format!("cannot serialise the ask record: {e}"),
-            kind: None,
-        })?;
+        let mut text =
+            crate::packed::json_strings_raw(|| serde_json::to_string(self)).map_err(|e| {
+                Error::File {
+                    message: format!("cannot serialise the ask record: {e}"),
+                    kind: None,
+                }
+            })?;
         text.push('\n');
         crate::files::write_atomically(&path, text.as_bytes(), false)
     }

@@ -29,6 +29,34 @@ const DENSE_KEYS: &[&str] = &["f64le_base64", "f64le"];
 thread_local! {
     /// Set while a state is written as CBOR (see [`raw_bytes`]).
     static RAW: Cell<bool> = const { Cell::new(false) };
+    /// Set while a state is written by serde_json (see [`json_strings_raw`]).
+    static JSON: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Runs `f` with `flag` set, and restores it after (a panic included).
+fn with_flag<R>(flag: &'static std::thread::LocalKey<Cell<bool>>, f: impl FnOnce() -> R) -> R {
+    struct Restore(&'static std::thread::LocalKey<Cell<bool>>, bool);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            self.0.with(|v| v.set(self.1));
+        }
+    }
+    let _restore = Restore(flag, flag.with(|v| v.replace(true)));
+    f()
+}
+
+/// Runs `f`, a serialisation by `serde_json` (and by nothing else: the packed vectors are
+/// then serde_json's `RawValue`s), with the packed vectors' base64 handed over as ready
+/// JSON strings, which serde_json writes as they are: base64 needs no escapes, and its
+/// scan for them cost more than the encoding (1.6 ns a byte, about 1.7 ms of a CMA-ES
+/// `ephe tell` at 256 parameters). serde_json still checks each string once, faster.
+pub(crate) fn json_strings_raw<R>(f: impl FnOnce() -> R) -> R {
+    with_flag(&JSON, f)
+}
+
+/// True inside [`json_strings_raw`].
+fn writing_json() -> bool {
+    JSON.with(Cell::get)
 }
 
 /// Runs `f` (a serialisation) with the packed vectors written as raw byte strings
@@ -39,14 +67,7 @@ thread_local! {
 /// internally tagged enums and flattened fields (the optimizer in a state, its shared
 /// core) do not pass that on: below them every serializer says it is human-readable.
 pub(crate) fn raw_bytes<R>(f: impl FnOnce() -> R) -> R {
-    struct Restore(bool);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            RAW.with(|raw| raw.set(self.0));
-        }
-    }
-    let _restore = Restore(RAW.with(|raw| raw.replace(true)));
-    f()
+    with_flag(&RAW, f)
 }
 
 /// True inside [`raw_bytes`].
@@ -216,6 +237,19 @@ fn serialize_runs<'a, S: Serializer>(
         OneKey {
             key: keys[1],
             value: RawDoubles { runs, count },
+        }
+        .serialize(s)
+    } else if writing_json() {
+        let base64 = Base64Doubles { runs };
+        // Exactly the capacity needed, so that RawValue keeps the string as it is.
+        let mut text = String::with_capacity(2 + base64_simd::STANDARD.encoded_length(count * 8));
+        use std::fmt::Write as _;
+        write!(text, "\"{base64}\"").map_err(serde::ser::Error::custom)?;
+        let raw =
+            serde_json::value::RawValue::from_string(text).map_err(serde::ser::Error::custom)?;
+        OneKey {
+            key: keys[0],
+            value: raw,
         }
         .serialize(s)
     } else {
@@ -547,6 +581,26 @@ mod tests {
                 (Ok(values), None) => proptest::prop_assert!(false, "accepted {text:?} as {values:?}"),
                 (Err(_), None) => {}
             }
+        }
+    }
+
+    /// Inside `json_strings_raw` serde_json writes the same text, through a RawValue.
+    #[test]
+    fn raw_json_strings_are_the_same_text() {
+        for n in [0, 1, 5, 90] {
+            let mut m = vec![0.0; n * n];
+            for i in 0..n {
+                for j in 0..=i {
+                    let v = ((i * 31 + j) as f64).sin() / 7.0;
+                    m[i * n + j] = v;
+                    m[j * n + i] = v;
+                }
+            }
+            let h = Holder { m };
+            let plain = serde_json::to_string(&h).unwrap();
+            let raw = super::json_strings_raw(|| serde_json::to_string(&h)).unwrap();
+            assert_eq!(raw, plain);
+            assert!(!super::writing_json(), "the flag is restored");
         }
     }
 

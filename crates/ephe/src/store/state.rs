@@ -396,9 +396,11 @@ impl State {
             message: format!("writing the state: {message}"),
             kind: Some(kind),
         };
-        serde_json::to_writer(&mut out, self).map_err(|e| match e.io_error_kind() {
-            Some(kind) => written(e.to_string(), kind),
-            None => Error::InvalidState(format!("cannot serialise the state: {e}")),
+        crate::packed::json_strings_raw(|| serde_json::to_writer(&mut out, self)).map_err(|e| {
+            match e.io_error_kind() {
+                Some(kind) => written(e.to_string(), kind),
+                None => Error::InvalidState(format!("cannot serialise the state: {e}")),
+            }
         })?;
         out.write_all(b"\n")
             .map_err(|e| written(e.to_string(), e.kind()))
