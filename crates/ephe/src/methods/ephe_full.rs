@@ -57,8 +57,10 @@ use serde::{Deserialize, Serialize};
 #[serde(try_from = "EpheFullState")]
 pub struct EpheFull {
     state: EpheFullState,
-    /// The lower Cholesky factor L of C, row-major; derived.
-    cholesky: Vec<f64>,
+    /// The lower Cholesky factor L of C, row-major; derived: on load, or, for a C read back
+    /// unchanged (its fingerprint matching), when candidates are next sampled (an `ephe
+    /// tell` samples none, and so factorises C once, not twice).
+    cholesky: Option<Vec<f64>>,
     /// sqrt(C_ii), for reports; derived.
     std: Vec<f64>,
 }
@@ -81,6 +83,13 @@ pub struct EpheFullState {
     /// The stds older versions stored (derived from C): read and dropped.
     #[serde(default, skip_serializing)]
     pub std: Dropped,
+    /// The fingerprint written with C (`crate::packed::lower_xxh3`, the xxh3-128 of its
+    /// packed bytes). C is positive definite, and samples within f64, when a state is
+    /// written (the update factorised it, or a load checked it), so a load that finds C bit
+    /// for bit unchanged leaves its factorisation to the next sampling. A C without it, or
+    /// changed since, is factorised and checked on load. Read and taken: `None` in memory.
+    #[serde(default, skip_serializing)]
+    pub covariance_definite_xxh3: Option<String>,
 }
 
 crate::optimizer::checkpointed_as!(EpheFull, EpheFullState);
@@ -118,6 +127,7 @@ impl EpheConfig {
             covariance,
             cholesky: Dropped,
             std: Dropped,
+            covariance_definite_xxh3: None,
         })
         .map_err(crate::error::as_setting)
     }
@@ -129,9 +139,11 @@ impl EpheFull {
         &self.state.core.config
     }
 
-    /// The fingerprint a state is written with: none yet (C is factorised on every load).
+    /// The fingerprint a state is written with (see
+    /// [`EpheFullState::covariance_definite_xxh3`]).
     fn covariance_fingerprint(&self) -> Option<String> {
-        None
+        let dim = self.state.mean.len();
+        Some(crate::packed::lower_xxh3(&self.state.covariance, dim))
     }
 
     /// The covariance C that the next candidates are drawn from, row-major.
@@ -142,7 +154,8 @@ impl EpheFull {
     /// Checks a state (the config, a finite symmetric positive-definite C of the right size
     /// from which sampling stays within f64, the mean, pending candidates) and derives the
     /// Cholesky factor and the stds.
-    fn from_parts(state: EpheFullState) -> Result<EpheFull> {
+    fn from_parts(mut state: EpheFullState) -> Result<EpheFull> {
+        let fingerprint = state.covariance_definite_xxh3.take();
         let config = &state.core.config;
         config.clone().build()?;
         let dim = config.initial_mean.len();
@@ -161,13 +174,27 @@ impl EpheFull {
         if !crate::linalg::is_symmetric(c, dim) {
             return bad("the covariance must be symmetric".into());
         }
-        let Some(cholesky) = cholesky(c, dim) else {
-            return bad("the covariance is not positive definite".into());
+        let unchanged = match fingerprint {
+            Some(h) if !crate::packed::is_xxh3_hex(&h) => {
+                return bad("covariance_definite_xxh3 must be 32 lowercase hex digits".into());
+            }
+            Some(h) => h == crate::packed::lower_xxh3(c, dim),
+            None => false,
         };
         let std: Vec<f64> = (0..dim).map(|i| c[i * dim + i].sqrt()).collect();
         state
             .core
             .check(config.population, &state.mean, Some(&std))?;
+        if unchanged {
+            return Ok(EpheFull {
+                state,
+                cholesky: None,
+                std,
+            });
+        }
+        let Some(cholesky) = cholesky(c, dim) else {
+            return bad("the covariance is not positive definite".into());
+        };
         if let Some(i) = crate::optimizer::unsampleable(&state.mean, row_bounds(&cholesky, dim)) {
             return bad(format!(
                 "mean[{i}] = {} with Cholesky row {i} would sample beyond the range of f64",
@@ -176,7 +203,7 @@ impl EpheFull {
         }
         Ok(EpheFull {
             state,
-            cholesky,
+            cholesky: Some(cholesky),
             std,
         })
     }
@@ -198,6 +225,23 @@ fn row_bounds(cholesky: &[f64], dim: usize) -> impl Iterator<Item = f64> + '_ {
     cholesky
         .chunks_exact(dim.max(1))
         .map(|row| row.iter().map(|v| v.abs()).sum())
+}
+
+/// The factor that candidates are sampled with, for a C whose check was skipped on load
+/// because its fingerprint matched: C's own Cholesky factor, which exists for every C that
+/// ephe writes. For a C given a matching fingerprint by hand and not positive definite,
+/// that of the first ridge that makes it so, or else diag(sqrt C_ii) (the diagonal is
+/// checked > 0 on load): sampling never fails, nor panics, on a file.
+fn sampling_factor(c: &[f64], dim: usize, floor: f64) -> Vec<f64> {
+    cholesky(c, dim)
+        .or_else(|| regularised_cholesky(c, dim, floor).map(|(l, _)| l))
+        .unwrap_or_else(|| {
+            let mut l = vec![0.0; dim * dim];
+            for i in 0..dim {
+                l[i * dim + i] = c[i * dim + i].sqrt();
+            }
+            l
+        })
 }
 
 /// The lower Cholesky factor of the dim x dim matrix `m` (row-major), if it is positive
@@ -300,7 +344,12 @@ impl Rule for EpheFull {
 
     /// theta_n = eta + L z_n, z_n ~ N(0, I) from the stream (seed, generation, n), L L' = C.
     fn sample(&mut self) -> Candidates {
-        let (mean, l, core) = (&self.state.mean, &self.cholesky, &self.state.core);
+        let dim = self.state.mean.len();
+        let floor = self.state.core.config.std_floor;
+        let l = self
+            .cholesky
+            .get_or_insert_with(|| sampling_factor(&self.state.covariance, dim, floor));
+        let (mean, core) = (&self.state.mean, &self.state.core);
         let (seed, generation, dim) = (core.config.seed, core.generation, mean.len());
         let population = core.config.population;
         let mut c = Candidates::zeros(population, dim);
@@ -418,7 +467,7 @@ impl Rule for EpheFull {
     fn commit(&mut self, (mean, covariance, cholesky, std): Self::Next) {
         self.state.mean = mean;
         self.state.covariance = covariance;
-        self.cholesky = cholesky;
+        self.cholesky = Some(cholesky);
         self.std = std;
     }
 }
@@ -483,11 +532,12 @@ mod tests {
             }
             let (dim, generation) = (11, opt.generation());
             let asked = opt.ask().clone();
+            let l = opt.cholesky.as_ref().expect("factorised to sample");
             for n in 0..population {
                 let mut rng = seed::rng(9, &[Stream::Sample as u64, generation, n as u64]);
                 let z: Vec<f64> = (0..dim).map(|_| StandardNormal.sample(&mut rng)).collect();
                 for i in 0..dim {
-                    let lz: f64 = (0..=i).map(|j| opt.cholesky[i * dim + j] * z[j]).sum();
+                    let lz: f64 = (0..=i).map(|j| l[i * dim + j] * z[j]).sum();
                     let serial = opt.state.mean[i] + lz;
                     assert_eq!(
                         asked.get(n)[i].to_bits(),

@@ -323,7 +323,12 @@ fn encode<'a>(runs: impl Iterator<Item = &'a [f64]> + Clone) -> String {
 /// The number of doubles `text` (standard base64, padded) decodes to, or why it cannot be
 /// a whole number of them; `what` names the values in the message.
 fn decoded_count(text: &str, what: &str) -> Result<usize, String> {
-    let padding = text.bytes().rev().take(2).filter(|&b| b == b'=').count();
+    let padding = text
+        .bytes()
+        .rev()
+        .take(2)
+        .take_while(|&b| b == b'=')
+        .count();
     let bytes = (text.len() / 4 * 3).saturating_sub(padding);
     if text.len().is_multiple_of(4) && bytes.is_multiple_of(8) {
         return Ok(bytes / 8);
@@ -344,8 +349,16 @@ fn decoded_count(text: &str, what: &str) -> Result<usize, String> {
 fn decode_into(text: &str, what: &str, out: &mut [f64]) -> Result<(), String> {
     let bytes: &mut [u8] = bytemuck::cast_slice_mut(out);
     let expected = bytes.len();
-    let decoded = base64_simd::STANDARD.decode(text.as_bytes(), Out::from_slice(bytes));
-    if !decoded.is_ok_and(|d| d.len() == expected) {
+    // The decoder's own count first: it panics on a buffer shorter than it (a text with
+    // padding inside counts otherwise than `decoded_count` does).
+    let fits = base64_simd::STANDARD
+        .decoded_length(text.as_bytes())
+        .is_ok_and(|m| m == expected);
+    let decoded = fits
+        && base64_simd::STANDARD
+            .decode(text.as_bytes(), Out::from_slice(bytes))
+            .is_ok();
+    if !decoded {
         return Err(STANDARD.decode(text).err().map_or_else(
             || format!("{what} are not base64"),
             |e| format!("{what} are not base64: {e}"),
@@ -439,6 +452,11 @@ pub(crate) fn lower_xxh3(m: &[f64], n: usize) -> String {
         hasher.update(&bytes);
     }
     format!("{:032x}", hasher.digest128())
+}
+
+/// Whether `text` has the form of [`lower_xxh3`]'s fingerprints: 32 lowercase hex digits.
+pub(crate) fn is_xxh3_hex(text: &str) -> bool {
+    text.len() == 32 && text.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'))
 }
 
 /// Reads a packed matrix (or a full JSON array) back into n x n values.
@@ -547,6 +565,7 @@ mod tests {
     }
 
     proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(2000))]
         /// The SIMD decoder accepts exactly what the `base64` crate's `STANDARD` accepts
         /// (as a whole number of doubles), with the same values: texts of base64's
         /// alphabet, padding and a few strays, valid ones among them (encoded bytes, one
@@ -601,6 +620,16 @@ mod tests {
             let raw = super::json_strings_raw(|| serde_json::to_string(&h)).unwrap();
             assert_eq!(raw, plain);
             assert!(!super::writing_json(), "the flag is restored");
+        }
+    }
+
+    /// Padding before the last character: twelve characters that once counted as one
+    /// double, and made the SIMD decoder panic on a buffer of eight bytes.
+    #[test]
+    fn padding_inside_is_refused_without_a_panic() {
+        for text in ["AAAAAAAAAA=A", "AAAAAAAAAA==AAAA", "AAAAAAAAAAA=AAAA", "=AAAAAAAAAAA"] {
+            let e = super::decode(text, "v").unwrap_err();
+            assert!(e.contains("not base64") || e.contains("whole number"), "{text}: {e}");
         }
     }
 

@@ -204,6 +204,49 @@ fn the_covariance_fingerprint_skips_only_the_check_of_an_unchanged_c() {
     assert!(e.to_string().contains("sep-CMA-ES"), "{e}");
 }
 
+/// ephe_full writes its C with the same fingerprint; a load that finds C unchanged leaves
+/// the factorisation to the next sampling, and gives the same candidates as the optimizer
+/// it was written from. A C not positive definite is refused unless given a matching
+/// fingerprint by hand, and even then sampling neither fails nor panics.
+#[test]
+fn ephe_full_factorises_an_unchanged_c_only_when_it_samples() {
+    use base64::Engine;
+    let mut opt = EpheConfig::new(vec![0.0, 0.0, 0.0], 0.5)
+        .population(8)
+        .elite(4)
+        .build_full()
+        .unwrap();
+    opt.ask();
+    opt.tell(&[1.0, 5.0, 2.0, 8.0, 3.0, 7.0, 4.0, 6.0]).unwrap();
+    let v = serde_json::to_value(&opt).unwrap();
+    let text = v["covariance"]["lower_f64le_base64"].as_str().unwrap();
+    let bytes = base64::engine::general_purpose::STANDARD
+        .decode(text)
+        .unwrap();
+    let expected = format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes));
+    assert_eq!(v["covariance_definite_xxh3"], expected.as_str());
+    let mut back: ephe::EpheFull = serde_json::from_value(v.clone()).unwrap();
+    assert_eq!(back.ask().as_slice(), opt.ask().as_slice());
+
+    let bad_c: [f64; 9] = [1.0, 2.0, 2.0, 2.0, 1.0, 2.0, 2.0, 2.0, 1.0];
+    let mut changed = v.clone();
+    changed["covariance"] = serde_json::json!(bad_c);
+    let e = serde_json::from_value::<ephe::EpheFull>(changed.clone()).unwrap_err();
+    assert!(e.to_string().contains("not positive definite"), "{e}");
+    let lower: Vec<u8> = [bad_c[0], bad_c[3], bad_c[4], bad_c[6], bad_c[7], bad_c[8]]
+        .iter()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    changed["covariance_definite_xxh3"] =
+        format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&lower)).into();
+    let mut forged: ephe::EpheFull = serde_json::from_value(changed).unwrap();
+    assert!(forged.ask().as_slice().iter().all(|x| x.is_finite()));
+    let mut malformed = v;
+    malformed["covariance_definite_xxh3"] = "0".repeat(31).into();
+    let e = serde_json::from_value::<ephe::EpheFull>(malformed).unwrap_err();
+    assert!(e.to_string().contains("32 lowercase hex digits"), "{e}");
+}
+
 /// A NaN or infinite return is an invalid episode, retried with the next seed, in the
 /// library's loop (which `ephe.optimize`, Ray and `drive` all run on).
 #[test]

@@ -647,12 +647,7 @@ impl Cmaes {
             Some(_) if state.core.config.diagonal => {
                 return bad("sep-CMA-ES (diagonal) has no full C: no covariance_definite_xxh3");
             }
-            Some(h)
-                if h.len() != 32
-                    || !h
-                        .bytes()
-                        .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) =>
-            {
+            Some(h) if !crate::packed::is_xxh3_hex(&h) => {
                 return bad("covariance_definite_xxh3 must be 32 lowercase hex digits");
             }
             Some(h) => {
