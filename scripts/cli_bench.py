@@ -4,7 +4,8 @@ For every method: `ephe init` a state of DIM parameters, then ROUNDS generations
 `ephe ask` and `ephe tell` (returns 1 + (7 i mod N), so the distribution keeps moving),
 each timed around its own process; prints the median and the maximum of ask, tell and
 ask + tell per generation (the first generation left out: it warms the page cache), and
-the state file's size. With several binaries, each generation runs with each in turn.
+the state file's size. With several binaries, each generation runs with each in turn,
+starting with the next one each time.
 
     python3 scripts/cli_bench.py [--dim 256] [--rounds 15] [--encodings json,cbor] BINARY ...
 
@@ -54,8 +55,11 @@ def run(
     asks: list[list[float]] = [[] for _ in binaries]
     tells: list[list[float]] = [[] for _ in binaries]
     returns = directory / "returns.json"
-    for _ in range(rounds + 1):
-        for i, (binary, state) in enumerate(zip(binaries, states)):
+    for g in range(rounds + 1):
+        # Each generation starts with the next binary, so that none is always first.
+        order = [(g + j) % len(binaries) for j in range(len(binaries))]
+        for i in order:
+            binary, state = binaries[i], states[i]
             ask, out = timed([binary, "ask", "--state", str(state)])
             k = len(json.loads(out)["candidates"])
             returns.write_text(json.dumps([1.0 + (7 * j) % k for j in range(k)]))

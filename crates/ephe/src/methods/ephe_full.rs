@@ -52,7 +52,9 @@ use serde::{Deserialize, Serialize};
 ///
 /// Its serde form is [`EpheFullState`]'s: loading one checks it as strictly as
 /// [`EpheConfig::build_full`] checks a config, and derives the Cholesky factor and the
-/// stds again (the same bits: the factorisation is deterministic).
+/// stds again (the same bits: the factorisation is deterministic), but for a C read back
+/// with its fingerprint matching: that C is trusted as positive definite, and factorised
+/// when candidates are next sampled.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(try_from = "EpheFullState")]
 pub struct EpheFull {
@@ -153,7 +155,8 @@ impl EpheFull {
 
     /// Checks a state (the config, a finite symmetric positive-definite C of the right size
     /// from which sampling stays within f64, the mean, pending candidates) and derives the
-    /// Cholesky factor and the stds.
+    /// Cholesky factor and the stds; for a C whose fingerprint matches, positive
+    /// definiteness is trusted and the factor left to the next sampling.
     fn from_parts(mut state: EpheFullState) -> Result<EpheFull> {
         let fingerprint = state.covariance_definite_xxh3.take();
         let config = &state.core.config;
@@ -185,6 +188,10 @@ impl EpheFull {
         state
             .core
             .check(config.population, &state.mean, Some(&std))?;
+        // The sampling-range check below needs no factor here: with C finite, sum_j |L_ij|
+        // <= sqrt(i+1) sqrt(C_ii) (Cauchy-Schwarz, L L' = C) <= about 1e156 (C_ii <= f64::MAX,
+        // i < 11,586), under half an ulp of any mean near f64::MAX (about 1e292): it fails
+        // only where the stds' check above already has.
         if unchanged {
             return Ok(EpheFull {
                 state,
@@ -495,6 +502,47 @@ impl crate::registry::Method for EpheFull {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// From 64 dimensions on (faer's Cholesky), a state read back unchanged has no factor
+    /// until it samples, and then draws the same candidates, bit for bit, as the optimizer
+    /// it was written from, whose factor came from the update.
+    #[test]
+    fn an_unchanged_c_is_factorised_when_it_samples_to_the_same_bits() {
+        use crate::Optimizer;
+        let mut opt = crate::EpheConfig::new(vec![0.1; 70], 0.4)
+            .population(12)
+            .elite(4)
+            .seed(3)
+            .build_full()
+            .unwrap();
+        for g in 0..2 {
+            let n = opt.ask().len();
+            let returns: Vec<f64> = (0..n).map(|i| ((i * 5 + g) % n) as f64).collect();
+            opt.tell(&returns).unwrap();
+        }
+        let text = serde_json::to_string(&opt).unwrap();
+        let mut back: EpheFull = serde_json::from_str(&text).unwrap();
+        assert!(back.cholesky.is_none());
+        let bits = |c: &Candidates| c.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let asked = bits(back.ask());
+        assert!(back.cholesky.is_some());
+        assert_eq!(asked, bits(opt.ask()));
+        // A changed C is factorised on load.
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v.as_object_mut()
+            .unwrap()
+            .remove("covariance_definite_xxh3");
+        let checked: EpheFull = serde_json::from_value(v).unwrap();
+        assert!(checked.cholesky.is_some());
+    }
+
+    /// A C that no finite ridge makes positive definite (given a matching fingerprint by
+    /// hand) is sampled with diag(sqrt C_ii).
+    #[test]
+    fn a_forged_c_beyond_every_ridge_samples_with_its_diagonal() {
+        let c = [4.0, f64::MAX, f64::MAX, 9.0];
+        assert_eq!(sampling_factor(&c, 2, 1e-3), vec![2.0, 0.0, 0.0, 3.0]);
+    }
 
     /// The ordered scan from floor^2, ridge by ridge (what every version before the faster
     /// search did at any size).

@@ -33,16 +33,52 @@ thread_local! {
     static JSON: Cell<bool> = const { Cell::new(false) };
 }
 
-/// Runs `f` with `flag` set, and restores it after (a panic included).
-fn with_flag<R>(flag: &'static std::thread::LocalKey<Cell<bool>>, f: impl FnOnce() -> R) -> R {
+/// Runs `f` with `flag` set to `value`, and restores it after (a panic included).
+fn with_flag_as<R>(
+    flag: &'static std::thread::LocalKey<Cell<bool>>,
+    value: bool,
+    f: impl FnOnce() -> R,
+) -> R {
     struct Restore(&'static std::thread::LocalKey<Cell<bool>>, bool);
     impl Drop for Restore {
         fn drop(&mut self) {
             self.0.with(|v| v.set(self.1));
         }
     }
-    let _restore = Restore(flag, flag.with(|v| v.replace(true)));
+    let _restore = Restore(flag, flag.with(|v| v.replace(value)));
     f()
+}
+
+/// Runs `f` with `flag` set, and restores it after.
+fn with_flag<R>(flag: &'static std::thread::LocalKey<Cell<bool>>, f: impl FnOnce() -> R) -> R {
+    with_flag_as(flag, true, f)
+}
+
+/// A writer that runs its inner writer's calls with both flags cleared: the caller's
+/// writer, handed to a serializer inside [`raw_bytes`] or [`json_strings_raw`], may
+/// serialise packed vectors of its own (a tee to another format, a log), which must come
+/// out as they would anywhere else.
+pub(crate) struct Unflagged<W>(pub(crate) W);
+
+impl<W> Unflagged<W> {
+    /// Runs `f` on the inner writer with both flags cleared.
+    fn plain<R>(&mut self, f: impl FnOnce(&mut W) -> R) -> R {
+        with_flag_as(&RAW, false, || {
+            with_flag_as(&JSON, false, || f(&mut self.0))
+        })
+    }
+}
+
+impl<W: std::io::Write> std::io::Write for Unflagged<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.plain(|w| w.write(buf))
+    }
+    fn write_all(&mut self, buf: &[u8]) -> std::io::Result<()> {
+        self.plain(|w| w.write_all(buf))
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.plain(std::io::Write::flush)
+    }
 }
 
 /// Runs `f`, a serialisation by `serde_json` (and by nothing else: the packed vectors are
@@ -263,16 +299,18 @@ fn serialize_runs<'a, S: Serializer>(
 
 /// Bytes encoded at a time: a multiple of 3 (so that the base64 of the blocks, one after
 /// the other, is the base64 of the whole: no padding between) and of 8 (whole doubles).
-/// Encoding block by block, no string of a whole matrix is made (at 256 parameters
-/// CMA-ES's B alone is 700 kB of base64, fresh pages that cost more than encoding them).
+/// Streamed to a serializer block by block, no string of a whole matrix is made; inside
+/// [`json_strings_raw`] the blocks fill one string of the whole vector, which serde_json
+/// then writes as it is.
 const BLOCK_BYTES: usize = 3 * 8 * 1024;
 
 /// The base64 characters of one block.
+#[cfg(test)]
 const BLOCK_CHARS: usize = BLOCK_BYTES / 3 * 4;
 
 /// The values of `runs` (slices, in order) as little-endian doubles in standard base64,
-/// written where they are serialised: serde_json streams a `collect_str` into its output.
-/// The base64 is `base64_simd`'s (AVX2 where the processor has it: about five times the
+/// formatted block by block wherever they are written (a serializer's `collect_str`, or a
+/// string for [`json_strings_raw`]). The base64 is `base64_simd`'s (AVX2 where the processor has it: about five times the
 /// `base64` crate's speed here, the same text; the tests compare the two).
 struct Base64Doubles<I> {
     runs: I,
@@ -280,8 +318,15 @@ struct Base64Doubles<I> {
 
 impl<'a, I: Iterator<Item = &'a [f64]> + Clone> std::fmt::Display for Base64Doubles<I> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let mut block = vec![0u8; BLOCK_BYTES];
-        let mut chars = vec![0u8; BLOCK_CHARS];
+        // Buffers of a whole block at most, as large as the vector needs.
+        let bytes = self
+            .runs
+            .clone()
+            .map(<[f64]>::len)
+            .sum::<usize>()
+            .saturating_mul(8);
+        let mut block = vec![0u8; bytes.min(BLOCK_BYTES)];
+        let mut chars = vec![0u8; base64_simd::STANDARD.encoded_length(block.len())];
         let mut flush = |block: &[u8], f: &mut std::fmt::Formatter<'_>| {
             // `chars` holds the base64 of a whole block (`encode_as_str` would panic on a
             // shorter buffer).
@@ -290,14 +335,14 @@ impl<'a, I: Iterator<Item = &'a [f64]> + Clone> std::fmt::Display for Base64Doub
         let mut filled = 0;
         for mut run in self.runs.clone() {
             while !run.is_empty() {
-                let room = (BLOCK_BYTES - filled) / 8;
+                let room = (block.len() - filled) / 8;
                 let (now, rest) = run.split_at(room.min(run.len()));
                 for (to, v) in block[filled..].chunks_exact_mut(8).zip(now) {
                     to.copy_from_slice(&v.to_le_bytes());
                 }
                 filled += now.len() * 8;
                 run = rest;
-                if filled == BLOCK_BYTES {
+                if filled == block.len() {
                     flush(&block, f)?;
                     filled = 0;
                 }
@@ -440,7 +485,7 @@ pub fn serialize<S: Serializer>(m: &[f64], s: S) -> Result<S::Ok, S::Error> {
 
 /// The xxh3-128 of the n x n symmetric matrix `m`'s packed bytes (its lower triangle row by
 /// row as little-endian doubles: what [`serialize`] writes, base64 aside), as 32 hex
-/// digits: `xxh3_128(base64.b64decode(s))` of the file's text.
+/// digits: in Python, `xxhash.xxh3_128_hexdigest(base64.b64decode(s))` of the file's text.
 pub(crate) fn lower_xxh3(m: &[f64], n: usize) -> String {
     let mut hasher = xxhash_rust::xxh3::Xxh3::new();
     let mut bytes = Vec::with_capacity(8 * n);
@@ -627,10 +672,52 @@ mod tests {
     /// double, and made the SIMD decoder panic on a buffer of eight bytes.
     #[test]
     fn padding_inside_is_refused_without_a_panic() {
-        for text in ["AAAAAAAAAA=A", "AAAAAAAAAA==AAAA", "AAAAAAAAAAA=AAAA", "=AAAAAAAAAAA"] {
+        for text in [
+            "AAAAAAAAAA=A",
+            "AAAAAAAAAA==AAAA",
+            "AAAAAAAAAAA=AAAA",
+            "=AAAAAAAAAAA",
+        ] {
             let e = super::decode(text, "v").unwrap_err();
-            assert!(e.contains("not base64") || e.contains("whole number"), "{text}: {e}");
+            assert!(
+                e.contains("not base64") || e.contains("whole number"),
+                "{text}: {e}"
+            );
         }
+    }
+
+    /// A writer handed to serde_json inside `json_strings_raw` through `Unflagged` may
+    /// serialise packed values of its own in another format: they come out as anywhere
+    /// else (without `Unflagged`, CBOR would receive serde_json's RawValue).
+    #[test]
+    fn a_writer_inside_serialises_as_anywhere_else() {
+        struct Tee {
+            text: Vec<u8>,
+            round_trips: bool,
+        }
+        impl std::io::Write for Tee {
+            fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+                let h = Holder { m: vec![2.0] };
+                let cbor = minicbor_serde::to_vec(&h).unwrap();
+                let back: Result<Holder, _> = minicbor_serde::from_slice(&cbor);
+                self.round_trips &= back.is_ok_and(|b| b == h);
+                self.text.extend_from_slice(buf);
+                Ok(buf.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let h = Holder {
+            m: vec![1.0, 0.5, 0.5, 3.0],
+        };
+        let mut tee = Tee {
+            text: Vec::new(),
+            round_trips: true,
+        };
+        super::json_strings_raw(|| serde_json::to_writer(super::Unflagged(&mut tee), &h)).unwrap();
+        assert!(tee.round_trips);
+        assert_eq!(tee.text, serde_json::to_vec(&h).unwrap());
     }
 
     #[test]

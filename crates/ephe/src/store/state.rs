@@ -272,6 +272,7 @@ impl State {
             kind: Some(e.kind()),
         };
         out.write_all(&CBOR_MAGIC).map_err(written)?;
+        let mut out = crate::packed::Unflagged(out);
         let mut serializer =
             minicbor_serde::Serializer::new(minicbor::encode::write::Writer::new(&mut out));
         crate::packed::raw_bytes(|| self.serialize(&mut serializer)).map_err(|e| {
@@ -386,8 +387,9 @@ impl State {
             .map_err(|e| Error::InvalidState(format!("cannot serialise the state: {e}")))
     }
 
-    /// Writes [`State::to_json`]'s text to `out` as it is serialised (the base64 of the
-    /// packed matrices too), with no copy of the whole text in memory.
+    /// Writes [`State::to_json`]'s text to `out` as it is serialised, with no copy of the
+    /// whole text in memory (each packed matrix's base64 is made as one string first: see
+    /// [`crate::packed::json_strings_raw`]).
     ///
     /// # Errors
     /// As [`State::to_json`]; a write to `out` that fails is [`Error::File`] with its kind.
@@ -396,12 +398,13 @@ impl State {
             message: format!("writing the state: {message}"),
             kind: Some(kind),
         };
-        crate::packed::json_strings_raw(|| serde_json::to_writer(&mut out, self)).map_err(|e| {
-            match e.io_error_kind() {
+        let mut unflagged = crate::packed::Unflagged(&mut out);
+        crate::packed::json_strings_raw(|| serde_json::to_writer(&mut unflagged, self)).map_err(
+            |e| match e.io_error_kind() {
                 Some(kind) => written(e.to_string(), kind),
                 None => Error::InvalidState(format!("cannot serialise the state: {e}")),
-            }
-        })?;
+            },
+        )?;
         out.write_all(b"\n")
             .map_err(|e| written(e.to_string(), e.kind()))
     }
@@ -843,6 +846,8 @@ mod tests {
             run.ask();
             run.objective = Some(serde_json::json!({"normaliser": {"mean": [k, 0.5]}}));
             let text = run.to_json().unwrap();
+            // Written with the base64 as raw JSON strings: the same text as without.
+            assert_eq!(serde_json::to_string(&run).unwrap() + "\n", text, "{name}");
             let direct = State::from_json(&text).unwrap();
             assert_eq!(direct, State::from_json_tree(&text).unwrap(), "{name}");
             assert_eq!(direct, run, "{name}");

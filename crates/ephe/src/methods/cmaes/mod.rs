@@ -680,8 +680,9 @@ impl Cmaes {
     }
 
     /// [`from_parts`](Cmaes::from_parts) without the schedule, and with the
-    /// positive-definiteness check only when `check_definite` (a state from outside; built
-    /// and updated ones are by construction).
+    /// positive-definiteness check only when `check_definite` (a state from outside whose C
+    /// does not match its fingerprint; built and updated ones are by construction, and a
+    /// matching fingerprint says C is one of those).
     fn assemble(state: CmaesState, check_definite: bool) -> Result<Cmaes> {
         let lambda = state.core.config.check()?;
         let n = state.core.config.initial_mean.len();
@@ -1013,8 +1014,9 @@ fn check_covariance(n: usize, c: &[f64], definite: bool) -> std::result::Result<
     }
     // A C that is not positive definite has no real B D (its negative eigenvalues would be
     // clamped to 0 and the search would silently lose directions). Checked on states read
-    // from outside; the update keeps C positive definite (the active update's negative
-    // weights are rescaled for it), so `tell` skips the O(n^3) cost.
+    // from outside, unless C matches the fingerprint it was written with; the update keeps
+    // C positive definite (the active update's negative weights are rescaled for it), so
+    // `tell` skips the O(n^3) cost.
     if definite && !crate::linalg::positive_definite(c, n) {
         return Err("the covariance is not positive definite".into());
     }
