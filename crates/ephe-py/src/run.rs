@@ -19,7 +19,7 @@
 //!   raised from `run`, as it is.
 
 use crate::error;
-use crate::state::{PyState, report_dict, to_python};
+use crate::state::{PyState, report_object, to_python};
 use ephe::runner::{Control, Csv, EvalContext, JsonLines, Outcome, Progress, Runner, StopRules};
 use ephe::state::State;
 use ephe::{Error, Report};
@@ -230,7 +230,7 @@ fn notify(
     };
     let stop = callback
         .bind(py)
-        .call1((report_dict(py, report)?,))?
+        .call1((report_object(py, report)?,))?
         .is_truthy()?;
     if target.bind(py).borrow().inner() != state {
         return Err(error(
@@ -253,7 +253,7 @@ fn notify(
 /// copy: the Python object is not borrowed while Python code runs), the checkpoint is
 /// written (the state file, atomically, as `State.save`; its lock is held for the whole
 /// run, after checking that the file did not change since `state` read it), and
-/// `callback(report_dict) -> bool` is called; True stops the run. `max_time` is in seconds. On an error the state is left as the runner leaves it
+/// `callback(report) -> bool` is called (an `ephe.Report`); True stops the run. `max_time` is in seconds. On an error the state is left as the runner leaves it
 /// (the failed generation pending).
 ///
 /// # Errors
@@ -539,7 +539,7 @@ pub fn run(
     let d = PyDict::new(py);
     let reports = PyList::empty(py);
     for r in &out.reports {
-        reports.append(report_dict(py, r)?)?;
+        reports.append(report_object(py, r)?)?;
     }
     d.set_item("reports", reports)?;
     let reason = pythonize::pythonize(py, &out.stop)

@@ -177,21 +177,12 @@ pub(crate) fn to_python<'py, T: serde::Serialize>(
     pythonize::pythonize(py, value).map_err(|e| error(format!("cannot convert to Python: {e}")))
 }
 
-/// A report as a dict laid out as the Python `Report`'s fields (vectors as numpy arrays),
-/// with `best` the dict of a `Best`'s fields (`value`, `params`, `generation`, `candidate`):
-/// `Report._from_dict` adopts both as the objects' attribute dicts, without copying a key.
-pub(crate) fn report_dict<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'py, PyDict>> {
-    let best = PyDict::new(py);
-    fill_best(&best, r)?;
-    let d = PyDict::new(py);
-    fill_report(&d, r, best.into_any())?;
-    Ok(d)
-}
-
-/// The Python `ephe.Report` of a tell (its `best` an `ephe.Best`), made here: each object
-/// made by `object.__new__` and its fields set in its attribute dict, as `Report._from_dict`
-/// does, without the Python frames that cost 1.4 us of every tell (a frozen dataclass's
-/// `__init__` costs more: it sets each field through `object.__setattr__`).
+/// The Python `ephe.Report` of a report (its `best` an `ephe.Best`; vectors as numpy
+/// arrays), the one form every report reaches Python in (a tell's, `last_report`, the
+/// optimize loop's callback and result): each object made by `object.__new__` and its
+/// fields set in its attribute dict, without Python frames (a frozen dataclass's
+/// `__init__` sets each field through `object.__setattr__`; a Python constructor from a
+/// dict cost 1.4 us of every tell).
 pub(crate) fn report_object<'py>(py: Python<'py>, r: &Report) -> PyResult<Bound<'py, PyAny>> {
     let classes = report_classes(py)?;
     let best = instance_of(py, classes, &classes.best, |d| fill_best(d, r))?;
@@ -562,13 +553,13 @@ impl PyState {
             .map(|s| PyArray1::from_slice(py, s))
     }
 
-    /// The last report as a dict, or None before the first tell.
+    /// The last report (an `ephe.Report`), or None before the first tell.
     #[getter]
-    fn last_report<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+    fn last_report<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
         self.inner
             .last_report
             .as_ref()
-            .map(|r| report_dict(py, r))
+            .map(|r| report_object(py, r))
             .transpose()
     }
 

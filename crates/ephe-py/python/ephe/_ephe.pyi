@@ -101,7 +101,7 @@ class State:
     @property
     def std(self) -> npt.NDArray[np.float64] | None: ...
     @property
-    def last_report(self) -> dict[str, Any] | None: ...
+    def last_report(self) -> Report | None: ...
     @property
     def best(self) -> dict[str, Any] | None: ...
     @property
@@ -154,7 +154,7 @@ def run(
     max_condition: float | None = None,
     max_invalid: int = 3,
     checkpoint: str | None = None,
-    callback: Callable[[dict[str, Any]], bool] | None = None,
+    callback: Callable[[Report], bool] | None = None,
     resume: bool = True,
     log: str | None = None,
     end_generation: Callable[[], Any] | None = None,
@@ -163,7 +163,8 @@ def run(
 ) -> dict[str, Any]:
     """The loop of ``ephe.optimize``: the Rust ``ephe::runner::Runner`` on ``state``.
 
-    Returns ``{"reports", "stop", "message", "episodes", "invalid"}``.
+    Returns ``{"reports", "stop", "message", "episodes", "invalid"}``, ``reports`` a list
+    of :class:`ephe.Report`.
     """
 
 def write_results(

@@ -424,8 +424,7 @@ def optimize(
         if not all(callable(c) for c in callbacks):
             raise EpheError("callback must be a callable or a sequence of callables")
 
-    def after(d: dict[str, Any]) -> bool:
-        report = Report._from_dict(d)
+    def after(report: Report) -> bool:
         progress_now = optimizer.progress
         bar.update(start if progress_now is None else progress_now["generations"], report)
         # Every callback sees the generation; any True stops the run.
@@ -467,7 +466,7 @@ def optimize(
         bar.close()
     best = optimizer.best
     return OptimizeResult(
-        reports=[Report._from_dict(d) for d in out["reports"]],
+        reports=out["reports"],
         stop=out["stop"],
         episodes=out["episodes"],
         invalid=out["invalid"],

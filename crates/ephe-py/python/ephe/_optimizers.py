@@ -19,13 +19,6 @@ from . import _ephe
 from ._convert import float_vector, setting
 from ._ephe import EpheError
 
-_new = object.__new__
-
-
-def _set_dict(obj: object, fields: dict[str, Any]) -> None:
-    """Makes ``fields`` the attribute dict of a frozen dataclass instance."""
-    object.__setattr__(obj, "__dict__", fields)
-
 
 @dataclass(frozen=True)
 class Best:
@@ -71,20 +64,6 @@ class Report:
     mean: np.ndarray
     std: np.ndarray | None
     details: dict[str, Any]
-
-    @classmethod
-    def _from_dict(cls, d: dict[str, Any]) -> Report:
-        """A report from the dict the native module returns: laid out as the fields, with
-        ``best`` the dict of a :class:`Best`'s fields. Both dicts become the objects'
-        attribute dicts (in place of the frozen dataclasses' ``__init__``, which sets each
-        field through ``object.__setattr__``: the same values, a few microseconds less of
-        every tell)."""
-        best = _new(Best)
-        _set_dict(best, d["best"])
-        d["best"] = best
-        report = _new(cls)
-        _set_dict(report, d)
-        return report
 
 
 class Optimizer:
@@ -219,8 +198,7 @@ class Optimizer:
     @property
     def last_report(self) -> Report | None:
         """The report of the last generation told, or None before the first."""
-        d = self._state.last_report
-        return None if d is None else Report._from_dict(d)
+        return self._state.last_report
 
     @property
     def best(self) -> Best | None:
