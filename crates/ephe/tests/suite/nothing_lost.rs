@@ -147,6 +147,20 @@ fn a_covariance_that_is_not_positive_definite_is_refused() {
     assert!(e.to_string().contains("not positive definite"), "{e}");
 }
 
+/// Symmetric with a positive diagonal, not positive definite: the eigenvalues of
+/// [[1,2,2],[2,1,2],[2,2,1]] are 5, -1, -1.
+const NOT_DEFINITE: [f64; 9] = [1.0, 2.0, 2.0, 2.0, 1.0, 2.0, 2.0, 2.0, 1.0];
+
+/// The fingerprint of the n x n matrix `c` computed here, apart from the crate: the
+/// xxh3-128 of its lower triangle, row by row, as little-endian bytes.
+fn lower_fingerprint(c: &[f64], n: usize) -> String {
+    let lower: Vec<u8> = (0..n)
+        .flat_map(|i| (0..=i).map(move |j| (i, j)))
+        .flat_map(|(i, j)| c[i * n + j].to_le_bytes())
+        .collect();
+    format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&lower))
+}
+
 /// A full C is written with its fingerprint, the xxh3-128 of its packed bytes (computed
 /// here from the file's base64 with the `base64` and `xxhash-rust` crates); a load that
 /// finds C unchanged skips the Cholesky check, one that finds it changed makes it. The
@@ -169,9 +183,9 @@ fn the_covariance_fingerprint_skips_only_the_check_of_an_unchanged_c() {
     assert_eq!(back, opt);
     assert_eq!(serde_json::to_value(&back).unwrap(), v);
 
-    // Not positive definite (the eigenvalues of [[1,2,2],[2,1,2],[2,2,1]] are 5, -1, -1):
-    // refused without a fingerprint and with the one of the old C, accepted with its own.
-    let bad_c: [f64; 9] = [1.0, 2.0, 2.0, 2.0, 1.0, 2.0, 2.0, 2.0, 1.0];
+    // Not positive definite: refused without a fingerprint and with the one of the old C,
+    // accepted with its own.
+    let bad_c = NOT_DEFINITE;
     let mut changed = v.clone();
     changed["covariance"] = serde_json::json!(bad_c);
     let e = serde_json::from_value::<ephe::Cmaes>(changed.clone()).unwrap_err();
@@ -182,12 +196,7 @@ fn the_covariance_fingerprint_skips_only_the_check_of_an_unchanged_c() {
         .remove("covariance_definite_xxh3");
     let e = serde_json::from_value::<ephe::Cmaes>(changed.clone()).unwrap_err();
     assert!(e.to_string().contains("not positive definite"), "{e}");
-    let lower: Vec<u8> = [bad_c[0], bad_c[3], bad_c[4], bad_c[6], bad_c[7], bad_c[8]]
-        .iter()
-        .flat_map(|x| x.to_le_bytes())
-        .collect();
-    changed["covariance_definite_xxh3"] =
-        format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&lower)).into();
+    changed["covariance_definite_xxh3"] = lower_fingerprint(&bad_c, 3).into();
     assert!(serde_json::from_value::<ephe::Cmaes>(changed).is_ok());
 
     // A malformed fingerprint, or one for sep-CMA-ES, is refused.
@@ -228,17 +237,12 @@ fn ephe_full_factorises_an_unchanged_c_only_when_it_samples() {
     let mut back: ephe::EpheFull = serde_json::from_value(v.clone()).unwrap();
     assert_eq!(back.ask().as_slice(), opt.ask().as_slice());
 
-    let bad_c: [f64; 9] = [1.0, 2.0, 2.0, 2.0, 1.0, 2.0, 2.0, 2.0, 1.0];
+    let bad_c = NOT_DEFINITE;
     let mut changed = v.clone();
     changed["covariance"] = serde_json::json!(bad_c);
     let e = serde_json::from_value::<ephe::EpheFull>(changed.clone()).unwrap_err();
     assert!(e.to_string().contains("not positive definite"), "{e}");
-    let lower: Vec<u8> = [bad_c[0], bad_c[3], bad_c[4], bad_c[6], bad_c[7], bad_c[8]]
-        .iter()
-        .flat_map(|x| x.to_le_bytes())
-        .collect();
-    changed["covariance_definite_xxh3"] =
-        format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&lower)).into();
+    changed["covariance_definite_xxh3"] = lower_fingerprint(&bad_c, 3).into();
     let mut forged: ephe::EpheFull = serde_json::from_value(changed).unwrap();
     assert!(forged.ask().as_slice().iter().all(|x| x.is_finite()));
     let mut malformed = v;
