@@ -222,7 +222,7 @@ macro_rules! checkpointed_as {
 
         impl Serialize for $ty {
             /// As its state, with the fingerprint of its covariance matrix
-            /// (`covariance_definite_xxh3`, from [`Self::covariance_fingerprint`]).
+            /// (`covariance_definite_xxh3`, from its `covariance_fingerprint()`).
             fn serialize<S: serde::Serializer>(
                 &self,
                 s: S,

@@ -389,7 +389,7 @@ impl State {
 
     /// Writes [`State::to_json`]'s text to `out` as it is serialised, with no copy of the
     /// whole text in memory (each packed matrix's base64 is made as one string first: see
-    /// [`crate::packed::json_strings_raw`]).
+    /// `crate::packed::json_strings_raw`).
     ///
     /// # Errors
     /// As [`State::to_json`]; a write to `out` that fails is [`Error::File`] with its kind.
