@@ -488,13 +488,17 @@ pub fn serialize<S: Serializer>(m: &[f64], s: S) -> Result<S::Ok, S::Error> {
 /// digits: in Python, `xxhash.xxh3_128_hexdigest(base64.b64decode(s))` of the file's text.
 pub(crate) fn lower_xxh3(m: &[f64], n: usize) -> String {
     let mut hasher = xxhash_rust::xxh3::Xxh3::new();
-    let mut bytes = Vec::with_capacity(8 * n);
     for i in 0..n {
-        bytes.clear();
-        for v in &m[i * n..=i * n + i] {
-            bytes.extend_from_slice(&v.to_le_bytes());
-        }
-        hasher.update(&bytes);
+        let row = &m[i * n..=i * n + i];
+        // The row's memory is its little-endian bytes where the machine is little-endian.
+        #[cfg(target_endian = "little")]
+        hasher.update(bytemuck::cast_slice(row));
+        #[cfg(not(target_endian = "little"))]
+        hasher.update(
+            &row.iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect::<Vec<u8>>(),
+        );
     }
     format!("{:032x}", hasher.digest128())
 }
