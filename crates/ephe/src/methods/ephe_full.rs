@@ -177,13 +177,8 @@ impl EpheFull {
         if !crate::linalg::is_symmetric(c, dim) {
             return bad("the covariance must be symmetric".into());
         }
-        let unchanged = match fingerprint {
-            Some(h) if !crate::packed::is_xxh3_hex(&h) => {
-                return bad("covariance_definite_xxh3 must be 32 lowercase hex digits".into());
-            }
-            Some(h) => h == crate::packed::lower_xxh3(c, dim),
-            None => false,
-        };
+        let unchanged = crate::packed::matches_lower_xxh3(fingerprint.as_deref(), c, dim)
+            .map_err(|e| Error::InvalidState(format!("ephe_full state: {e}")))?;
         let std: Vec<f64> = (0..dim).map(|i| c[i * dim + i].sqrt()).collect();
         state
             .core

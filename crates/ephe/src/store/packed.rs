@@ -310,8 +310,9 @@ const BLOCK_CHARS: usize = BLOCK_BYTES / 3 * 4;
 
 /// The values of `runs` (slices, in order) as little-endian doubles in standard base64,
 /// formatted block by block wherever they are written (a serializer's `collect_str`, or a
-/// string for [`json_strings_raw`]). The base64 is `base64_simd`'s (AVX2 where the processor has it: about five times the
-/// `base64` crate's speed here, the same text; the tests compare the two).
+/// string for [`json_strings_raw`]). The base64 is `base64_simd`'s (AVX2 where the
+/// processor has it: about five times the `base64` crate's speed here, the same text; the
+/// tests compare the two).
 struct Base64Doubles<I> {
     runs: I,
 }
@@ -503,9 +504,21 @@ pub(crate) fn lower_xxh3(m: &[f64], n: usize) -> String {
     format!("{:032x}", hasher.digest128())
 }
 
-/// Whether `text` has the form of [`lower_xxh3`]'s fingerprints: 32 lowercase hex digits.
-pub(crate) fn is_xxh3_hex(text: &str) -> bool {
-    text.len() == 32 && text.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'))
+/// Whether `fingerprint` (a state's `covariance_definite_xxh3`, if it has one) is
+/// [`lower_xxh3`] of the n x n matrix `m`: false without one or for a matrix of another
+/// size; an error for one that is not 32 lowercase hex digits.
+pub(crate) fn matches_lower_xxh3(
+    fingerprint: Option<&str>,
+    m: &[f64],
+    n: usize,
+) -> Result<bool, &'static str> {
+    let Some(h) = fingerprint else {
+        return Ok(false);
+    };
+    if h.len() != 32 || !h.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f')) {
+        return Err("covariance_definite_xxh3 must be 32 lowercase hex digits");
+    }
+    Ok(m.len() == n * n && h == lower_xxh3(m, n))
 }
 
 /// Reads a packed matrix (or a full JSON array) back into n x n values.

@@ -643,19 +643,13 @@ impl Cmaes {
             })?;
         }
         let legacy = state.decomposed_covariance.take();
-        let unchanged = match state.covariance_definite_xxh3.take() {
-            Some(_) if state.core.config.diagonal => {
-                return bad("sep-CMA-ES (diagonal) has no full C: no covariance_definite_xxh3");
-            }
-            Some(h) if !crate::packed::is_xxh3_hex(&h) => {
-                return bad("covariance_definite_xxh3 must be 32 lowercase hex digits");
-            }
-            Some(h) => {
-                state.covariance.len() == n * n
-                    && h == crate::packed::lower_xxh3(&state.covariance, n)
-            }
-            None => false,
-        };
+        let fingerprint = state.covariance_definite_xxh3.take();
+        if fingerprint.is_some() && state.core.config.diagonal {
+            return bad("sep-CMA-ES (diagonal) has no full C: no covariance_definite_xxh3");
+        }
+        let unchanged =
+            crate::packed::matches_lower_xxh3(fingerprint.as_deref(), &state.covariance, n)
+                .map_err(|e| Error::InvalidState(format!("CMA-ES state: {e}")))?;
         let mut opt = Cmaes::assemble(state, !unchanged)?;
         if let Some(at) = opt.state.decomposed_at.take() {
             // The first lazy version's schedule: decomposed here (from 64 dimensions on by
