@@ -276,13 +276,24 @@ fn serialize_runs<'a, S: Serializer>(
         }
         .serialize(s)
     } else if writing_json() {
-        let base64 = Base64Doubles { runs };
-        // Exactly the capacity needed, so that RawValue keeps the string as it is.
+        // The JSON string whole, `"` and base64 and `"`, of exactly the capacity needed
+        // (so that RawValue keeps it as it is).
         let mut text = String::with_capacity(2 + base64_simd::STANDARD.encoded_length(count * 8));
-        use std::fmt::Write as _;
-        write!(text, "\"{base64}\"").map_err(serde::ser::Error::custom)?;
-        let raw =
-            serde_json::value::RawValue::from_string(text).map_err(serde::ser::Error::custom)?;
+        text.push('"');
+        for_each_piece(runs, |piece| {
+            base64_simd::STANDARD.encode_append(piece, &mut text);
+            Ok::<(), std::convert::Infallible>(())
+        })
+        .unwrap_or_else(|never| match never {});
+        text.push('"');
+        // SAFETY: `from_string_unchecked`'s one condition is that the text is a single
+        // well-formed JSON value without surrounding whitespace: it is a string of
+        // base64's characters (letters, digits, `+`, `/`, `=`, none of which JSON
+        // escapes) between two quotes. (Its check would cost a scan of the whole text, the
+        // cost this path exists to avoid: 0.4 ms of a CMA-ES `ephe tell` at 256
+        // parameters.) The state tests compare this text with serde_json's own.
+        #[allow(unsafe_code)]
+        let raw = unsafe { serde_json::value::RawValue::from_string_unchecked(text) };
         OneKey {
             key: keys[0],
             value: raw,
@@ -300,8 +311,8 @@ fn serialize_runs<'a, S: Serializer>(
 /// Bytes encoded at a time: a multiple of 3 (so that the base64 of the blocks, one after
 /// the other, is the base64 of the whole: no padding between) and of 8 (whole doubles).
 /// Streamed to a serializer block by block, no string of a whole matrix is made; inside
-/// [`json_strings_raw`] the blocks fill one string of the whole vector, which serde_json
-/// then writes as it is.
+/// [`json_strings_raw`] the blocks (or a dense vector's memory, whole) are encoded into one
+/// string of the whole vector, which serde_json then writes as it is.
 const BLOCK_BYTES: usize = 3 * 8 * 1024;
 
 /// The base64 characters of one block.
@@ -319,38 +330,63 @@ struct Base64Doubles<I> {
 
 impl<'a, I: Iterator<Item = &'a [f64]> + Clone> std::fmt::Display for Base64Doubles<I> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        // Buffers of a whole block at most, as large as the vector needs.
+        // The base64 of a whole block at most, as large as the vector needs.
         let bytes = self
             .runs
             .clone()
             .map(<[f64]>::len)
             .sum::<usize>()
             .saturating_mul(8);
-        let mut block = vec![0u8; bytes.min(BLOCK_BYTES)];
-        let mut chars = vec![0u8; base64_simd::STANDARD.encoded_length(block.len())];
-        let mut flush = |block: &[u8], f: &mut std::fmt::Formatter<'_>| {
-            // `chars` holds the base64 of a whole block (`encode_as_str` would panic on a
-            // shorter buffer).
-            f.write_str(base64_simd::STANDARD.encode_as_str(block, Out::from_slice(&mut chars)))
-        };
-        let mut filled = 0;
-        for mut run in self.runs.clone() {
-            while !run.is_empty() {
-                let room = (block.len() - filled) / 8;
-                let (now, rest) = run.split_at(room.min(run.len()));
-                for (to, v) in block[filled..].chunks_exact_mut(8).zip(now) {
-                    to.copy_from_slice(&v.to_le_bytes());
-                }
-                filled += now.len() * 8;
-                run = rest;
-                if filled == block.len() {
-                    flush(&block, f)?;
-                    filled = 0;
-                }
+        let mut chars = vec![0u8; base64_simd::STANDARD.encoded_length(bytes.min(BLOCK_BYTES))];
+        for_each_piece(self.runs.clone(), |piece| {
+            for block in piece.chunks(BLOCK_BYTES) {
+                // `chars` holds the base64 of a whole block (`encode_as_str` would panic
+                // on a shorter buffer).
+                f.write_str(
+                    base64_simd::STANDARD.encode_as_str(block, Out::from_slice(&mut chars)),
+                )?;
+            }
+            Ok(())
+        })
+    }
+}
+
+/// Hands `emit` the little-endian bytes of the values of `runs` (slices, in order) in
+/// pieces whose lengths are multiples of 3 but for the last one's, so that the base64 of
+/// the pieces, one after the other, is the base64 of the whole (no padding between): a
+/// single run (a dense vector) on a little-endian machine as it lies in memory, anything
+/// else copied into blocks of [`BLOCK_BYTES`] (the rows of a lower triangle).
+fn for_each_piece<'a, E>(
+    runs: impl Iterator<Item = &'a [f64]> + Clone,
+    mut emit: impl FnMut(&[u8]) -> Result<(), E>,
+) -> Result<(), E> {
+    if cfg!(target_endian = "little") && runs.clone().nth(1).is_none() {
+        let run = runs.clone().next().unwrap_or_default();
+        return emit(bytemuck::cast_slice(run));
+    }
+    let bytes = runs
+        .clone()
+        .map(<[f64]>::len)
+        .sum::<usize>()
+        .saturating_mul(8);
+    let mut block = vec![0u8; bytes.min(BLOCK_BYTES)];
+    let mut filled = 0;
+    for mut run in runs {
+        while !run.is_empty() {
+            let room = (block.len() - filled) / 8;
+            let (now, rest) = run.split_at(room.min(run.len()));
+            for (to, v) in block[filled..].chunks_exact_mut(8).zip(now) {
+                to.copy_from_slice(&v.to_le_bytes());
+            }
+            filled += now.len() * 8;
+            run = rest;
+            if filled == block.len() {
+                emit(&block)?;
+                filled = 0;
             }
         }
-        flush(&block[..filled], f)
     }
+    emit(&block[..filled])
 }
 
 impl<'a, I: Iterator<Item = &'a [f64]> + Clone> Serialize for Base64Doubles<I> {
@@ -682,6 +718,29 @@ mod tests {
             let raw = super::json_strings_raw(|| serde_json::to_string(&h)).unwrap();
             assert_eq!(raw, plain);
             assert!(!super::writing_json(), "the flag is restored");
+        }
+        // A dense vector is encoded from its own memory: the same text as the base64
+        // crate's of its bytes, on both sides of a block and over several.
+        #[derive(serde::Serialize)]
+        struct Dense {
+            #[serde(with = "super::dense")]
+            v: Vec<f64>,
+        }
+        for count in [0, 1, 2, 3071, 3072, 3073, 7000] {
+            let v: Vec<f64> = (0..count).map(|i| (i as f64 * 0.37).tan()).collect();
+            let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+            let expected = format!(
+                "{{\"v\":{{\"f64le_base64\":\"{}\"}}}}",
+                base64::Engine::encode(&super::STANDARD, &bytes)
+            );
+            let h = Dense { v };
+            let raw = super::json_strings_raw(|| serde_json::to_string(&h)).unwrap();
+            assert_eq!(raw, expected, "{count} values");
+            assert_eq!(
+                serde_json::to_string(&h).unwrap(),
+                expected,
+                "{count} values"
+            );
         }
     }
 
