@@ -253,8 +253,9 @@ fn notify(
 /// copy: the Python object is not borrowed while Python code runs), the checkpoint is
 /// written (the state file, atomically, as `State.save`; its lock is held for the whole
 /// run, after checking that the file did not change since `state` read it), and
-/// `callback(report) -> bool` is called (an `ephe.Report`); True stops the run. `max_time` is in seconds. On an error the state is left as the runner leaves it
-/// (the failed generation pending).
+/// `callback(report) -> bool` is called (an `ephe.Report`); True stops the run.
+/// `max_time` is in seconds. On an error the state is left as the runner leaves it (the
+/// failed generation pending).
 ///
 /// # Errors
 /// Before the run: `ephe.EpheError` for a `max_time` that is negative or not a number; a

@@ -695,7 +695,9 @@ mod tests {
                     // Only a value that is not finite is refused among valid texts.
                     proptest::prop_assert!(e.contains(" hold "), "{e}: {b:?}");
                 }
-                (Ok(values), None) => proptest::prop_assert!(false, "accepted {text:?} as {values:?}"),
+                (Ok(values), None) => {
+                    proptest::prop_assert!(false, "accepted {text:?} as {values:?}");
+                }
                 (Err(_), None) => {}
             }
         }
