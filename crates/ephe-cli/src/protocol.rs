@@ -63,6 +63,21 @@ pub fn save_redrawable(state: &State, path: &Path, lock: &StateLock) -> Result<(
     write_state(state, path, lock, false)
 }
 
+/// Writes `bytes`, a state already encoded as its file's name chooses (see
+/// [`Encoding::for_path`]), as [`save`] writes a state: atomically and durably.
+///
+/// # Errors
+/// As [`save`].
+pub fn save_encoded(bytes: &[u8], path: &Path, lock: &StateLock) -> Result<()> {
+    ephe::files::replace_state_with(path, lock, true, |out| {
+        out.write_all(bytes).map_err(|e| ephe::Error::File {
+            message: format!("writing the state: {e}"),
+            kind: Some(e.kind()),
+        })
+    })
+    .with_context(|| format!("writing the state file {}", path.display()))
+}
+
 /// The state streamed into the file as it is serialised, in the encoding its name chooses.
 fn write_state(state: &State, path: &Path, lock: &StateLock, durable: bool) -> Result<()> {
     let encoding = Encoding::for_path(path);

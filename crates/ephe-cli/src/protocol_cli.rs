@@ -262,25 +262,39 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
     crate::protocol::save(&s, &path, &lock)
 }
 
-/// `ephe ask`: prints the pending candidates (drawing them first if needed). The state file
-/// is not written: newly drawn candidates are recorded beside it ([`AskRecord`]).
+/// `ephe ask`: prints the pending candidates (drawing them first if needed). Newly drawn
+/// candidates are recorded beside the state file ([`AskRecord`]); the state file is
+/// written only when the draw first brought up to date derived data the state keeps
+/// ([`ephe::Optimizer::refresh_for_ask`]: CMA-ES's lazy eigendecomposition, once every
+/// `decomposition_gap` generations), after the candidates are printed, so that the tell
+/// does not decompose again.
 ///
 /// # Errors
 /// A state path that [`ephe::files::resolve`] refuses; a state that does not exist or is
 /// not a regular file ([`existing_state`]); the lock (see [`crate::lock::acquire`]: held by
 /// another process without `wait`); a state that [`load`](crate::protocol::load) refuses;
-/// a closed stdout; a record of the ask that cannot be written ([`AskRecord::write`]).
+/// a closed stdout; a record of the ask that cannot be written ([`AskRecord::write`]); a
+/// refreshed state that cannot be saved (the candidates printed then cannot be told: an
+/// ask again prints the same ones).
 pub fn ask(flags: &StateFlags) -> Result<()> {
     use ephe::Optimizer;
     let (path, lock) = flags.lock_existing()?;
     crate::heap::prepare_for_state_file(&path);
-    let (s, bytes) = crate::protocol::load_with_bytes(&path)?;
+    let (s, mut bytes) = crate::protocol::load_with_bytes(&path)?;
     let generation = s.optimizer.generation();
     // Asked before: the same candidates, from the record (a draw on another kind of CPU
     // could differ in its last bits). A record that is not one, or whose candidates do not
     // fit (edited), leaves the state as it was: they are drawn again and recorded anew.
     let mut s = ephe::asked::restore(s, &bytes, &path);
     let had_pending = s.optimizer.pending().is_some();
+    // Derived data brought up to date for this draw (CMA-ES's decomposition, O(n^3):
+    // about 8 ms at 256 parameters here) goes into the state, saved below, and the record
+    // is of the state so saved: the tell that takes the candidates back finds it done.
+    let refreshed =
+        !had_pending && s.optimizer.takes_pending_back() && s.optimizer.refresh_for_ask();
+    if refreshed {
+        bytes = s.encode(ephe::state::Encoding::for_path(&path))?;
+    }
     let out = s.ask();
     if had_pending || !s.optimizer.takes_pending_back() {
         print_line(&serde_json::to_string_pretty(&out)?)?;
@@ -291,11 +305,18 @@ pub fn ask(flags: &StateFlags) -> Result<()> {
         }
         return Ok(());
     }
-    // The state stays as it is: the candidates are recorded beside it first (a record
-    // without the output only means asking again), then printed.
+    // The candidates are recorded beside the state first (a record without the output
+    // only means asking again), then printed; a refreshed state is saved last, so that a
+    // failed print leaves it as it was (the record, of other bytes, is then ignored).
     let pending = s.optimizer.pending().expect("just asked");
     AskRecord::of(&bytes, generation, pending).write(&path)?;
-    print_line(&serde_json::to_string_pretty(&out)?)
+    print_line(&serde_json::to_string_pretty(&out)?)?;
+    if refreshed {
+        crate::protocol::save_encoded(&bytes, &path, &lock).context(
+            "the candidates printed cannot be told: ask again (the same candidates are drawn)",
+        )?;
+    }
+    Ok(())
 }
 
 /// `ephe tell`: reads returns from a file or `-` (stdin).

@@ -134,14 +134,18 @@ def test_a_cbor_state_file_holds_the_same_run(
 
 
 def test_python_goes_on_from_an_ask_of_the_cli(cli: Callable[..., Any], tmp_path: Path) -> None:
-    """`ephe ask` leaves the state as it was and records its candidates beside it; Python's
-    load picks the ask up (pending, the same candidates) and its tell is the CLI's."""
+    """`ephe ask` records its candidates beside the state, and leaves the state as it was
+    but for CMA-ES's first decomposition, which its draw made (kept so that the tell does not
+    decompose again); Python's load picks the ask up (pending, the same candidates) and its
+    tell is the CLI's."""
     flags, build = CASES["cmaes"]
     state = tmp_path / "run.json"
     cli("init", "--state", str(state), *flags, *COMMON)
-    before = state.read_bytes()
+    before = json.loads(state.read_bytes())
     params, _ = cli_candidates(cli("ask", "--state", str(state)))
-    assert state.read_bytes() == before
+    after = json.loads(state.read_bytes())
+    assert after["optimizer"].pop("decomposition")["generation"] == 0
+    assert after == before
     assert (tmp_path / "run.json.asked.json").exists()
     loaded = ephe.load(state)
     assert loaded.status()["pending"] is True

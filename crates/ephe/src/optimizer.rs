@@ -46,6 +46,18 @@ pub trait Optimizer {
             "this optimizer does not take candidates back; ask it again".into(),
         ))
     }
+    /// Before an `ask` draws, brings up to date the derived data the draw uses and the
+    /// checkpoint keeps (CMA-ES's eigendecomposition, when its lazy schedule finds it
+    /// due), and says whether it did: true means the checkpoint changed (it still holds
+    /// the same generation, with nothing pending). The `ask` that follows draws the very
+    /// candidates it would have drawn without this call. Nothing by default, and nothing
+    /// while candidates are pending.
+    ///
+    /// `ephe ask` saves a state this changed, so that the `ephe tell` that takes the
+    /// candidates back from the ask record does not repeat the work.
+    fn refresh_for_ask(&mut self) -> bool {
+        false
+    }
     /// Takes one return per candidate, in the order of `ask`, and updates the distribution.
     ///
     /// # Errors

@@ -639,3 +639,61 @@ fn ask_writes_only_its_record_and_tell_checks_it() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+/// A CMA-ES `ask` on a generation whose lazy schedule decomposes C (0, 3, 6 with a wait of
+/// 3) saves the state with that decomposition, so that the `tell` finds it done, and leaves
+/// the state byte for byte as it was on the others; the candidates, the reports and the
+/// final state are those of the library's run in one process, bit for bit.
+#[test]
+fn a_cmaes_ask_that_decomposes_saves_the_decomposition() {
+    use ephe::Optimizer;
+    let tmp = tempfile::tempdir().unwrap();
+    let state = tmp.path().join("run.json");
+    let st = s(&state);
+    json(&ephe(&[
+        "init",
+        "--state",
+        st,
+        "--method",
+        "cmaes",
+        "--initial-mean",
+        "[0.5, 0.5, 0.5, 0.5, 0.5, 0.5]",
+        "--initial-std",
+        "0.3",
+        "--seed",
+        "4",
+        "--set",
+        "decomposition_wait=3",
+    ]));
+    let read = || std::fs::read(&state).unwrap();
+    let mut twin = ephe::state::State::from_bytes(&read()).unwrap();
+    for g in 0..8u64 {
+        let before = read();
+        let asked = json(&ephe(&["ask", "--state", st]));
+        let after = read();
+        let file: Value = serde_json::from_slice(&after).unwrap();
+        let decomposed = file["optimizer"]["decomposition"]["generation"].as_u64();
+        if g % 3 == 0 {
+            assert_ne!(
+                after, before,
+                "generation {g}: the decomposition was not saved"
+            );
+            assert_eq!(decomposed, Some(g));
+        } else {
+            assert_eq!(after, before, "generation {g}: ask wrote the state");
+            assert_eq!(decomposed, Some(g / 3 * 3));
+        }
+        let expected = serde_json::to_value(twin.ask()).unwrap();
+        assert_eq!(asked, expected, "generation {g}");
+        let n = twin.population();
+        let returns: Vec<f64> = (0..n).map(|i| ((i * 5 + g as usize) % n) as f64).collect();
+        let text = serde_json::to_string(&returns).unwrap();
+        let told = json(&ephe_stdin(
+            &["tell", "--state", st, "--returns", "-"],
+            &text,
+        ));
+        let report = serde_json::to_value(twin.tell(&returns).unwrap()).unwrap();
+        assert_eq!(told, report, "generation {g}");
+    }
+    assert_eq!(read(), twin.to_json().unwrap().into_bytes());
+}

@@ -296,6 +296,9 @@ impl Optimizer for AnyOptimizer {
     fn put_pending_back(&mut self, candidates: Candidates) -> Result<()> {
         self.inner_mut().put_pending_back(candidates)
     }
+    fn refresh_for_ask(&mut self) -> bool {
+        self.inner_mut().refresh_for_ask()
+    }
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {
         self.inner_mut().tell(returns)
     }

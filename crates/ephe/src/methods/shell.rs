@@ -111,8 +111,12 @@ pub trait Rule: Method {
     fn sample(&mut self) -> Candidates;
     /// Brings up to date the derived data that sampling and the update of this
     /// generation's candidates use (CMA-ES's lazy decomposition); called when candidates
-    /// are put back without sampling ([`Optimizer::put_pending_back`]). Nothing by default.
-    fn refresh(&mut self) {}
+    /// are put back without sampling ([`Optimizer::put_pending_back`]) and before an ask
+    /// ([`Optimizer::refresh_for_ask`]). True when it changed the checkpoint. Nothing
+    /// (false) by default.
+    fn refresh(&mut self) -> bool {
+        false
+    }
     /// The update from the generation's candidates and their returns (oriented for
     /// maximisation, as many as the candidates and finite).
     ///
@@ -195,6 +199,10 @@ impl<R: Rule> Optimizer for R {
             self.refresh();
         }
         checked
+    }
+
+    fn refresh_for_ask(&mut self) -> bool {
+        self.core().pending.is_none() && self.refresh()
     }
 
     fn tell(&mut self, returns: &[f64]) -> Result<Report> {

@@ -1045,10 +1045,12 @@ impl Rule for Cmaes {
     /// (the tutorial's Eqs. 38-40), with the B and D of the last decomposition, which runs
     /// first when the lazy schedule finds it due; sep-CMA-ES: x_k = m + sigma D z_k with
     /// D = sqrt(diag C) (Ros and Hansen 2008).
-    fn refresh(&mut self) {
-        if !self.state.core.config.diagonal && self.decomposition_due() {
+    fn refresh(&mut self) -> bool {
+        let due = !self.state.core.config.diagonal && self.decomposition_due();
+        if due {
             self.decompose();
         }
+        due
     }
 
     fn sample(&mut self) -> Candidates {
@@ -1433,6 +1435,45 @@ mod tests {
             );
             // The same C gives the same bits.
             assert_eq!(Decomposition::of(n, &c, 7), d);
+        }
+    }
+
+    /// `refresh_for_ask` decomposes exactly when the lazy schedule is due (generations 0,
+    /// 3, 6 with a wait of 3), says so, and changes nothing else: the ask after it draws
+    /// the bits an ask without it draws, and the run goes on as one that never called it.
+    /// With candidates pending, and for sep-CMA-ES, it does nothing.
+    #[test]
+    fn refresh_for_ask_decomposes_when_due_and_changes_no_draw() {
+        use crate::Optimizer;
+        for diagonal in [false, true] {
+            let config = CmaesConfig::new(vec![0.5; 6], 0.3)
+                .decomposition_wait(3.0)
+                .diagonal(diagonal);
+            let (mut refreshed, mut plain) =
+                (config.clone().build().unwrap(), config.build().unwrap());
+            for g in 0..8u64 {
+                let before = refreshed.state.clone();
+                let did = refreshed.refresh_for_ask();
+                assert_eq!(did, !diagonal && g % 3 == 0, "generation {g}");
+                if did {
+                    assert_eq!(refreshed.decomposed_at(), Some(g));
+                    let mut undone = refreshed.state.clone();
+                    undone.decomposition.clone_from(&before.decomposition);
+                    assert_eq!(undone, before, "only the decomposition changed");
+                } else {
+                    assert_eq!(refreshed.state, before, "generation {g}");
+                }
+                assert!(!refreshed.refresh_for_ask(), "done already at {g}");
+                let asked = refreshed.ask().clone();
+                assert_eq!(&asked, plain.ask(), "generation {g}");
+                assert!(!refreshed.refresh_for_ask(), "pending at {g}");
+                let returns: Vec<f64> = (0..asked.len())
+                    .map(|i| ((i * 5 + g as usize) % 7) as f64)
+                    .collect();
+                refreshed.tell(&returns).unwrap();
+                plain.tell(&returns).unwrap();
+                assert_eq!(refreshed.state, plain.state, "generation {g}");
+            }
         }
     }
 }
