@@ -7,10 +7,14 @@ ask + tell per generation (the first generation left out: it warms the page cach
 the state file's size. With several binaries, each generation runs with each in turn,
 starting with the next one each time.
 
-    python3 scripts/cli_bench.py [--dim 256] [--rounds 15] [--encodings json,cbor] BINARY ...
+    python3 scripts/cli_bench.py [--dim 256] [--rounds 15] [--encodings json,cbor]
+                                 [--pause SECONDS] BINARY ...
 
 With `--encodings json,cbor` each method runs with a JSON state file and with a CBOR one
-(`<name>.cbor`, the binary encoding).
+(`<name>.cbor`, the binary encoding). With `--pause`, the machine idles that long before
+each command, as it does between an ask and a tell while a robot or a simulator runs the
+episodes (back to back, each command finds the CPU awake and the memory that the one before
+freed still backed by the host: the best case on a virtual machine).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import statistics
 import subprocess
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 PGPE_RATES = ["--learning-rate-mean", "0.1", "--learning-rate-std", "0.05"]
@@ -34,15 +39,22 @@ METHODS = {
 }
 
 
-def timed(command: list[str]) -> tuple[float, bytes]:
-    """Runs a command; its wall time in ms and its stdout."""
+def timed(command: list[str], pause: float = 0.0) -> tuple[float, bytes]:
+    """Runs a command after `pause` seconds of idling; its wall time in ms and its stdout."""
+    time.sleep(pause)
     start = time.perf_counter()
     done = subprocess.run(command, check=True, capture_output=True)
     return (time.perf_counter() - start) * 1e3, done.stdout
 
 
 def run(
-    binaries: list[str], method: str, dim: int, rounds: int, directory: Path, suffix: str
+    binaries: list[str],
+    method: str,
+    dim: int,
+    rounds: int,
+    directory: Path,
+    suffix: str,
+    pause: float = 0.0,
 ) -> list[dict[str, float]]:
     """One method's figures with each binary and one state encoding (the file's suffix):
     each binary has its own state, and every generation runs with each binary in turn, so
@@ -55,15 +67,18 @@ def run(
     asks: list[list[float]] = [[] for _ in binaries]
     tells: list[list[float]] = [[] for _ in binaries]
     returns = directory / "returns.json"
+    timed_after_pause = partial(timed, pause=pause)
     for g in range(rounds + 1):
         # Each generation starts with the next binary, so that none is always first.
         order = [(g + j) % len(binaries) for j in range(len(binaries))]
         for i in order:
             binary, state = binaries[i], states[i]
-            ask, out = timed([binary, "ask", "--state", str(state)])
+            ask, out = timed_after_pause([binary, "ask", "--state", str(state)])
             k = len(json.loads(out)["candidates"])
             returns.write_text(json.dumps([1.0 + (7 * j) % k for j in range(k)]))
-            tell, _ = timed([binary, "tell", "--state", str(state), "--returns", str(returns)])
+            tell, _ = timed_after_pause(
+                [binary, "tell", "--state", str(state), "--returns", str(returns)]
+            )
             asks[i].append(ask)
             tells[i].append(tell)
     figures = []
@@ -92,14 +107,20 @@ def main() -> None:
         default="json",
         help="state file suffixes to run, comma-separated: json, cbor (the binary state)",
     )
+    parser.add_argument(
+        "--pause", type=float, default=0.0, help="seconds of idling before each command"
+    )
     args = parser.parse_args()
-    print(f"n = {args.dim}, {args.rounds} generations; median ms (max of ask + tell)")
+    pause = f", {args.pause} s idle before each command" if args.pause else ""
+    print(f"n = {args.dim}, {args.rounds} generations{pause}; median ms (max of ask + tell)")
     head = ("method", "binary", "ask", "tell", "ask+tell", "max", "state kB")
     print("{:<10} {:<5} {:<28} {:>6} {:>6} {:>9} {:>6} {:>9}".format(head[0], "file", *head[1:]))
     with tempfile.TemporaryDirectory() as tmp:
         for method in args.methods.split(","):
             for suffix in args.encodings.split(","):
-                results = run(args.binaries, method, args.dim, args.rounds, Path(tmp), suffix)
+                results = run(
+                    args.binaries, method, args.dim, args.rounds, Path(tmp), suffix, args.pause
+                )
                 for binary, r in zip(args.binaries, results):
                     figures = (
                         r["ask"], r["tell"], r["ask+tell"], r["max ask+tell"], r["state kB"]

@@ -265,17 +265,15 @@ pub fn init(flags: &StateFlags, method: &MethodFlags, force: bool) -> Result<()>
 /// `ephe ask`: prints the pending candidates (drawing them first if needed). Newly drawn
 /// candidates are recorded beside the state file ([`AskRecord`]); the state file is
 /// written only when the draw first brought up to date derived data the state keeps
-/// ([`ephe::Optimizer::refresh_for_ask`]: CMA-ES's lazy eigendecomposition, once every
-/// `decomposition_gap` generations), after the candidates are printed, so that the tell
-/// does not decompose again.
+/// ([`ephe::Optimizer::refresh_for_ask`]: CMA-ES's lazy eigendecomposition, when its
+/// schedule finds it due), before the record, so that the tell finds it done.
 ///
 /// # Errors
 /// A state path that [`ephe::files::resolve`] refuses; a state that does not exist or is
 /// not a regular file ([`existing_state`]); the lock (see [`crate::lock::acquire`]: held by
 /// another process without `wait`); a state that [`load`](crate::protocol::load) refuses;
-/// a closed stdout; a record of the ask that cannot be written ([`AskRecord::write`]); a
-/// refreshed state that cannot be saved (the candidates printed then cannot be told: an
-/// ask again prints the same ones).
+/// a refreshed state that cannot be saved (see [`crate::protocol::save_encoded`]); a record
+/// of the ask that cannot be written ([`AskRecord::write`]); a closed stdout.
 pub fn ask(flags: &StateFlags) -> Result<()> {
     use ephe::Optimizer;
     let (path, lock) = flags.lock_existing()?;
@@ -288,12 +286,15 @@ pub fn ask(flags: &StateFlags) -> Result<()> {
     let mut s = ephe::asked::restore(s, &bytes, &path);
     let had_pending = s.optimizer.pending().is_some();
     // Derived data brought up to date for this draw (CMA-ES's decomposition, O(n^3):
-    // about 8 ms at 256 parameters here) goes into the state, saved below, and the record
-    // is of the state so saved: the tell that takes the candidates back finds it done.
+    // about 8 ms at 256 parameters here) is saved in the state first, the same run with
+    // nothing pending, and the record is of the bytes so saved: the tell that takes the
+    // candidates back finds it done. Saved before anything is printed, so that printed
+    // candidates always have their record.
     let refreshed =
         !had_pending && s.optimizer.takes_pending_back() && s.optimizer.refresh_for_ask();
     if refreshed {
         bytes = s.encode(ephe::state::Encoding::for_path(&path))?;
+        crate::protocol::save_encoded(&bytes, &path, &lock)?;
     }
     let out = s.ask();
     if had_pending || !s.optimizer.takes_pending_back() {
@@ -306,17 +307,10 @@ pub fn ask(flags: &StateFlags) -> Result<()> {
         return Ok(());
     }
     // The candidates are recorded beside the state first (a record without the output
-    // only means asking again), then printed; a refreshed state is saved last, so that a
-    // failed print leaves it as it was (the record, of other bytes, is then ignored).
+    // only means asking again), then printed.
     let pending = s.optimizer.pending().expect("just asked");
     AskRecord::of(&bytes, generation, pending).write(&path)?;
-    print_line(&serde_json::to_string_pretty(&out)?)?;
-    if refreshed {
-        crate::protocol::save_encoded(&bytes, &path, &lock).context(
-            "the candidates printed cannot be told: ask again (the same candidates are drawn)",
-        )?;
-    }
-    Ok(())
+    print_line(&serde_json::to_string_pretty(&out)?)
 }
 
 /// `ephe tell`: reads returns from a file or `-` (stdin).

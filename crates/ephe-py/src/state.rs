@@ -90,7 +90,7 @@ impl Claimant {
             };
             if now != Some(origin.fingerprint) {
                 return Err(error(format!(
-                    "{} changed since this state was read or saved (another process told or replaced it); load it again to go on from there, or pass overwrite=True to replace it with this state",
+                    "{} changed since this state was read or saved (another process asked, told or replaced it); load it again to go on from there, or pass overwrite=True to replace it with this state",
                     path.display()
                 )));
             }

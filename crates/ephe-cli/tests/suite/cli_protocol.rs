@@ -640,20 +640,23 @@ fn ask_writes_only_its_record_and_tell_checks_it() {
     assert!(o.status.success(), "{}", stderr(&o));
 }
 
-/// A CMA-ES `ask` on a generation whose lazy schedule decomposes C (0, 3, 6 with a wait of
-/// 3) saves the state with that decomposition, so that the `tell` finds it done, and leaves
-/// the state byte for byte as it was on the others; the candidates, the reports and the
-/// final state are those of the library's run in one process, bit for bit.
-#[test]
-fn a_cmaes_ask_that_decomposes_saves_the_decomposition() {
-    use ephe::Optimizer;
-    let tmp = tempfile::tempdir().unwrap();
-    let state = tmp.path().join("run.json");
-    let st = s(&state);
+/// The generation of the decomposition a CMA-ES state file holds (JSON or CBOR).
+fn decomposed_at(state: &Path) -> Option<u64> {
+    match ephe::state::State::from_bytes(&std::fs::read(state).unwrap())
+        .unwrap()
+        .optimizer
+    {
+        ephe::AnyOptimizer::Cmaes(c) => c.decomposed_at(),
+        other => panic!("not CMA-ES: {other:?}"),
+    }
+}
+
+/// `ephe init` of a CMA-ES state of 6 parameters decomposing every third generation.
+fn init_cmaes_every_third(state: &Path) {
     json(&ephe(&[
         "init",
         "--state",
-        st,
+        s(state),
         "--method",
         "cmaes",
         "--initial-mean",
@@ -665,35 +668,84 @@ fn a_cmaes_ask_that_decomposes_saves_the_decomposition() {
         "--set",
         "decomposition_wait=3",
     ]));
-    let read = || std::fs::read(&state).unwrap();
-    let mut twin = ephe::state::State::from_bytes(&read()).unwrap();
-    for g in 0..8u64 {
-        let before = read();
-        let asked = json(&ephe(&["ask", "--state", st]));
-        let after = read();
-        let file: Value = serde_json::from_slice(&after).unwrap();
-        let decomposed = file["optimizer"]["decomposition"]["generation"].as_u64();
-        if g % 3 == 0 {
-            assert_ne!(
-                after, before,
-                "generation {g}: the decomposition was not saved"
-            );
-            assert_eq!(decomposed, Some(g));
-        } else {
-            assert_eq!(after, before, "generation {g}: ask wrote the state");
-            assert_eq!(decomposed, Some(g / 3 * 3));
+}
+
+/// A CMA-ES `ask` on a generation whose lazy schedule decomposes C (0, 3, 6 with a wait of
+/// 3) saves the state with that decomposition, so that the `tell` finds it done, and leaves
+/// the state byte for byte as it was on the others, in JSON and in CBOR; the candidates,
+/// the reports and the final state are those of the library's run in one process, bit for
+/// bit.
+#[test]
+fn a_cmaes_ask_that_decomposes_saves_the_decomposition() {
+    use ephe::Optimizer;
+    let tmp = tempfile::tempdir().unwrap();
+    for name in ["run.json", "run.cbor"] {
+        let state = tmp.path().join(name);
+        let st = s(&state);
+        init_cmaes_every_third(&state);
+        let read = || std::fs::read(&state).unwrap();
+        let mut twin = ephe::state::State::from_bytes(&read()).unwrap();
+        for g in 0..8u64 {
+            let before = read();
+            let asked = json(&ephe(&["ask", "--state", st]));
+            if g % 3 == 0 {
+                assert_ne!(
+                    read(),
+                    before,
+                    "{name} {g}: the decomposition was not saved"
+                );
+                assert_eq!(decomposed_at(&state), Some(g), "{name}");
+            } else {
+                assert_eq!(read(), before, "{name} {g}: ask wrote the state");
+                assert_eq!(decomposed_at(&state), Some(g / 3 * 3), "{name}");
+            }
+            let expected = serde_json::to_value(twin.ask()).unwrap();
+            assert_eq!(asked, expected, "{name} {g}");
+            let n = twin.population();
+            let returns: Vec<f64> = (0..n).map(|i| ((i * 5 + g as usize) % n) as f64).collect();
+            let text = serde_json::to_string(&returns).unwrap();
+            let told = json(&ephe_stdin(
+                &["tell", "--state", st, "--returns", "-"],
+                &text,
+            ));
+            let report = serde_json::to_value(twin.tell(&returns).unwrap()).unwrap();
+            assert_eq!(told, report, "{name} {g}");
         }
-        let expected = serde_json::to_value(twin.ask()).unwrap();
-        assert_eq!(asked, expected, "generation {g}");
-        let n = twin.population();
-        let returns: Vec<f64> = (0..n).map(|i| ((i * 5 + g as usize) % n) as f64).collect();
-        let text = serde_json::to_string(&returns).unwrap();
-        let told = json(&ephe_stdin(
-            &["tell", "--state", st, "--returns", "-"],
-            &text,
-        ));
-        let report = serde_json::to_value(twin.tell(&returns).unwrap()).unwrap();
-        assert_eq!(told, report, "generation {g}");
+        let encoding = ephe::state::Encoding::for_path(&state);
+        assert_eq!(read(), twin.encode(encoding).unwrap(), "{name}");
     }
-    assert_eq!(read(), twin.to_json().unwrap().into_bytes());
+}
+
+/// An ask that decomposes and then cannot print (a full stdout) fails, with the state
+/// saved with its decomposition and the candidates recorded: the ask again prints them,
+/// and they are told.
+#[test]
+fn a_decomposing_ask_that_cannot_print_leaves_a_run_that_goes_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let state = tmp.path().join("run.json");
+    let st = s(&state);
+    init_cmaes_every_third(&state);
+    let mut twin = ephe::state::State::from_bytes(&std::fs::read(&state).unwrap()).unwrap();
+    let full = std::process::Stdio::from(std::fs::File::create("/dev/full").unwrap());
+    let o = bin()
+        .args(["ask", "--state", st])
+        .stdout(full)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("stdout"), "{}", stderr(&o));
+    assert_eq!(decomposed_at(&state), Some(0));
+    assert!(tmp.path().join("run.json.asked.json").exists());
+    let asked = json(&ephe(&["ask", "--state", st]));
+    assert_eq!(asked, serde_json::to_value(twin.ask()).unwrap());
+    let n = asked["candidates"].as_array().unwrap().len();
+    let returns: Vec<f64> = (0..n).map(|i| i as f64).collect();
+    let text = serde_json::to_string(&returns).unwrap();
+    let told = json(&ephe_stdin(
+        &["tell", "--state", st, "--returns", "-"],
+        &text,
+    ));
+    let report = serde_json::to_value(twin.tell(&returns).unwrap()).unwrap();
+    assert_eq!(told, report);
 }

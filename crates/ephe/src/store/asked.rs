@@ -1,9 +1,12 @@
 //! The record of an `ask` beside a state file (`<state>.asked.json`), so that asking writes
-//! nothing to the state itself.
+//! no candidates into the state itself.
 //!
-//! `ephe ask` leaves the state file as it is and records the candidates it hands out, with
-//! the generation and a digest of the state file's bytes they were drawn from; `ephe tell`
-//! takes them back from the record when the state file is still those bytes, and tells.
+//! `ephe ask` records the candidates it hands out, with the generation and a digest of the
+//! state file's bytes they were drawn from; `ephe tell` takes them back from the record
+//! when the state file is still those bytes, and tells. The ask leaves the state file as it
+//! is, but on a generation where CMA-ES's lazy schedule decomposes C: then it saves the
+//! state with that decomposition first (the same run, nothing pending), and the record is of
+//! the bytes it saved ([`crate::Optimizer::refresh_for_ask`]).
 //! The record keeps the guard that the candidates pending in the state used to give:
 //! returns are taken only for candidates that were asked for (a `tell` twice, or one
 //! without an `ask`, is refused), and only for the state they were drawn from (a state

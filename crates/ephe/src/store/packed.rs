@@ -352,8 +352,9 @@ impl<'a, I: Iterator<Item = &'a [f64]> + Clone> std::fmt::Display for Base64Doub
 }
 
 /// Hands `emit` the little-endian bytes of the values of `runs` (slices, in order) in
-/// pieces whose lengths are multiples of 3 but for the last one's, so that the base64 of
-/// the pieces, one after the other, is the base64 of the whole (no padding between): a
+/// pieces whose lengths are multiples of 3 but for the last non-empty one's (an empty
+/// piece may follow it), so that the base64 of the pieces, one after the other, is the
+/// base64 of the whole (no padding between): a
 /// single run (a dense vector) on a little-endian machine as it lies in memory, anything
 /// else copied into blocks of [`BLOCK_BYTES`] (the rows of a lower triangle).
 fn for_each_piece<'a, E>(
@@ -648,11 +649,26 @@ mod tests {
                     .all(|(a, b)| a.to_bits() == b.to_bits())
             );
         }
-        // Runs of uneven lengths (the rows of a lower triangle) join as one vector does.
-        let values: Vec<f64> = (0..1000).map(|i| (i as f64).cos()).collect();
-        let rows = (0..44).map(|i| &values[i * (i + 1) / 2..(i + 1) * (i + 2) / 2]);
-        let joined = super::encode(std::iter::once(&values[..990]));
-        assert_eq!(super::encode(rows), joined);
+        // Runs of uneven lengths (the rows of a lower triangle) join as one vector does:
+        // within one block, and over several (100 rows, 5,050 values: blocks of 3,072).
+        for rows in [44, 100] {
+            let count = rows * (rows + 1) / 2;
+            let values: Vec<f64> = (0..count).map(|i| (i as f64).cos()).collect();
+            let runs = (0..rows).map(|i| &values[i * (i + 1) / 2..(i + 1) * (i + 2) / 2]);
+            let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+            let whole = base64::Engine::encode(&super::STANDARD, &bytes);
+            assert_eq!(super::encode(runs.clone()), whole, "{rows} rows");
+            let raw = super::json_strings_raw(|| {
+                let mut s = serde_json::Serializer::new(Vec::new());
+                super::serialize_runs(runs, count, super::SYMMETRIC_KEYS, &mut s).unwrap();
+                String::from_utf8(s.into_inner()).unwrap()
+            });
+            assert_eq!(
+                raw,
+                format!("{{\"lower_f64le_base64\":\"{whole}\"}}"),
+                "{rows} rows"
+            );
+        }
         // Padding inside the text (here where a block of encoding would end) is refused
         // as the base64 crate refuses it.
         let block = "A".repeat(super::BLOCK_CHARS - 4) + "AA==";
