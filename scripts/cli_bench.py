@@ -14,7 +14,10 @@ With `--encodings json,cbor` each method runs with a JSON state file and with a 
 (`<name>.cbor`, the binary encoding). With `--pause`, the machine idles that long before
 each command, as it does between an ask and a tell while a robot or a simulator runs the
 episodes (back to back, each command finds the CPU awake and the memory that the one before
-freed still backed by the host: the best case on a virtual machine).
+freed still backed by the host: the best case on a virtual machine). The wall time of
+`true` before and after the table is the machine's floor for a command (copy the binaries
+to compare in the same minute: an older copy of one binary ran 14 % slower than a fresh one
+here).
 """
 
 from __future__ import annotations
@@ -45,6 +48,13 @@ def timed(command: list[str], pause: float = 0.0) -> tuple[float, bytes]:
     start = time.perf_counter()
     done = subprocess.run(command, check=True, capture_output=True)
     return (time.perf_counter() - start) * 1e3, done.stdout
+
+
+def process_start_ms(rounds: int = 50) -> float:
+    """The median wall time of `/bin/true` (a process start and exit), the machine's floor
+    for any command: on a virtual machine it moves by half with the host's load, and the
+    table's figures with it."""
+    return statistics.median(timed(["true"])[0] for _ in range(rounds))
 
 
 def run(
@@ -113,6 +123,7 @@ def main() -> None:
     args = parser.parse_args()
     pause = f", {args.pause} s idle before each command" if args.pause else ""
     print(f"n = {args.dim}, {args.rounds} generations{pause}; median ms (max of ask + tell)")
+    print(f"`true` (a process start) before: {process_start_ms():.2f} ms")
     head = ("method", "binary", "ask", "tell", "ask+tell", "max", "state kB")
     print("{:<10} {:<5} {:<28} {:>6} {:>6} {:>9} {:>6} {:>9}".format(head[0], "file", *head[1:]))
     with tempfile.TemporaryDirectory() as tmp:
@@ -127,6 +138,7 @@ def main() -> None:
                     )  # fmt: skip
                     line = "{:<10} {:<5} {:<28} {:6.1f} {:6.1f} {:9.1f} {:6.1f} {:9.0f}"
                     print(line.format(method, suffix, binary[-28:], *figures))
+    print(f"`true` (a process start) after: {process_start_ms():.2f} ms")
 
 
 if __name__ == "__main__":
