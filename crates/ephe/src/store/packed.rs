@@ -354,9 +354,9 @@ impl<'a, I: Iterator<Item = &'a [f64]> + Clone> std::fmt::Display for Base64Doub
 /// Hands `emit` the little-endian bytes of the values of `runs` (slices, in order) in
 /// pieces whose lengths are multiples of 3 but for the last non-empty one's (an empty
 /// piece may follow it), so that the base64 of the pieces, one after the other, is the
-/// base64 of the whole (no padding between): a
-/// single run (a dense vector) on a little-endian machine as it lies in memory, anything
-/// else copied into blocks of [`BLOCK_BYTES`] (the rows of a lower triangle).
+/// base64 of the whole (no padding between): a single run (a dense vector) on a
+/// little-endian machine as it lies in memory, anything else copied into blocks of
+/// [`BLOCK_BYTES`] (the rows of a lower triangle).
 fn for_each_piece<'a, E>(
     runs: impl Iterator<Item = &'a [f64]> + Clone,
     mut emit: impl FnMut(&[u8]) -> Result<(), E>,
